@@ -1,0 +1,36 @@
+# Quick start: `make demo` then `make test`. Both run `make setup` (idempotent) first.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+TORCH_VERSION ?= 2.13.0
+export MUJOCO_GL ?= egl
+export LP_NUM_THREADS ?= 0
+PYTEST_ARGS ?=
+
+.PHONY: setup demo test bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+# torch is pinned and installed first: on these machines `pip install torch==2.13.0` takes the CPU
+# build that lies on disk; on a GPU machine the same line takes PyPI's CUDA build.
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet torch==$(TORCH_VERSION)
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(BIN)/robo-asym demo --out runs/demo
+
+test: setup
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+bench: setup
+	$(BIN)/robo-asym bench env --task push --json eval/results/bench_env.json
+
+clean:
+	rm -rf runs .pytest_cache

@@ -1,0 +1,328 @@
+"""The Gymnasium environment: randomised Fetch manipulation with an actor/critic observation split.
+
+Observation (``obs_mode="pixels"``; ``"state"`` drops ``image``)::
+
+    image          uint8 (H, W, 3)   actor's camera (front by default); the goal is never drawn
+    proprio        float32 (10,)     gripper pos, gripper vel * dt, finger pos, finger vel * dt
+    desired_goal   float32 (3,)
+    achieved_goal  float32 (3,)      privileged: the object (gripper for reach)
+    state          float32 (25,)     privileged simulator state (10 for reach), layout in specs.py
+
+Every reset draws a :class:`~robo_asym.randomisation.DomainSample` from the env's own
+``np_random`` and applies it (restoring the canonical model first). This module never imports torch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from robo_asym import specs
+from robo_asym.envs.tasks import TaskSpec, get_task, mat2euler
+from robo_asym.randomisation import GROUPS, DomainModder, DomainSample, Split, apply_image_noise, get_split
+from robo_asym.rendering.renderer import CAMERAS, OffscreenRenderer
+from robo_asym.rewards import sparse_goal_reward
+
+OBS_MODES = ("pixels", "state")
+RENDER_MODES = (None, "rgb_array")
+ACTION_SCALE = 0.05  # metres of gripper displacement per unit action (gymnasium-robotics)
+_GRIPPER_QUAT_DELTA = np.array([1.0, 0.0, 1.0, 0.0])
+
+
+def validate_options(
+    *,
+    task: str,
+    randomization: str | Split | Mapping[str, Any],
+    image_size: int,
+    obs_mode: str,
+    flicker: float,
+    camera: str,
+    strength: float,
+    groups: Sequence[str] | None,
+    group_strength: Mapping[str, float] | None,
+    render_mode: str | None,
+) -> tuple[TaskSpec, Split, dict[str, float]]:
+    """Check every option before any MuJoCo work; returns (task, split, per-group strengths)."""
+    spec = get_task(task)
+    split = get_split(randomization)
+    if obs_mode not in OBS_MODES:
+        raise ValueError(f"unknown obs_mode {obs_mode!r}; valid: {list(OBS_MODES)}")
+    if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or not 16 <= image_size <= 1024:
+        raise ValueError(f"image_size must be a whole number in 16..1024, got {image_size!r}")
+    if not (isinstance(flicker, (int, float)) and 0.0 <= float(flicker) <= 1.0):
+        raise ValueError(f"flicker must be a probability in [0, 1], got {flicker!r}")
+    if camera not in CAMERAS:
+        raise ValueError(f"unknown camera {camera!r}; valid: {sorted(CAMERAS)}")
+    if not (isinstance(strength, (int, float)) and math.isfinite(strength) and strength >= 0):
+        raise ValueError(f"strength must be a finite number >= 0, got {strength!r}")
+    if render_mode not in RENDER_MODES:
+        raise ValueError(f"unknown render_mode {render_mode!r}; valid: {list(RENDER_MODES)}")
+    enabled = list(GROUPS) if groups is None else list(groups)
+    bad = [g for g in enabled if g not in GROUPS]
+    if bad:
+        raise ValueError(f"unknown randomisation group(s) {bad}; valid: {list(GROUPS)}")
+    group_strength = dict(group_strength or {})
+    bad = [g for g in group_strength if g not in GROUPS]
+    if bad:
+        raise ValueError(f"unknown randomisation group(s) {bad} in group_strength; valid: {list(GROUPS)}")
+    for g, v in group_strength.items():
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"group_strength[{g!r}] must be a finite number >= 0, got {v!r}")
+    strengths = {g: (float(strength) * float(group_strength.get(g, 1.0)) if g in enabled else 0.0) for g in GROUPS}
+    return spec, split, strengths
+
+
+class FetchEnv(gym.Env):
+    """Randomised Fetch task. Build it with :func:`robo_asym.make`."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        task: str = "push",
+        *,
+        randomization: str | Split | Mapping[str, Any] = "train",
+        image_size: int = 84,
+        obs_mode: str = "pixels",
+        seed: int | None = None,
+        flicker: float = 0.0,
+        camera: str = "front",
+        strength: float = 1.0,
+        groups: Sequence[str] | None = None,
+        group_strength: Mapping[str, float] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.task, self.split, self.strengths = validate_options(
+            task=task,
+            randomization=randomization,
+            image_size=image_size,
+            obs_mode=obs_mode,
+            flicker=flicker,
+            camera=camera,
+            strength=strength,
+            groups=groups,
+            group_strength=group_strength,
+            render_mode=render_mode,
+        )
+        from robo_asym.scenes import build_model
+
+        self.obs_mode = obs_mode
+        self.image_size = int(image_size)
+        self.flicker = float(flicker)
+        self.camera = camera
+        self.render_mode = render_mode
+        self.model = build_model(has_object=self.task.has_object, gripper_actuated=self.task.gripper_actuated)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._dt = self.task.n_substeps * m.opt.timestep
+        self._grip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "robot0:grip")
+        self._gripper_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "robot0:gripper_link")
+        self._obj_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "object0") if self.task.has_object else -1
+        fingers = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"robot0:{s}_gripper_finger_joint") for s in "lr"]
+        self._finger_qpos = np.array([m.jnt_qposadr[j] for j in fingers])
+        self._finger_qvel = np.array([m.jnt_dofadr[j] for j in fingers])
+        self._obj_qpos = (
+            int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object0:joint")])
+            if self.task.has_object
+            else -1
+        )
+        self.renderer: OffscreenRenderer | None = None
+        if obs_mode == "pixels" or render_mode == "rgb_array":
+            # Created lazily on first render: vector-env parents build an env only to read its spaces.
+            self.renderer = OffscreenRenderer(m, self.image_size, self.image_size, camera)
+        cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[camera])
+        self.modder = DomainModder(
+            m,
+            camera_id=cam_id,
+            object_body="object0" if self.task.has_object else None,
+            friction_geoms=("object0", "table0", "robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link"),
+            uploader=self.renderer,
+        )
+        self._env_setup()
+
+        state_dim = 25 if self.task.has_object else 10
+        self.obs_spec = specs.ObsSpec(
+            image_shape=(self.image_size, self.image_size, 3) if obs_mode == "pixels" else None,
+            proprio_dim=specs.PROPRIO_DIM,
+            state_dim=state_dim,
+        )
+        box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
+        obs_spaces: dict[str, spaces.Space] = {}
+        if obs_mode == "pixels":
+            obs_spaces[specs.IMAGE] = spaces.Box(0, 255, shape=self.obs_spec.image_shape, dtype=np.uint8)
+        obs_spaces[specs.PROPRIO] = box(specs.PROPRIO_DIM)
+        obs_spaces[specs.DESIRED_GOAL] = box(3)
+        obs_spaces[specs.ACHIEVED_GOAL] = box(3)
+        obs_spaces[specs.STATE] = box(state_dim)
+        self.observation_space = spaces.Dict(obs_spaces)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(specs.ACTION_DIM,), dtype=np.float32)
+
+        self.goal = np.zeros(3)
+        self.domain: DomainSample | None = None
+        self._steps = 0
+        self._last_image: np.ndarray | None = None
+        self._domain_rng = np.random.default_rng(0)
+        if seed is not None:
+            self.np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
+
+    # ------------------------------------------------------------------ setup
+    def _env_setup(self) -> None:
+        """Move the gripper to its start pose once (gymnasium-robotics' ``_env_setup``) and keep the state."""
+        m, d = self.model, self.data
+        for name, value in self.task.initial_qpos.items():
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            adr = m.jnt_qposadr[j]
+            d.qpos[adr : adr + len(value)] = value
+        for i in range(m.neq):
+            if m.eq_type[i] == mujoco.mjtEq.mjEQ_WELD:
+                m.eq_data[i, :7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+        mujoco.mj_forward(m, d)
+        target = np.array([-0.498, 0.005, -0.431 + self.task.gripper_extra_height]) + d.site_xpos[self._grip_site]
+        d.mocap_pos[0] = target
+        d.mocap_quat[0] = [1.0, 0.0, 1.0, 0.0]
+        for _ in range(10):
+            mujoco.mj_step(m, d, nstep=self.task.n_substeps)
+        self.initial_gripper_xpos = d.site_xpos[self._grip_site].copy()
+        self.height_offset = float(d.site_xpos[self._obj_site][2]) if self.task.has_object else 0.0
+        self._initial = (d.time, d.qpos.copy(), d.qvel.copy(), d.mocap_pos.copy(), d.mocap_quat.copy())
+        self.modder.defaults["eq_data"] = m.eq_data.copy()
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        # Two streams per episode, drawn with a fixed number of calls from np_random: the task layout
+        # (object, goal) for a seed is then the same under every split and strength (paired transfer
+        # comparisons), and the domain stream also drives per-step image noise and flicker.
+        task_seed, domain_seed = self.np_random.integers(0, 2**63 - 1, size=2)
+        rng = np.random.default_rng(int(task_seed))
+        self._domain_rng = np.random.default_rng(int(domain_seed))
+        self.domain = self.modder.sample(self.split, self.strengths, self._domain_rng)
+        self.modder.apply(self.domain)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        t, qpos, qvel, mpos, mquat = self._initial
+        d.time = t
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        d.mocap_pos[:] = mpos
+        d.mocap_quat[:] = mquat
+        if self.task.has_object:
+            xy = self.initial_gripper_xpos[:2]
+            while np.linalg.norm(xy - self.initial_gripper_xpos[:2]) < 0.1:
+                xy = self.initial_gripper_xpos[:2] + rng.uniform(-self.task.obj_range, self.task.obj_range, size=2)
+            d.qpos[self._obj_qpos : self._obj_qpos + 2] = xy
+        mujoco.mj_forward(m, d)
+        self.goal = self._sample_goal(rng)
+        self._steps = 0
+        obs = self._observe()
+        return obs, {"is_success": self._success(obs), "domain": dict(self.domain.summary), "flicker": self._flickered}
+
+    def _sample_goal(self, rng: np.random.Generator) -> np.ndarray:
+        t = self.task
+        goal = self.initial_gripper_xpos[:3] + rng.uniform(-t.target_range, t.target_range, size=3)
+        if t.has_object:
+            goal += np.asarray(t.target_offset)
+            goal[2] = self.height_offset
+            if t.target_in_the_air and rng.uniform() < 0.5:
+                goal[2] += rng.uniform(0, 0.45)
+        return goal
+
+    def step(self, action):
+        if self.domain is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (specs.ACTION_DIM,):
+            raise ValueError(f"action must have shape ({specs.ACTION_DIM},), got {np.shape(action)}")
+        a = np.clip(a, -1.0, 1.0)
+        m, d = self.model, self.data
+        if self.task.gripper_actuated:
+            d.ctrl[:] = d.qpos[self._finger_qpos] + a[3]
+        d.mocap_pos[0] = d.xpos[self._gripper_body] + a[:3] * (ACTION_SCALE * self.domain.action_gain)
+        d.mocap_quat[0] = d.xquat[self._gripper_body] + _GRIPPER_QUAT_DELTA
+        mujoco.mj_step(m, d, nstep=self.task.n_substeps)
+        if self.task.block_gripper:
+            d.qpos[self._finger_qpos] = 0.0
+            mujoco.mj_forward(m, d)
+        self._steps += 1
+        obs = self._observe()
+        success = self._success(obs)
+        reward = float(self.compute_reward(obs[specs.ACHIEVED_GOAL], obs[specs.DESIRED_GOAL], None))
+        truncated = self._steps >= self.task.max_episode_steps
+        info = {"is_success": success, "domain": dict(self.domain.summary), "flicker": self._flickered}
+        return obs, reward, False, truncated, info
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
+        """Sparse reward -(distance > threshold), vectorised over any leading batch shape.
+
+        ``info`` is accepted for the GoalEnv signature (None, a dict or a sequence of dicts) and unused.
+        """
+        return sparse_goal_reward(
+            np.asarray(achieved_goal), np.asarray(desired_goal), self.task.distance_threshold
+        )
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._last_image is not None:
+            return self._last_image.copy()
+        return self.renderer.render(self.data) if self.renderer is not None else None
+
+    def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
+
+    # ------------------------------------------------------------------ observation
+    def _success(self, obs: Mapping[str, np.ndarray]) -> float:
+        d = np.linalg.norm(obs[specs.ACHIEVED_GOAL].astype(np.float64) - self.goal)
+        return float(d < self.task.distance_threshold)
+
+    def _site_velocity(self, site: int) -> tuple[np.ndarray, np.ndarray]:
+        vel = np.empty(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
+        return vel[3:], vel[:3]  # linear, angular (world frame)
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        d, dt = self.data, self._dt
+        grip_pos = d.site_xpos[self._grip_site].copy()
+        grip_velp, _ = self._site_velocity(self._grip_site)
+        grip_velp = grip_velp * dt
+        finger_pos = d.qpos[self._finger_qpos].copy()
+        finger_vel = d.qvel[self._finger_qvel] * dt
+        proprio = np.concatenate([grip_pos, grip_velp, finger_pos, finger_vel]).astype(np.float32)
+        if self.task.has_object:
+            obj_pos = d.site_xpos[self._obj_site].copy()
+            obj_rot = mat2euler(d.site_xmat[self._obj_site].reshape(3, 3))
+            obj_velp, obj_velr = self._site_velocity(self._obj_site)
+            obj_velp = obj_velp * dt - grip_velp
+            obj_velr = obj_velr * dt
+            state = np.concatenate(
+                [grip_pos, obj_pos, obj_pos - grip_pos, finger_pos, obj_rot, obj_velp, obj_velr, grip_velp, finger_vel]
+            )
+            achieved = obj_pos
+        else:
+            state = np.concatenate([grip_pos, finger_pos, grip_velp, finger_vel])
+            achieved = grip_pos
+        obs: dict[str, np.ndarray] = {}
+        self._flickered = False
+        if self.obs_mode == "pixels":
+            obs[specs.IMAGE] = self._actor_image()
+        obs[specs.PROPRIO] = proprio
+        obs[specs.DESIRED_GOAL] = self.goal.astype(np.float32)
+        obs[specs.ACHIEVED_GOAL] = achieved.astype(np.float32)
+        obs[specs.STATE] = state.astype(np.float32)
+        return obs
+
+    def _actor_image(self) -> np.ndarray:
+        rng = self._domain_rng
+        if self.flicker > 0 and rng.random() < self.flicker:
+            self._flickered = True
+            img = np.zeros((self.image_size, self.image_size, 3), dtype=np.uint8)
+        else:
+            img = apply_image_noise(self.renderer.render(self.data), self.domain.noise if self.domain else {}, rng)
+        self._last_image = img
+        return img

@@ -1,0 +1,89 @@
+"""Task definitions: the gymnasium-robotics Fetch semantics, as data.
+
+Values follow gymnasium-robotics 1.4.2 (FetchReach/Push/PickAndPlace-v4) so success rates compare
+with published HER numbers: 5 cm success threshold, sparse reward -1/0, 50-step episodes,
+4-D action (gripper displacement x 5 cm, finger command), 20 physics substeps of 2 ms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One Fetch task. Distances in metres."""
+
+    name: str
+    has_object: bool
+    block_gripper: bool
+    gripper_extra_height: float
+    target_in_the_air: bool
+    target_offset: tuple[float, float, float]
+    obj_range: float
+    target_range: float
+    distance_threshold: float = 0.05
+    n_substeps: int = 20
+    max_episode_steps: int = 50
+    initial_qpos: dict[str, tuple[float, ...]] = field(default_factory=dict)
+
+    @property
+    def gripper_actuated(self) -> bool:
+        return not self.block_gripper
+
+
+_ROBOT_QPOS = {"robot0:slide0": (0.405,), "robot0:slide1": (0.48,), "robot0:slide2": (0.0,)}
+_OBJECT_QPOS = {"object0:joint": (1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0)}
+
+TASKS: dict[str, TaskSpec] = {
+    "reach": TaskSpec(
+        name="reach",
+        has_object=False,
+        block_gripper=True,
+        gripper_extra_height=0.2,
+        target_in_the_air=True,
+        target_offset=(0.0, 0.0, 0.0),
+        obj_range=0.15,
+        target_range=0.15,
+        initial_qpos={**_ROBOT_QPOS, "robot0:slide0": (0.4049,)},
+    ),
+    "push": TaskSpec(
+        name="push",
+        has_object=True,
+        block_gripper=True,
+        gripper_extra_height=0.0,
+        target_in_the_air=False,
+        target_offset=(0.0, 0.0, 0.0),
+        obj_range=0.15,
+        target_range=0.15,
+        initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
+    ),
+    "pick_and_place": TaskSpec(
+        name="pick_and_place",
+        has_object=True,
+        block_gripper=False,
+        gripper_extra_height=0.2,
+        target_in_the_air=True,
+        target_offset=(0.0, 0.0, 0.0),
+        obj_range=0.15,
+        target_range=0.15,
+        initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
+    ),
+}
+
+
+def get_task(name: str) -> TaskSpec:
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; valid: {sorted(TASKS)}")
+    return TASKS[name]
+
+
+def mat2euler(mat: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) -> static-frame xyz Euler angles (the convention of gymnasium-robotics'
+    Fetch observation): R = Rz(c) Ry(b) Rx(a) -> (a, b, c)."""
+    cy = np.hypot(mat[0, 0], mat[1, 0])
+    if cy > 1e-9:
+        return np.array([np.arctan2(mat[2, 1], mat[2, 2]), np.arctan2(-mat[2, 0], cy), np.arctan2(mat[1, 0], mat[0, 0])])
+    return np.array([np.arctan2(-mat[1, 2], mat[1, 1]), np.arctan2(-mat[2, 0], cy), 0.0])

@@ -1,0 +1,139 @@
+"""Scripted controllers for reach, push and pick-and-place.
+
+They read the privileged ``state`` (object pose) and the goal: they are references and demo
+sources, not policies a real robot could run. Actions follow the env's convention: xyz gripper
+displacement in units of 5 cm (clipped to [-1, 1]) and a finger command (+1 open, -1 close).
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from robo_asym import specs
+
+_GRIP = slice(*specs.OBJECT_STATE_LAYOUT["grip_pos"])
+_OBJ = slice(*specs.OBJECT_STATE_LAYOUT["object_pos"])
+_FINGERS = slice(*specs.OBJECT_STATE_LAYOUT["finger_pos"])
+
+
+def _towards(current: np.ndarray, target: np.ndarray, gain: float = 1.0) -> np.ndarray:
+    return np.clip((target - current) / 0.05 * gain, -1.0, 1.0)
+
+
+class ReachExpert:
+    """Move the gripper straight to the goal."""
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        grip = obs[specs.PROPRIO][0:3].astype(np.float64)
+        out = np.zeros(4)
+        out[:3] = _towards(grip, obs[specs.DESIRED_GOAL].astype(np.float64))
+        return out.astype(np.float32)
+
+
+class PushExpert:
+    """Get behind the block (opposite the goal), lower, push along the block-goal line; re-approach
+    when the block drifts off the line."""
+
+    def __init__(self, behind: float = 0.055, lateral_tolerance: float = 0.012) -> None:
+        self.behind = behind
+        self.lateral_tolerance = lateral_tolerance
+        self.pushing = False
+
+    def reset(self) -> None:
+        self.pushing = False
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        s = obs[specs.STATE].astype(np.float64)
+        grip, obj = s[_GRIP], s[_OBJ]
+        goal = obs[specs.DESIRED_GOAL].astype(np.float64)
+        to_goal = goal[:2] - obj[:2]
+        dist = float(np.linalg.norm(to_goal))
+        out = np.zeros(4)
+        if dist < 0.01:
+            return out.astype(np.float32)  # hold still: the block is on the goal
+        u = to_goal / dist
+        behind_xy = obj[:2] - u * self.behind
+        rel = grip[:2] - obj[:2]
+        along = float(rel @ u)  # negative: behind the block
+        lateral = float(abs(rel[0] * u[1] - rel[1] * u[0]))
+        if self.pushing and (lateral > self.lateral_tolerance * 2 or along > -0.01):
+            self.pushing = False
+        if not self.pushing:
+            xy_err = float(np.linalg.norm(grip[:2] - behind_xy))
+            low = obj[2] - 0.005
+            high = obj[2] + 0.06
+            if xy_err > 0.015:
+                # Travel high when the block is between us and the target spot.
+                target_z = high if (grip[2] < high - 0.02 and along > -self.behind * 0.6) or xy_err > 0.04 else low
+                if grip[2] < high - 0.02 and along > -self.behind * 0.6:
+                    out[:3] = _towards(grip, np.array([*grip[:2], high]))
+                else:
+                    out[:3] = _towards(grip, np.array([*behind_xy, target_z]))
+            else:
+                out[:3] = _towards(grip, np.array([*behind_xy, low]))
+                if abs(grip[2] - low) < 0.01:
+                    self.pushing = True
+        if self.pushing:
+            # Aim the gripper at a point just past the goal along the line, correcting lateral drift.
+            target = np.array([*(goal[:2] - u * (self.behind - 0.025)), obj[2] - 0.005])
+            out[:3] = _towards(grip, target, 0.6)
+            # Slow down near the goal so a light, slippery block does not slide past it.
+            cap = float(np.clip(dist / 0.1, 0.2, 0.6))
+            out[:2] = np.clip(out[:2], -cap, cap)
+        return out.astype(np.float32)
+
+
+class PickAndPlaceExpert:
+    """Open, descend over the block, close, lift and carry to the goal."""
+
+    def __init__(self) -> None:
+        self.phase = "approach"
+        self.close_steps = 0
+
+    def reset(self) -> None:
+        self.phase = "approach"
+        self.close_steps = 0
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        s = obs[specs.STATE].astype(np.float64)
+        grip, obj, fingers = s[_GRIP], s[_OBJ], s[_FINGERS]
+        goal = obs[specs.DESIRED_GOAL].astype(np.float64)
+        out = np.zeros(4)
+        xy_err = float(np.linalg.norm(grip[:2] - obj[:2]))
+        if self.phase == "carry" and float(np.linalg.norm(grip - obj)) > 0.04:
+            self.phase = "approach"  # dropped it
+        if self.phase == "approach":
+            out[3] = 1.0
+            if xy_err > 0.01:
+                out[:3] = _towards(grip, np.array([*obj[:2], max(obj[2] + 0.05, grip[2])]))
+            else:
+                out[:3] = _towards(grip, obj)
+                if abs(grip[2] - obj[2]) < 0.008:
+                    self.phase = "grasp"
+                    self.close_steps = 0
+        elif self.phase == "grasp":
+            out[:3] = _towards(grip, obj)
+            out[3] = -1.0
+            self.close_steps += 1
+            if self.close_steps >= 4:
+                self.phase = "carry"
+        if self.phase == "carry":
+            out[:3] = _towards(grip, goal)
+            out[3] = -1.0
+        del fingers
+        return out.astype(np.float32)
+
+
+EXPERTS = {"reach": ReachExpert, "push": PushExpert, "pick_and_place": PickAndPlaceExpert}
+
+
+def scripted(task: str) -> ReachExpert | PushExpert | PickAndPlaceExpert:
+    """The scripted expert of a task: an object with ``reset()`` and ``act(obs) -> np.ndarray (4,)``."""
+    if task not in EXPERTS:
+        raise ValueError(f"no scripted expert for task {task!r}; valid: {sorted(EXPERTS)}")
+    return EXPERTS[task]()

@@ -1,0 +1,58 @@
+"""Build the MuJoCo model of a Fetch task from the project's scene in ``assets/scenes``.
+
+The robot (``robot.xml``) and its meshes are read from the installed gymnasium-robotics
+package, located without importing it (its import prints deprecation notices and pulls in
+many environments).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from functools import lru_cache
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+SCENE_DIR = Path(__file__).resolve().parents[2] / "assets" / "scenes"
+
+
+@lru_cache(maxsize=1)
+def fetch_asset_dir() -> Path:
+    """gymnasium-robotics' ``envs/assets/fetch`` folder (robot.xml and, beside it, the meshes)."""
+    spec = importlib.util.find_spec("gymnasium_robotics")
+    if spec is None or not spec.submodule_search_locations:
+        raise RuntimeError(
+            "gymnasium-robotics is not installed: robo_asym takes the Fetch robot model from it. "
+            "Run `make setup` (or `pip install gymnasium-robotics==1.4.2`)."
+        )
+    path = Path(list(spec.submodule_search_locations)[0]) / "envs" / "assets" / "fetch"
+    if not (path / "robot.xml").is_file():
+        raise RuntimeError(f"gymnasium-robotics is installed but {path / 'robot.xml'} is missing")
+    return path
+
+
+def scene_xml(*, has_object: bool, gripper_actuated: bool) -> str:
+    """The resolved MJCF text of the scene."""
+    text = (SCENE_DIR / "fetch_scene.xml").read_text()
+    obj = (SCENE_DIR / "object_block.xml").read_text() if has_object else ""
+    act = (SCENE_DIR / "gripper_actuators.xml").read_text() if gripper_actuated else ""
+    return (
+        text.replace("{FETCH_DIR}", str(fetch_asset_dir()))
+        .replace("{OBJECT}", _strip_comment(obj))
+        .replace("{ACTUATORS}", _strip_comment(act))
+    )
+
+
+def _strip_comment(fragment: str) -> str:
+    lines = [ln for ln in fragment.splitlines() if not ln.lstrip().startswith("<!--")]
+    return "\n".join(lines)
+
+
+def build_model(*, has_object: bool, gripper_actuated: bool) -> mujoco.MjModel:
+    """Compile the scene. The mocap body's helper geoms are made invisible (they would show the
+    commanded gripper target as green lines in the actor's image)."""
+    model = mujoco.MjModel.from_xml_string(scene_xml(has_object=has_object, gripper_actuated=gripper_actuated))
+    mocap_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot0:mocap")
+    model.geom_rgba[np.asarray(model.geom_bodyid) == mocap_body, 3] = 0.0
+    return model

@@ -1,0 +1,122 @@
+"""Observation keys, shapes and the actor/critic split: the one place that names them.
+
+The environment returns a ``dict`` observation with the keys below. Which keys the actor
+may see is decided here and nowhere else: :data:`ACTOR_KEYS` are what a real robot has
+(camera, joint encoders, the commanded goal); :data:`PRIVILEGED_KEYS` exist only in the
+simulator and are for the critic and for losses, never for the actor's input.
+
+``achieved_goal`` is privileged: for object tasks it *is* the object position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, NamedTuple
+
+import numpy as np
+
+IMAGE = "image"
+PROPRIO = "proprio"
+DESIRED_GOAL = "desired_goal"
+ACHIEVED_GOAL = "achieved_goal"
+STATE = "state"
+
+#: What the actor (and the deployed policy) may receive.
+ACTOR_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL)
+#: Simulator-only quantities: critic inputs and auxiliary-loss targets.
+PRIVILEGED_KEYS: tuple[str, ...] = (STATE, ACHIEVED_GOAL)
+ALL_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL, STATE)
+
+GOAL_DIM = 3
+ACTION_DIM = 4
+
+#: Layout of ``proprio`` (what a real Fetch's encoders give), name -> (start, stop).
+PROPRIO_LAYOUT: dict[str, tuple[int, int]] = {
+    "grip_pos": (0, 3),
+    "grip_velp": (3, 6),  # gripper linear velocity times control dt
+    "finger_pos": (6, 8),
+    "finger_vel": (8, 10),  # finger velocities times control dt
+}
+PROPRIO_DIM = 10
+
+#: Layout of ``state`` for tasks with an object (gymnasium-robotics' 25-D Fetch observation order).
+OBJECT_STATE_LAYOUT: dict[str, tuple[int, int]] = {
+    "grip_pos": (0, 3),
+    "object_pos": (3, 6),
+    "object_rel_pos": (6, 9),
+    "finger_pos": (9, 11),
+    "object_rot": (11, 14),  # xyz Euler angles
+    "object_velp": (14, 17),  # relative to the gripper, times dt
+    "object_velr": (17, 20),
+    "grip_velp": (20, 23),
+    "finger_vel": (23, 25),
+}
+#: Layout of ``state`` for reach (no object).
+REACH_STATE_LAYOUT: dict[str, tuple[int, int]] = {
+    "grip_pos": (0, 3),
+    "finger_pos": (3, 5),
+    "grip_velp": (5, 8),
+    "finger_vel": (8, 10),
+}
+
+
+@dataclass(frozen=True)
+class ObsSpec:
+    """Shapes of one environment's observation.
+
+    ``image_shape`` is ``None`` in ``obs_mode="state"``.
+    """
+
+    image_shape: tuple[int, int, int] | None
+    proprio_dim: int
+    state_dim: int
+    goal_dim: int = GOAL_DIM
+    action_dim: int = ACTION_DIM
+
+    def shapes(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+        """Key -> (shape, dtype) for every key present."""
+        out: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
+        if self.image_shape is not None:
+            out[IMAGE] = (self.image_shape, np.dtype(np.uint8))
+        out[PROPRIO] = ((self.proprio_dim,), np.dtype(np.float32))
+        out[DESIRED_GOAL] = ((self.goal_dim,), np.dtype(np.float32))
+        out[ACHIEVED_GOAL] = ((self.goal_dim,), np.dtype(np.float32))
+        out[STATE] = ((self.state_dim,), np.dtype(np.float32))
+        return out
+
+    def to_dict(self) -> dict:
+        return {
+            "image_shape": list(self.image_shape) if self.image_shape else None,
+            "proprio_dim": self.proprio_dim,
+            "state_dim": self.state_dim,
+            "goal_dim": self.goal_dim,
+            "action_dim": self.action_dim,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "ObsSpec":
+        shape = d.get("image_shape")
+        return cls(
+            image_shape=tuple(shape) if shape else None,
+            proprio_dim=int(d["proprio_dim"]),
+            state_dim=int(d["state_dim"]),
+            goal_dim=int(d.get("goal_dim", GOAL_DIM)),
+            action_dim=int(d.get("action_dim", ACTION_DIM)),
+        )
+
+
+class ActorObs(NamedTuple):
+    """Everything the actor may see, and nothing else. Arrays share the leading batch/time shape.
+
+    Build it with :func:`actor_view`; there is deliberately no field for ``state`` or
+    ``achieved_goal``.
+    """
+
+    image: np.ndarray | None  # uint8 (..., H, W, 3) or None for state-only envs
+    proprio: np.ndarray  # float32 (..., PROPRIO_DIM)
+    desired_goal: np.ndarray  # float32 (..., 3)
+
+
+def actor_view(obs: Mapping[str, np.ndarray]) -> ActorObs:
+    """Select the actor's keys from a full observation dict (the only sanctioned way)."""
+    return ActorObs(image=obs.get(IMAGE), proprio=obs[PROPRIO], desired_goal=obs[DESIRED_GOAL])

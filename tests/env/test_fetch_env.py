@@ -1,0 +1,180 @@
+"""The environment API: spaces, determinism, goal/privileged separation, rewards, flicker."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import robo_asym
+from robo_asym import specs
+from robo_asym.envs import TASKS
+
+
+def rollout(env, seed, steps=5, action_seed=0):
+    obs, info = env.reset(seed=seed)
+    out = [obs]
+    arng = np.random.default_rng(action_seed)
+    for _ in range(steps):
+        obs, *_ = env.step(arng.uniform(-1, 1, 4).astype(np.float32))
+        out.append(obs)
+    return out, info
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_observation_layout(task):
+    env = robo_asym.make(task, image_size=64)
+    obs, info = env.reset(seed=0)
+    assert set(obs) == set(specs.ALL_KEYS)
+    assert obs["image"].shape == (64, 64, 3) and obs["image"].dtype == np.uint8
+    assert obs["proprio"].shape == (specs.PROPRIO_DIM,) and obs["proprio"].dtype == np.float32
+    assert obs["state"].shape == ((25,) if TASKS[task].has_object else (10,))
+    assert obs["desired_goal"].shape == obs["achieved_goal"].shape == (3,)
+    assert info["is_success"] in (0.0, 1.0)
+    assert isinstance(info["domain"], dict) and all(isinstance(v, (float, str)) for v in info["domain"].values())
+    env.close()
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("task", sorted(TASKS))
+@pytest.mark.parametrize("obs_mode", ["pixels", "state"])
+def test_check_env(task, obs_mode):
+    env = robo_asym.make(task, obs_mode=obs_mode, image_size=32)
+    check_env(env, skip_render_check=True)
+    env.close()
+
+
+def test_state_mode_has_no_image_and_no_renderer():
+    env = robo_asym.make("push", obs_mode="state")
+    obs, _ = env.reset(seed=0)
+    assert "image" not in obs and env.renderer is None
+
+
+def test_registered_ids():
+    env = gym.make("robo_asym/Push-v0", obs_mode="state")
+    obs, _ = env.reset(seed=1)
+    assert obs["state"].shape == (25,)
+    steps = 0
+    while True:
+        *_, term, trunc, _ = env.step(env.action_space.sample())
+        steps += 1
+        if term or trunc:
+            break
+    assert steps == 50  # 50-step episodes, as gymnasium-robotics
+    env.close()
+
+
+def test_same_seed_same_episode_different_seed_different_domain():
+    a = robo_asym.make("push", image_size=48)
+    b = robo_asym.make("push", image_size=48)
+    obs_a, info_a = rollout(a, seed=7)
+    obs_b, info_b = rollout(b, seed=7)
+    for x, y in zip(obs_a, obs_b):
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k], err_msg=k)
+    assert info_a["domain"] == info_b["domain"]
+    obs_c, info_c = rollout(b, seed=8)
+    assert info_c["domain"] != info_a["domain"]
+    assert not np.array_equal(obs_c[0]["image"], obs_a[0]["image"])
+    a.close()
+    b.close()
+
+
+def test_seed_in_make_fixes_the_stream():
+    a = robo_asym.make("reach", obs_mode="state", seed=3)
+    b = robo_asym.make("reach", obs_mode="state", seed=3)
+    np.testing.assert_array_equal(a.reset()[0]["desired_goal"], b.reset()[0]["desired_goal"])
+
+
+def test_desired_goal_never_drawn_in_actor_image():
+    """The goal reaches the actor as a vector only: moving it changes no pixel."""
+    import mujoco
+
+    env = robo_asym.make("push", randomization="train", groups=["texture", "lighting", "camera"], image_size=64)
+    obs, _ = env.reset(seed=0)
+    before = env.renderer.render(env.data).copy()
+    env.goal = env.goal + np.array([0.1, -0.1, 0.2])
+    mujoco.mj_forward(env.model, env.data)
+    after = env.renderer.render(env.data)
+    np.testing.assert_array_equal(before, after)
+    np.testing.assert_array_equal(obs["image"], before)  # no noise group: the observation is the render
+    env.close()
+
+
+def test_actor_view_excludes_privileged_state():
+    env = robo_asym.make("push", image_size=32)
+    obs, _ = env.reset(seed=0)
+    view = specs.actor_view(obs)
+    assert set(view._fields) == set(specs.ACTOR_KEYS)
+    assert not any(f in view._fields for f in specs.PRIVILEGED_KEYS)
+    for arr in view:
+        assert not np.shares_memory(arr, obs["state"])
+        assert not np.shares_memory(arr, obs["achieved_goal"])
+    env.close()
+
+
+def test_observations_do_not_share_memory_across_steps():
+    env = robo_asym.make("push", image_size=32)
+    first, _ = env.reset(seed=0)
+    second, *_ = env.step(np.ones(4, dtype=np.float32))
+    for k in first:
+        assert not np.shares_memory(first[k], second[k]), k
+    env.close()
+
+
+def test_compute_reward_vectorised_and_equals_step_reward():
+    env = robo_asym.make("push", obs_mode="state")
+    obs, _ = env.reset(seed=0)
+    rewards, achieved, desired, infos = [], [], [], []
+    for _ in range(20):
+        obs, r, _, _, info = env.step(env.action_space.sample())
+        rewards.append(r)
+        achieved.append(obs["achieved_goal"])
+        desired.append(obs["desired_goal"])
+        infos.append(info)
+    achieved, desired = np.stack(achieved), np.stack(desired)
+    batch = env.unwrapped.compute_reward(achieved, desired, infos)
+    np.testing.assert_array_equal(batch, np.array(rewards, dtype=np.float32))
+    np.testing.assert_array_equal(env.unwrapped.compute_reward(achieved, desired, None), batch)
+    grid = env.unwrapped.compute_reward(achieved.reshape(4, 5, 3), desired.reshape(4, 5, 3), {})
+    assert grid.shape == (4, 5)
+    # a goal exactly on the achieved point scores 0, one 6 cm away scores -1
+    a = np.zeros((2, 3))
+    d = np.array([[0.0, 0.0, 0.0], [0.06, 0.0, 0.0]])
+    np.testing.assert_array_equal(env.unwrapped.compute_reward(a, d, None), [0.0, -1.0])
+
+
+def test_success_matches_reward():
+    env = robo_asym.make("reach", obs_mode="state")
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):
+        a = np.zeros(4)
+        a[:3] = np.clip((obs["desired_goal"] - obs["achieved_goal"]) / 0.05, -1, 1)
+        obs, r, _, _, info = env.step(a)
+        assert (r == 0.0) == (info["is_success"] == 1.0)
+    assert info["is_success"] == 1.0
+
+
+def test_flicker_blanks_image_but_not_state():
+    env = robo_asym.make("push", flicker=1.0, image_size=32)
+    obs, info = env.reset(seed=0)
+    assert info["flicker"] and not obs["image"].any()
+    assert np.abs(obs["state"]).sum() > 0
+    env2 = robo_asym.make("push", flicker=0.5, image_size=32)
+    env2.reset(seed=0)
+    flags = [env2.step(np.zeros(4, dtype=np.float32))[4]["flicker"] for _ in range(200)]
+    assert 0.35 < np.mean(flags) < 0.65
+    env.close()
+    env2.close()
+
+
+def test_pick_and_place_fingers_move_push_fingers_blocked():
+    env = robo_asym.make("pick_and_place", obs_mode="state", randomization="none")
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0, 0, 0, 1.0], dtype=np.float32))
+    assert obs["proprio"][6:8].min() > 0.02  # opened
+    env = robo_asym.make("push", obs_mode="state", randomization="none")
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0, 0, 0, 1.0], dtype=np.float32))
+    np.testing.assert_allclose(obs["proprio"][6:8], 0.0, atol=1e-9)
