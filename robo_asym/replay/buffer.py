@@ -1,0 +1,441 @@
+"""Episode replay for sequence (recurrent / world-model) training.
+
+Whole episodes are stored in fixed-size slots. Each slot holds the ``T + 1`` observations
+``o_0 .. o_T`` of one episode and its ``T`` actions, so every frame is stored exactly once:
+there is no separate next-observation array, a transition ``i`` is ``(o_i, a_i, o_{i+1})``.
+Slots form a ring: when all are used the oldest episode is overwritten.
+
+Because a sampled window is always cut out of a single slot, it can never cross an episode
+boundary or the ring's wrap point.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+
+from robo_asym.specs import ACHIEVED_GOAL, ObsSpec
+
+__all__ = ["EpisodeReplay", "SequenceSample"]
+
+_LENGTH_DTYPE = np.dtype(np.int64)
+_ACTION_DTYPE = np.dtype(np.float32)
+_STATE_FORMAT_VERSION = 1
+
+
+class SequenceSample(NamedTuple):
+    """A batch of fixed-length windows cut from stored episodes.
+
+    With ``S = burn_in + seq_len`` and ``M = max_episode_steps``:
+
+    Attributes:
+        obs: key -> ``(B, S + 1, ...)`` copies of observations, e.g. ``image`` uint8
+            ``(B, S + 1, H, W, 3)``, ``proprio`` float32 ``(B, S + 1, P)``. Frame ``j`` is
+            episode step ``start - burn_in + j``; frames before step 0 repeat frame 0.
+        action: float32 ``(B, S, A)``; action ``j`` is taken at frame ``j``; zeros where padded.
+        is_first: bool ``(B, S + 1)``; True exactly at the real frame that is episode step 0.
+        valid: bool ``(B, S + 1)``; False on padding frames (before the episode start).
+        train_mask: bool ``(B, S)``; True on the last ``seq_len`` transitions (the ones losses
+            use), False on burn-in transitions. All True transitions are real.
+        episode_index: int64 ``(B,)`` slot ids the windows came from.
+        start: int64 ``(B,)`` episode step ``t0`` of the first trained transition.
+        length: int64 ``(B,)`` number of transitions ``T`` of the sampled episode.
+        future_achieved_goal: float32 ``(B, M + 1, 3)`` achieved goals of the whole sampled
+            episode (rows beyond ``T`` repeat row ``T``), for hindsight relabelling.
+    """
+
+    obs: dict[str, np.ndarray]
+    action: np.ndarray
+    is_first: np.ndarray
+    valid: np.ndarray
+    train_mask: np.ndarray
+    episode_index: np.ndarray
+    start: np.ndarray
+    length: np.ndarray
+    future_achieved_goal: np.ndarray
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    """Return ``value`` as an int, raising ValueError if it is not an integer >= ``minimum``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value}")
+    return int(value)
+
+
+class EpisodeReplay:
+    """Slot-based ring buffer of whole episodes with sequence sampling.
+
+    Storage (preallocated with ``np.empty`` so pages are committed lazily as slots fill),
+    with ``N = capacity_steps // max_episode_steps`` slots and ``M = max_episode_steps``:
+
+    - per observation key: ``(N, M + 1, *shape)`` of the spec's dtype;
+    - actions: float32 ``(N, M, A)``;
+    - lengths: int64 ``(N,)`` (``T`` of each stored episode, 0 for an empty slot).
+
+    Args:
+        obs_spec: shapes of the environment's observation (see :class:`ObsSpec`).
+        capacity_steps: total transitions the buffer is sized for; must be >=
+            ``max_episode_steps``. Rounded down to a whole number of slots.
+        max_episode_steps: the longest episode (``T``) that can be stored.
+
+    Raises:
+        ValueError: on a non-integer or too small ``capacity_steps`` / ``max_episode_steps``.
+    """
+
+    def __init__(self, obs_spec: ObsSpec, capacity_steps: int, max_episode_steps: int = 50) -> None:
+        n_slots = self._n_slots(obs_spec, capacity_steps, max_episode_steps)
+        self._spec = obs_spec
+        self._shapes = obs_spec.shapes()
+        self._max_steps = int(max_episode_steps)
+        self._capacity_steps = int(capacity_steps)
+        self._n_slots_ = n_slots
+        m = self._max_steps
+        self._obs: dict[str, np.ndarray] = {
+            key: np.empty((n_slots, m + 1, *shape), dtype=dtype)
+            for key, (shape, dtype) in self._shapes.items()
+        }
+        self._action = np.empty((n_slots, m, obs_spec.action_dim), dtype=_ACTION_DTYPE)
+        self._length = np.zeros((n_slots,), dtype=_LENGTH_DTYPE)
+        self._next_slot = 0  # slot the next episode is written to
+        self._num_filled = 0  # slots 0 .. _num_filled - 1 hold episodes
+        self._total_added = 0  # episodes ever added (including overwritten ones)
+
+    # ------------------------------------------------------------------ sizing
+    @staticmethod
+    def _n_slots(obs_spec: ObsSpec, capacity_steps: int, max_episode_steps: int) -> int:
+        """Validate the sizing arguments and return the number of slots."""
+        if not isinstance(obs_spec, ObsSpec):
+            raise ValueError(f"obs_spec must be an ObsSpec, got {type(obs_spec).__name__}")
+        m = _check_int("max_episode_steps", max_episode_steps, 1)
+        cap = _check_int("capacity_steps", capacity_steps, 1)
+        if cap < m:
+            raise ValueError(
+                f"capacity_steps ({cap}) must be >= max_episode_steps ({m}) so at least one "
+                "episode fits"
+            )
+        if obs_spec.action_dim < 1:
+            raise ValueError(f"obs_spec.action_dim must be >= 1, got {obs_spec.action_dim}")
+        return cap // m
+
+    @staticmethod
+    def bytes_needed(obs_spec: ObsSpec, capacity_steps: int, max_episode_steps: int = 50) -> int:
+        """Bytes the buffer's arrays will occupy once full, computed without allocating.
+
+        Equals :attr:`nbytes` of ``EpisodeReplay(obs_spec, capacity_steps, max_episode_steps)``.
+
+        Raises:
+            ValueError: on the same bad arguments as the constructor.
+        """
+        n_slots = EpisodeReplay._n_slots(obs_spec, capacity_steps, max_episode_steps)
+        m = int(max_episode_steps)
+        frame = sum(
+            int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            for shape, dtype in obs_spec.shapes().values()
+        )
+        per_slot = (
+            (m + 1) * frame
+            + m * obs_spec.action_dim * _ACTION_DTYPE.itemsize
+            + _LENGTH_DTYPE.itemsize
+        )
+        return int(n_slots) * int(per_slot)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of all allocated arrays (observations, actions, lengths)."""
+        return (
+            sum(int(a.nbytes) for a in self._obs.values())
+            + int(self._action.nbytes)
+            + int(self._length.nbytes)
+        )
+
+    # ------------------------------------------------------------------ info
+    @property
+    def obs_spec(self) -> ObsSpec:
+        """The observation spec the buffer was built for."""
+        return self._spec
+
+    @property
+    def n_slots(self) -> int:
+        """Number of episode slots (``capacity_steps // max_episode_steps``)."""
+        return self._n_slots_
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Longest storable episode (number of transitions ``T``)."""
+        return self._max_steps
+
+    @property
+    def capacity_steps(self) -> int:
+        """The ``capacity_steps`` the buffer was constructed with."""
+        return self._capacity_steps
+
+    @property
+    def num_episodes(self) -> int:
+        """Episodes currently stored (at most :attr:`n_slots`)."""
+        return self._num_filled
+
+    @property
+    def num_steps(self) -> int:
+        """Transitions currently stored (sum of stored episodes' ``T``)."""
+        return int(self._length[: self._num_filled].sum())
+
+    @property
+    def total_episodes_added(self) -> int:
+        """Episodes ever added, including ones since overwritten."""
+        return self._total_added
+
+    def __len__(self) -> int:
+        """Number of stored transitions (same as :attr:`num_steps`)."""
+        return self.num_steps
+
+    # ------------------------------------------------------------------ adding
+    def _validate_episode(self, episode: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Check an episode against the spec; return (obs arrays, action array)."""
+        if not isinstance(episode, Mapping) or "obs" not in episode or "action" not in episode:
+            raise ValueError(
+                "episode must be a mapping with keys 'obs' (dict key -> (T+1, ...)) and "
+                "'action' ((T, A) float32)"
+            )
+        action = np.asarray(episode["action"])
+        a_dim = self._spec.action_dim
+        if action.ndim != 2 or action.shape[1] != a_dim:
+            raise ValueError(f"episode['action'] must have shape (T, {a_dim}), got {action.shape}")
+        if action.dtype != _ACTION_DTYPE:
+            raise ValueError(f"episode['action'] must be float32, got {action.dtype}")
+        t = action.shape[0]
+        if t < 1:
+            raise ValueError("episode must have at least one transition (T >= 1), got T = 0")
+        if t > self._max_steps:
+            raise ValueError(
+                f"episode has T = {t} transitions, more than max_episode_steps = {self._max_steps}"
+            )
+        obs_in = episode["obs"]
+        if not isinstance(obs_in, Mapping):
+            raise ValueError(f"episode['obs'] must be a dict key -> array, got {type(obs_in).__name__}")
+        expected = set(self._shapes)
+        got = set(obs_in)
+        if got != expected:
+            raise ValueError(
+                f"episode['obs'] keys {sorted(got)} do not match the ObsSpec keys "
+                f"{sorted(expected)} (missing {sorted(expected - got)}, unexpected "
+                f"{sorted(got - expected)})"
+            )
+        obs: dict[str, np.ndarray] = {}
+        for key, (shape, dtype) in self._shapes.items():
+            arr = np.asarray(obs_in[key])
+            want = (t + 1, *shape)
+            if arr.shape != want:
+                raise ValueError(
+                    f"episode['obs'][{key!r}] must have shape (T+1, ...) = {want} for T = {t} "
+                    f"actions, got {arr.shape}"
+                )
+            if arr.dtype != dtype:
+                raise ValueError(f"episode['obs'][{key!r}] must have dtype {dtype}, got {arr.dtype}")
+            obs[key] = arr
+        return obs, action
+
+    def add_episode(self, episode: Mapping[str, Any]) -> int:
+        """Store one episode, overwriting the oldest when the ring is full.
+
+        Args:
+            episode: ``{"obs": {key: (T+1, ...)}, "action": float32 (T, A)}`` with the keys,
+                per-frame shapes and dtypes of the ObsSpec and ``1 <= T <= max_episode_steps``.
+
+        Returns:
+            The slot id the episode was written to.
+
+        Raises:
+            ValueError: on missing/unexpected keys, wrong shapes or dtypes, or a bad ``T``.
+        """
+        obs, action = self._validate_episode(episode)
+        t = action.shape[0]
+        slot = self._next_slot
+        for key, arr in obs.items():
+            dst = self._obs[key][slot]
+            dst[: t + 1] = arr
+            # Rows past T repeat the final frame so the slot never holds stale data.
+            dst[t + 1 :] = arr[t]
+        self._action[slot, :t] = action
+        self._action[slot, t:] = 0.0
+        self._length[slot] = t
+        self._next_slot = (slot + 1) % self._n_slots_
+        self._num_filled = min(self._num_filled + 1, self._n_slots_)
+        self._total_added += 1
+        return slot
+
+    # ------------------------------------------------------------------ sampling
+    def sample(
+        self, batch_size: int, seq_len: int, rng: np.random.Generator, burn_in: int = 0
+    ) -> SequenceSample:
+        """Sample ``batch_size`` windows of ``burn_in + seq_len`` transitions.
+
+        Episodes with ``T >= seq_len`` are eligible; one is drawn with probability
+        proportional to its ``T`` (so every stored transition of an eligible episode is
+        equally likely to pick its episode), then ``t0`` is uniform in ``[0, T - seq_len]``.
+        The window holds observations of steps ``t0 - burn_in .. t0 + seq_len`` and actions
+        of steps ``t0 - burn_in .. t0 + seq_len - 1``; steps before 0 are padding (frame 0
+        repeated, zero actions, ``valid = False``).
+
+        Args:
+            batch_size: ``B >= 1``.
+            seq_len: trained transitions per window, ``1 <= seq_len <= max_episode_steps``.
+            rng: the only source of randomness.
+            burn_in: extra leading transitions for warming up recurrent state (>= 0).
+
+        Returns:
+            A :class:`SequenceSample` of copies (never views into the buffer).
+
+        Raises:
+            ValueError: on bad arguments, or when no stored episode has ``T >= seq_len``.
+        """
+        b = _check_int("batch_size", batch_size, 1)
+        sl = _check_int("seq_len", seq_len, 1)
+        bi = _check_int("burn_in", burn_in, 0)
+        if sl > self._max_steps:
+            raise ValueError(f"seq_len ({sl}) must be <= max_episode_steps ({self._max_steps})")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(
+                f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got "
+                f"{type(rng).__name__}"
+            )
+        lengths = self._length[: self._num_filled]
+        weights = np.where(lengths >= sl, lengths, 0).astype(np.float64)
+        total = weights.sum()
+        if total <= 0:
+            raise ValueError(
+                f"no stored episode has at least seq_len = {sl} transitions "
+                f"({self._num_filled} episodes stored, longest T = "
+                f"{int(lengths.max()) if lengths.size else 0}); add episodes or lower seq_len"
+            )
+        ep = rng.choice(self._num_filled, size=b, p=weights / total).astype(np.int64)
+        ep_len = self._length[ep]
+        start = rng.integers(0, ep_len - sl + 1).astype(np.int64)  # inclusive of T - seq_len
+
+        s = bi + sl
+        steps = start[:, None] - bi + np.arange(s + 1, dtype=np.int64)[None, :]  # (B, S+1)
+        valid = steps >= 0
+        frame_idx = np.maximum(steps, 0)
+        rows = ep[:, None]
+        obs = {key: arr[rows, frame_idx] for key, arr in self._obs.items()}  # fancy index: copies
+        action = self._action[rows, frame_idx[:, :-1]]
+        action[~valid[:, :-1]] = 0.0
+        is_first = steps == 0
+        train_mask = np.zeros((b, s), dtype=bool)
+        train_mask[:, bi:] = True
+        goal_idx = np.minimum(
+            np.arange(self._max_steps + 1, dtype=np.int64)[None, :], ep_len[:, None]
+        )
+        future_ag = self._obs[ACHIEVED_GOAL][rows, goal_idx].astype(np.float32, copy=False)
+        return SequenceSample(
+            obs=obs,
+            action=action,
+            is_first=is_first,
+            valid=valid,
+            train_mask=train_mask,
+            episode_index=ep,
+            start=start,
+            length=ep_len.astype(np.int64, copy=True),
+            future_achieved_goal=future_ag,
+        )
+
+    # ------------------------------------------------------------------ checkpointing
+    def _config_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays describing the buffer's layout, used to validate a loaded state."""
+        return {
+            "meta.version": np.asarray(_STATE_FORMAT_VERSION, dtype=np.int64),
+            "meta.capacity_steps": np.asarray(self._capacity_steps, dtype=np.int64),
+            "meta.max_episode_steps": np.asarray(self._max_steps, dtype=np.int64),
+            "meta.action_dim": np.asarray(self._spec.action_dim, dtype=np.int64),
+        }
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The buffer's contents as flat ``str -> np.ndarray`` (ready for ``np.savez``).
+
+        Only the filled slots are included. To avoid doubling RAM for large image buffers,
+        the data arrays are READ-ONLY VIEWS of the buffer: save them before adding more
+        episodes (or ``.copy()`` them).
+
+        Keys: ``obs.<key>`` ``(n_filled, M + 1, ...)``, ``action`` ``(n_filled, M, A)``,
+        ``length`` ``(n_filled,)``, plus scalar ``ring.*`` counters and ``meta.*`` layout.
+        """
+        n = self._num_filled
+        out: dict[str, np.ndarray] = self._config_arrays()
+        data: dict[str, np.ndarray] = {f"obs.{k}": v[:n] for k, v in self._obs.items()}
+        data["action"] = self._action[:n]
+        data["length"] = self._length[:n]
+        for key, view in data.items():
+            view = view.view()
+            view.flags.writeable = False
+            out[key] = view
+        out["ring.next_slot"] = np.asarray(self._next_slot, dtype=np.int64)
+        out["ring.num_filled"] = np.asarray(n, dtype=np.int64)
+        out["ring.total_added"] = np.asarray(self._total_added, dtype=np.int64)
+        return out
+
+    def load_state_dict(self, d: Mapping[str, np.ndarray]) -> None:
+        """Restore contents saved by :meth:`state_dict` (data is copied into this buffer).
+
+        Raises:
+            ValueError: if ``d`` lacks keys or was saved from a buffer with a different
+                layout (capacity, episode length, observation keys/shapes/dtypes).
+        """
+        required = (
+            list(self._config_arrays())
+            + [f"obs.{k}" for k in self._obs]
+            + ["action", "length", "ring.next_slot", "ring.num_filled", "ring.total_added"]
+        )
+        missing = [k for k in required if k not in d]
+        if missing:
+            raise ValueError(f"replay state_dict is missing keys {missing}")
+        for key, want in self._config_arrays().items():
+            got = int(np.asarray(d[key]))
+            if got != int(want):
+                raise ValueError(
+                    f"replay state_dict has {key} = {got} but this buffer has {int(want)}"
+                )
+        saved_obs = {k[len("obs."):] for k in d if k.startswith("obs.")}
+        if saved_obs != set(self._obs):
+            raise ValueError(
+                f"replay state_dict has observation keys {sorted(saved_obs)}, this buffer "
+                f"expects {sorted(self._obs)}"
+            )
+        n = int(np.asarray(d["ring.num_filled"]))
+        next_slot = int(np.asarray(d["ring.next_slot"]))
+        total = int(np.asarray(d["ring.total_added"]))
+        if (
+            not 0 <= n <= self._n_slots_
+            or not 0 <= next_slot < self._n_slots_
+            or total < n
+            or (n < self._n_slots_ and next_slot != n)
+        ):
+            raise ValueError(
+                f"replay state_dict ring counters are inconsistent: num_filled={n}, "
+                f"next_slot={next_slot}, total_added={total}, n_slots={self._n_slots_}"
+            )
+        checks = {f"obs.{k}": (v.shape[1:], v.dtype) for k, v in self._obs.items()}
+        checks["action"] = (self._action.shape[1:], self._action.dtype)
+        checks["length"] = ((), self._length.dtype)
+        for key, (tail, dtype) in checks.items():
+            arr = np.asarray(d[key])
+            if arr.shape != (n, *tail) or arr.dtype != dtype:
+                raise ValueError(
+                    f"replay state_dict[{key!r}] has shape {arr.shape} dtype {arr.dtype}, "
+                    f"expected {(n, *tail)} {dtype}"
+                )
+        lengths = np.asarray(d["length"])
+        if n and (lengths.min() < 1 or lengths.max() > self._max_steps):
+            raise ValueError(
+                f"replay state_dict lengths must lie in [1, {self._max_steps}], got "
+                f"[{lengths.min()}, {lengths.max()}]"
+            )
+        for k, v in self._obs.items():
+            v[:n] = d[f"obs.{k}"]
+        self._action[:n] = d["action"]
+        self._length[:] = 0
+        self._length[:n] = lengths
+        self._num_filled = n
+        self._next_slot = next_slot
+        self._total_added = total
