@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from robo_asym import specs
 from robo_asym.envs.tasks import TaskSpec, get_task, mat2euler
-from robo_asym.randomisation import GROUPS, DomainModder, DomainSample, Split, apply_image_noise, get_split
+from robo_asym.randomisation import GROUPS, DomainModder, DomainSample, ImageNoise, Split, get_split
 from robo_asym.rendering.renderer import CAMERAS, OffscreenRenderer
 from robo_asym.rewards import sparse_goal_reward
 
@@ -167,6 +167,7 @@ class FetchEnv(gym.Env):
         self._steps = 0
         self._last_image: np.ndarray | None = None
         self._domain_rng = np.random.default_rng(0)
+        self._noise: ImageNoise | None = None
         if seed is not None:
             self.np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
 
@@ -203,6 +204,11 @@ class FetchEnv(gym.Env):
         self._domain_rng = np.random.default_rng(int(domain_seed))
         self.domain = self.modder.sample(self.split, self.strengths, self._domain_rng)
         self.modder.apply(self.domain)
+        self._noise = (
+            ImageNoise(self.domain.noise, self.obs_spec.image_shape, self._domain_rng)
+            if self.domain.noise and self.obs_mode == "pixels"
+            else None
+        )
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         t, qpos, qvel, mpos, mquat = self._initial
@@ -323,6 +329,8 @@ class FetchEnv(gym.Env):
             self._flickered = True
             img = np.zeros((self.image_size, self.image_size, 3), dtype=np.uint8)
         else:
-            img = apply_image_noise(self.renderer.render(self.data), self.domain.noise if self.domain else {}, rng)
+            img = self.renderer.render(self.data)
+            if self._noise is not None:
+                img = self._noise(img, rng)
         self._last_image = img
         return img

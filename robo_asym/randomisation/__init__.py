@@ -1,6 +1,6 @@
 """Domain randomisation: data-defined splits, per-episode samples, exact restore."""
 
-from robo_asym.randomisation.modder import DomainModder, DomainSample, apply_image_noise
+from robo_asym.randomisation.modder import DomainModder, DomainSample, ImageNoise, apply_image_noise
 from robo_asym.randomisation.splits import (
     GROUPS,
     SPLITS_FILE,
@@ -20,6 +20,7 @@ __all__ = [
     "TEXTURE_SLOTS",
     "DomainModder",
     "DomainSample",
+    "ImageNoise",
     "Split",
     "apply_image_noise",
     "available_splits",

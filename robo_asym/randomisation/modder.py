@@ -287,13 +287,46 @@ def _hue(rgb: np.ndarray) -> float:
     return colorsys.rgb_to_hsv(*[float(x) for x in rgb])[0]
 
 
+class ImageNoise:
+    """One episode's image noise: brightness/contrast/colour jitter as a per-channel lookup table, plus
+    Gaussian pixel noise that differs every frame.
+
+    To keep the per-step cost at ~30 us instead of ~250 us (drawing 21k normals per 84x84 frame), the
+    Gaussian noise of a frame is a random window into a per-episode bank of ``bank_frames`` frames of
+    i.i.d. N(0, std^2) noise (rounded to integers); the window's offset is drawn each frame from the
+    episode's generator.
+    """
+
+    def __init__(self, noise: Mapping[str, Any], shape: tuple[int, ...], rng: np.random.Generator,
+                 bank_frames: int = 8) -> None:
+        levels = np.arange(256, dtype=np.float64)[:, None]
+        mapped = ((levels - 128.0) * float(noise["contrast"]) + 128.0 + float(noise["brightness"])) * np.asarray(
+            noise["gains"], dtype=np.float64
+        )
+        self.lut = np.clip(np.rint(mapped), 0, 255).astype(np.uint8).reshape(1, 256, 3)
+        self.size = int(np.prod(shape))
+        self.shape = shape
+        self.std = float(noise["std"])
+        self.bank = None
+        if self.std > 0:
+            self.bank = np.rint(rng.standard_normal(self.size * bank_frames) * self.std).astype(np.int16)
+
+    def __call__(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        import cv2
+
+        if image.shape != self.shape:
+            raise ValueError(f"image shape {image.shape} != noise shape {self.shape}")
+        out = cv2.LUT(image, self.lut)
+        if self.bank is None:
+            return out
+        start = int(rng.integers(0, len(self.bank) - self.size + 1))
+        noisy = out.reshape(-1).astype(np.int16)
+        noisy += self.bank[start : start + self.size]
+        return np.clip(noisy, 0, 255).astype(np.uint8).reshape(self.shape)
+
+
 def apply_image_noise(image: np.ndarray, noise: Mapping[str, Any], rng: np.random.Generator) -> np.ndarray:
-    """Brightness/contrast/colour jitter (per episode) and Gaussian pixel noise (per call), uint8 in and out."""
+    """One-off application of :class:`ImageNoise` (the env keeps one per episode instead)."""
     if not noise:
         return image
-    x = image.astype(np.float32)
-    x = (x - 128.0) * np.float32(noise["contrast"]) + 128.0 + np.float32(noise["brightness"])
-    x *= np.asarray(noise["gains"], dtype=np.float32)
-    if noise["std"] > 0:
-        x += rng.standard_normal(x.shape, dtype=np.float32) * np.float32(noise["std"])
-    return np.clip(x, 0.0, 255.0, out=x).astype(np.uint8)
+    return ImageNoise(noise, image.shape, rng, bank_frames=1)(image, rng)

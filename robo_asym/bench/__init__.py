@@ -1,0 +1,1 @@
+"""Benchmarks (not tests): they print a table and write JSON."""

@@ -1,0 +1,134 @@
+"""``robo-asym bench env``: image steps/s of our env vs the gymnasium-robotics render path, and the limits.
+
+Measures, in one process and one run: our env with ``train`` randomisation at 84x84; gymnasium-
+robotics ``FetchPush-v4`` with ``render_mode="rgb_array"`` at the same size (step + render: the path a
+user takes today); physics only (our env, ``obs_mode="state"``); render only; reset with full
+randomisation.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from robo_asym.io import atomic_write_json, git_revision, machine_info
+
+from robo_asym.bench.gym_robotics_rate import gym_robotics_rate
+
+
+def _rate(fn, seconds: float) -> tuple[float, int]:
+    n, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        n += 1
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            return n / dt, n
+
+
+def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0, seed: int = 0) -> dict[str, Any]:
+    import robo_asym
+
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, size=(4096, 4)).astype(np.float32)
+    results: dict[str, Any] = {}
+
+    def stepper(env):
+        env.reset(seed=seed)
+        i = [0]
+
+        def step():
+            _, _, term, trunc, _ = env.step(actions[i[0] % len(actions)])
+            i[0] += 1
+            if term or trunc:
+                env.reset()
+
+        return step
+
+    ours = robo_asym.make(task, randomization="train", image_size=image_size)
+    stepper(ours)()  # warm-up: GL context
+    results["ours_image_steps_per_s"], _ = _rate(stepper(ours), seconds)
+
+    state_env = robo_asym.make(task, randomization="train", obs_mode="state")
+    results["physics_only_steps_per_s"], _ = _rate(stepper(state_env), seconds)
+
+    ours.reset(seed=seed)
+    results["render_only_frames_per_s"], _ = _rate(lambda: ours.renderer.render(ours.data), seconds)
+
+    reset_times = []
+    for k in range(100):
+        t0 = time.perf_counter()
+        ours.reset(seed=seed + k)
+        reset_times.append(time.perf_counter() - t0)
+    results["reset_ms_mean"] = 1e3 * float(np.mean(reset_times))
+    results["reset_ms_p95"] = 1e3 * float(np.percentile(reset_times, 95))
+    ours.close()
+
+    # gymnasium-robotics as a user runs it today: its own process, MUJOCO_GL=egl and nothing else
+    # (no LP_NUM_THREADS, its default MSAA and shadows). Also measured in this process, where it
+    # shares our LP_NUM_THREADS=0, for a like-for-like view.
+    results["gymnasium_robotics_image_steps_per_s"] = _gym_robotics_subprocess(task, image_size, seconds, seed)
+    results["gymnasium_robotics_same_process_steps_per_s"] = gym_robotics_rate(task, image_size, seconds, seed)
+    results["speedup_vs_gymnasium_robotics"] = (
+        results["ours_image_steps_per_s"] / results["gymnasium_robotics_image_steps_per_s"]
+    )
+    results["speedup_vs_gymnasium_robotics_same_process"] = (
+        results["ours_image_steps_per_s"] / results["gymnasium_robotics_same_process_steps_per_s"]
+    )
+    return {
+        "benchmark": "env",
+        "task": task,
+        "image_size": image_size,
+        "seconds_per_measure": seconds,
+        "seed": seed,
+        "revision": git_revision(),
+        "machine": machine_info(),
+        "targets": {"ours_image_steps_per_s": ">= 190", "speedup_vs_gymnasium_robotics": ">= 4", "reset_ms_mean": "<= 25"},
+        "results": results,
+    }
+
+
+def _gym_robotics_subprocess(task: str, image_size: int, seconds: float, seed: int) -> float:
+    import os
+    import subprocess
+    import sys
+
+    from robo_asym.bench import gym_robotics_rate as module
+
+    env = {k: v for k, v in os.environ.items() if k not in ("LP_NUM_THREADS", "PYOPENGL_PLATFORM")}
+    env["MUJOCO_GL"] = "egl"
+    cmd = [sys.executable, module.__file__, task, str(image_size), str(seconds), str(seed)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    if out.returncode != 0:
+        raise RuntimeError(f"gymnasium-robotics benchmark failed:\n{out.stderr[-2000:]}")
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def print_table(report: dict[str, Any]) -> str:
+    r = report["results"]
+    rows = [
+        ("ours, train randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}", ">= 190"),
+        ("gymnasium-robotics step+render (own process), steps/s", f"{r['gymnasium_robotics_image_steps_per_s']:.1f}", ""),
+        ("speed-up", f"{r['speedup_vs_gymnasium_robotics']:.2f}x", ">= 4x"),
+        ("gymnasium-robotics, same process (LP_NUM_THREADS=0)",
+         f"{r['gymnasium_robotics_same_process_steps_per_s']:.1f}", ""),
+        ("speed-up vs same process", f"{r['speedup_vs_gymnasium_robotics_same_process']:.2f}x", ""),
+        ("physics only (state obs), steps/s", f"{r['physics_only_steps_per_s']:.1f}", "limit"),
+        ("render only, frames/s", f"{r['render_only_frames_per_s']:.1f}", "limit"),
+        ("reset with full randomisation, ms (mean / p95)", f"{r['reset_ms_mean']:.1f} / {r['reset_ms_p95']:.1f}", "<= 25"),
+    ]
+    w = max(len(a) for a, _, _ in rows)
+    lines = [f"env benchmark: task={report['task']} {report['image_size']}x{report['image_size']} rev={report['revision']}"]
+    lines += [f"{a:<{w}}  {b:>14}  {c}" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def main(task: str, json_path: str | None, seconds: float, image_size: int) -> dict[str, Any]:
+    report = run_env_bench(task=task, seconds=seconds, image_size=image_size)
+    print(print_table(report))
+    if json_path:
+        atomic_write_json(json_path, report)
+        print(f"wrote {json_path}")
+    return report
