@@ -1,0 +1,26 @@
+"""Learning algorithms: the asymmetric TD3/DDPG agent and its configuration.
+
+Imports only ``torch``/``numpy`` and :mod:`robo_asym.specs` / :mod:`robo_asym.networks`.
+"""
+
+from robo_asym.algorithms.config import ACTOR_KINDS, ALGO_KINDS, CORE_KINDS, CRITIC_KINDS, AgentConfig
+from robo_asym.algorithms.td3 import (
+    AgentHidden,
+    AsymmetricAgent,
+    NonFiniteLossError,
+    TorchBatch,
+    batch_to_torch,
+)
+
+__all__ = [
+    "ACTOR_KINDS",
+    "ALGO_KINDS",
+    "CORE_KINDS",
+    "CRITIC_KINDS",
+    "AgentConfig",
+    "AgentHidden",
+    "AsymmetricAgent",
+    "NonFiniteLossError",
+    "TorchBatch",
+    "batch_to_torch",
+]

@@ -1,0 +1,179 @@
+"""Agent configuration: one frozen dataclass, every field documented (CleanRL style).
+
+Kinds are configuration, not code copies: ``actor`` x ``critic`` x ``algo`` selects the
+networks and the update rule of :class:`robo_asym.algorithms.td3.AsymmetricAgent`.
+Checks that depend only on the config run in ``__post_init__``; checks that need the
+observation spec (e.g. a pixel actor needs images) run in the agent's constructor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+ACTOR_KINDS: tuple[str, ...] = ("recurrent", "frame-stack", "state")
+CRITIC_KINDS: tuple[str, ...] = ("state", "history-state", "history")
+ALGO_KINDS: tuple[str, ...] = ("td3", "ddpg")
+CORE_KINDS: tuple[str, ...] = ("gru", "lstm")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Hyper-parameters of the asymmetric TD3/DDPG agent."""
+
+    actor: str = "recurrent"
+    """Actor kind: "recurrent" (CNN+proprio+goal+prev action -> GRU/LSTM -> MLP; deployable),
+    "frame-stack" (feed-forward over the last `frame_stack` frames; deployable), or "state"
+    (oracle on privileged state + goal, the state-based HER upper bound; never deployable)."""
+    critic: str = "state"
+    """Critic kind: "state" Q(s,g,a) (Pinto et al. 2018; cheapest, touches no image),
+    "history-state" Q(h,s,g,a) (Baisero & Amato 2022; unbiased, own history encoder), or
+    "history" Q(h,g,a) (symmetric baseline, own history encoder)."""
+    algo: str = "td3"
+    """Update rule: "td3" (twin critics, target policy smoothing, delayed actor, Fujimoto et al.
+    2018) or "ddpg" (Pinto et al.'s config: one critic, no smoothing, policy delay 1; the
+    `policy_delay`, `target_noise` and `target_noise_clip` fields are then ignored)."""
+    core: str = "gru"
+    """Recurrent cell of the recurrent actor and of history critics: "gru" or "lstm"."""
+    frame_stack: int = 3
+    """Number of frames k seen by the "frame-stack" actor (episode starts repeat the first frame)."""
+
+    encoder_channels: int = 32
+    """Channels of each 3x3 conv layer of every CNN (DrQ-v2: 32)."""
+    encoder_strides: tuple[int, ...] = (2, 2, 1, 1)
+    """Conv strides, one per layer (DrQ-v2 uses (2,1,1,1); (2,2,1,1) is ~3x cheaper on CPU)."""
+    feature_dim: int = 64
+    """Width of the CNN trunk output (Linear -> LayerNorm -> tanh)."""
+    rnn_hidden_dim: int = 128
+    """Hidden size of every GRU/LSTM core."""
+    mlp_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of actor heads and of each Q head."""
+    critic_share_actor_encoder: bool = False
+    """History critics only: reuse the actor's CNN features (detached; target critic uses the
+    target actor's) instead of an own CNN. Saves the critic's CNN backward and target forward;
+    Ni et al. 2022 found separate encoders better, hence off."""
+
+    gamma: float = 0.98
+    """Discount factor (HER baselines: 0.98)."""
+    tau: float = 0.005
+    """Polyak rate of target networks, theta_bar <- (1 - tau) theta_bar + tau theta, applied at every
+    actor (delayed) update as in TD3. HER baselines instead use 0.05 once per 40 gradient steps
+    (~0.00125/step); 0.005 per 2 steps (0.0025/step) is TD3's value and in the same range."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of the actor and the auxiliary head (HER baselines and DrQ: 1e-3; 3e-4 left
+    the oracle actor unable to solve reach in 3k env steps, 1e-3 solves it)."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critic(s) and their history encoder (HER baselines and DrQ: 1e-3)."""
+    adam_eps: float = 1e-8
+    """Adam epsilon."""
+    grad_clip_norm: float | None = None
+    """If set, clip each optimiser's global gradient norm to this value."""
+    policy_delay: int = 2
+    """TD3: critic updates per actor (and target) update. The agent only reports it
+    (`AsymmetricAgent.policy_delay`); the training loop passes `update_actor` accordingly."""
+    target_noise: float = 0.2
+    """TD3 target policy smoothing: std of the Gaussian added to target actions."""
+    target_noise_clip: float = 0.5
+    """TD3 target policy smoothing: the noise is clipped to [-c, c] before the action clip to [-1, 1]."""
+    clip_target: bool = True
+    """Clip TD targets to [-1/(1-gamma), 0], valid for sparse -1/0 rewards without termination
+    (HER baselines' clip_return)."""
+    action_l2: float = 1.0
+    """Weight of the actor's action penalty mean(a^2) on the [-1, 1] (pre-scaling) actions (HER: 1.0)."""
+    aux_weight: float = 1.0
+    """Weight of the auxiliary loss: a linear head on the pixel actor's image features regresses the
+    normalised achieved_goal (object position; gripper for reach). Unit weight: both the loss and
+    the normalised target are O(1). A loss term only, never an input. Ignored for actor "state"."""
+
+    explore_noise: float = 0.2
+    """Std of the Gaussian exploration noise added in `act(explore=True)` (HER: noise_eps 0.2)."""
+    random_eps: float = 0.0
+    """Probability of replacing an exploring action by a uniform random one (HER baselines use 0.3)."""
+
+    augment: bool = True
+    """DrQ random-shift augmentation of training images (never applied in act())."""
+    aug_pad: int = 4
+    """Random-shift padding in pixels (DrQ: 4 at 84x84)."""
+
+    norm_clip: float = 5.0
+    """Normalised proprio/goal/state are clipped to [-norm_clip, norm_clip] (HER: 5)."""
+    norm_eps: float = 0.01
+    """Lower bound on the normalisers' standard deviation (HER baselines: 0.01)."""
+
+    def __post_init__(self) -> None:
+        def choice(field: str, value: Any, valid: tuple[str, ...]) -> None:
+            if value not in valid:
+                raise ValueError(f"AgentConfig.{field}={value!r} is unknown; choose one of {valid}")
+
+        choice("actor", self.actor, ACTOR_KINDS)
+        choice("critic", self.critic, CRITIC_KINDS)
+        choice("algo", self.algo, ALGO_KINDS)
+        choice("core", self.core, CORE_KINDS)
+        # Accept lists (e.g. from YAML/JSON) but store tuples so the dataclass stays hashable.
+        object.__setattr__(self, "encoder_strides", tuple(int(s) for s in self.encoder_strides))
+        object.__setattr__(self, "mlp_hidden", tuple(int(h) for h in self.mlp_hidden))
+        positive_ints = {
+            "frame_stack": self.frame_stack,
+            "encoder_channels": self.encoder_channels,
+            "feature_dim": self.feature_dim,
+            "rnn_hidden_dim": self.rnn_hidden_dim,
+            "policy_delay": self.policy_delay,
+        }
+        for name, v in positive_ints.items():
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"AgentConfig.{name} must be an integer >= 1, got {v!r}")
+        if len(self.encoder_strides) == 0 or any(s not in (1, 2) for s in self.encoder_strides):
+            raise ValueError(f"AgentConfig.encoder_strides must be a non-empty tuple of 1s and 2s, got {self.encoder_strides}")
+        if any(h < 1 for h in self.mlp_hidden):
+            raise ValueError(f"AgentConfig.mlp_hidden sizes must be >= 1, got {self.mlp_hidden}")
+        if not 0.0 < self.gamma < 1.0:
+            raise ValueError(f"AgentConfig.gamma must be in (0, 1), got {self.gamma}")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"AgentConfig.tau must be in (0, 1], got {self.tau}")
+        for name in ("actor_lr", "critic_lr", "adam_eps", "norm_clip", "norm_eps"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"AgentConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("target_noise", "target_noise_clip", "action_l2", "aux_weight", "explore_noise"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"AgentConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.random_eps <= 1.0:
+            raise ValueError(f"AgentConfig.random_eps must be in [0, 1], got {self.random_eps}")
+        if self.grad_clip_norm is not None and not self.grad_clip_norm > 0:
+            raise ValueError(f"AgentConfig.grad_clip_norm must be None or > 0, got {self.grad_clip_norm}")
+        if not isinstance(self.aug_pad, int) or self.aug_pad < 0:
+            raise ValueError(f"AgentConfig.aug_pad must be an integer >= 0, got {self.aug_pad!r}")
+        if self.critic_share_actor_encoder and self.critic == "state":
+            raise ValueError(
+                "AgentConfig.critic_share_actor_encoder applies to history critics only; "
+                f"critic={self.critic!r} has no image encoder (choose critic in ('history-state', 'history'))"
+            )
+        if self.critic_share_actor_encoder and self.actor == "state":
+            raise ValueError(
+                "AgentConfig.critic_share_actor_encoder needs a pixel actor "
+                "(actor in ('recurrent', 'frame-stack')); actor 'state' has no CNN"
+            )
+
+    @property
+    def uses_pixel_actor(self) -> bool:
+        """True for the deployable image-based actors ("recurrent", "frame-stack")."""
+        return self.actor in ("recurrent", "frame-stack")
+
+    @property
+    def uses_history_critic(self) -> bool:
+        """True for critics with a history encoder ("history-state", "history")."""
+        return self.critic in ("history-state", "history")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON dict (tuples become lists)."""
+        d = dataclasses.asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "AgentConfig":
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError`` naming the valid ones."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown AgentConfig fields {unknown}; valid fields: {sorted(names)}")
+        return cls(**dict(d))

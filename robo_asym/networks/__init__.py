@@ -1,0 +1,98 @@
+"""Neural network building blocks: pixel encoder, recurrent cores, actors, critics, normalisers.
+
+This package imports only ``torch`` and ``numpy`` (no simulator, no gym, no viewer).
+
+:func:`init_weights_` re-initialises every parameter from an explicit ``torch.Generator``
+(orthogonal weights as in DrQ-v2, Yarats et al. 2021; PyTorch's default uniform
+``U(-1/sqrt(H), 1/sqrt(H))`` for recurrent cells), so that network initialisation never
+depends on the global RNG.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from robo_asym.networks.actors import (
+    ActorHidden,
+    ActorOutput,
+    ExportedPixelActor,
+    FrameStackPixelActor,
+    PixelActor,
+    RecurrentPixelActor,
+    StateActor,
+)
+from robo_asym.networks.critics import CRITIC_KINDS, Critic, HistoryEncoder
+from robo_asym.networks.encoders import ConvEncoder, conv_output_hw, mlp, random_shift
+from robo_asym.networks.normalizer import RunningNormalizer
+from robo_asym.networks.recurrent import CORE_KINDS, RecurrentCore, RecurrentState
+
+__all__ = [
+    "ActorHidden",
+    "ActorOutput",
+    "CORE_KINDS",
+    "CRITIC_KINDS",
+    "ConvEncoder",
+    "Critic",
+    "ExportedPixelActor",
+    "FrameStackPixelActor",
+    "HistoryEncoder",
+    "PixelActor",
+    "RecurrentCore",
+    "RecurrentPixelActor",
+    "RecurrentState",
+    "RunningNormalizer",
+    "StateActor",
+    "conv_output_hw",
+    "init_weights_",
+    "mlp",
+    "random_shift",
+]
+
+# Modules without parameters of their own, or whose parameters have a deterministic reset.
+_NO_RANDOM_PARAMS = (nn.Sequential, nn.ModuleList, nn.ModuleDict, nn.ReLU, nn.Tanh, RunningNormalizer)
+
+
+def _fill_(param: torch.Tensor, sample: torch.Tensor) -> None:
+    param.copy_(sample.to(device=param.device, dtype=param.dtype))
+
+
+@torch.no_grad()
+def init_weights_(module: nn.Module, generator: torch.Generator) -> nn.Module:
+    """Deterministically (re-)initialise all parameters of ``module`` from ``generator``.
+
+    * ``Linear``: orthogonal weight (gain 1), zero bias.
+    * ``Conv2d``: orthogonal weight on the ``(out, in * k * k)`` matrix, gain
+      ``sqrt(2)`` (ReLU), zero bias.
+    * ``GRUCell`` / ``LSTMCell``: every tensor ``U(-1/sqrt(H), 1/sqrt(H))``.
+    * ``LayerNorm``: weight 1, bias 0.
+
+    Samples are drawn on ``generator.device`` and copied, so a CPU generator initialises
+    networks on any device.  A module type not listed above that owns parameters raises
+    ``ValueError`` (rather than silently keeping a global-RNG initialisation).
+    """
+    gdev = generator.device
+    for name, m in module.named_modules():
+        if isinstance(m, (nn.Linear, nn.Conv2d)):
+            gain = math.sqrt(2.0) if isinstance(m, nn.Conv2d) else 1.0
+            w = torch.empty(m.weight.shape, device=gdev)
+            nn.init.orthogonal_(w, gain=gain, generator=generator)
+            _fill_(m.weight, w)
+            if m.bias is not None:
+                m.bias.zero_()
+        elif isinstance(m, (nn.GRUCell, nn.LSTMCell)):
+            bound = 1.0 / math.sqrt(m.hidden_size)
+            for p in m.parameters(recurse=False):
+                w = torch.empty(p.shape, device=gdev)
+                nn.init.uniform_(w, -bound, bound, generator=generator)
+                _fill_(p, w)
+        elif isinstance(m, nn.LayerNorm):
+            m.reset_parameters()
+        elif any(True for _ in m.parameters(recurse=False)) and not isinstance(m, _NO_RANDOM_PARAMS):
+            raise ValueError(
+                f"init_weights_: no deterministic initialiser for {type(m).__name__} at {name!r}; "
+                "supported: Linear, Conv2d, GRUCell, LSTMCell, LayerNorm"
+            )
+    return module

@@ -1,0 +1,323 @@
+"""Deterministic goal-conditioned actors ``mu(., g) -> a in [-1, 1]^A``.
+
+Three kinds share one calling convention: every ``forward`` takes a *sequence* with leading
+shape ``(B, T)``, an explicit ``hidden`` (a tuple of tensors) carried from the step before,
+and ``first`` bool ``(B, T)`` marking episode starts; it returns :class:`ActorOutput`.  A
+single environment step is ``T = 1``.  Vector inputs (proprio, goal, state) arrive already
+normalised (see :mod:`robo_asym.networks.normalizer`); the previous action is zeroed where
+``first`` is True inside the network, so rollouts, training sequences and exports agree.
+
+Pixel actors take exactly ``(image, proprio, desired_goal, prev_action, hidden, first)``:
+there is no argument through which ``state`` or ``achieved_goal`` could reach them.
+
+``RecurrentPixelActor`` (memory-based policy, Ni et al. 2022; R2D2-style core)::
+
+    z_t  = CNN(image_t)                                       (B, T, F)
+    x_t  = [z_t, proprio_t, g_t, first_t ? 0 : a_{t-1}]      (B, T, F + P + G + A)
+    c_t  = RNN(x_t, first_t ? 0 : c_{t-1})                    (B, T, H)
+    a_t  = tanh(MLP(c_t))                                     (B, T, A)
+
+``FrameStackPixelActor`` (feed-forward over the last ``k`` frames, late fusion)::
+
+    a_t = tanh(MLP([z_{t-k+1}, ..., z_t, p_{t-k+1}, ..., p_t, g_t, a_{t-1}]))
+
+Frames before the episode start repeat the first frame, like gymnasium's
+``FrameStackObservation`` with ``padding_type="reset"``.  Each frame is encoded once and
+the features are stacked (late fusion) rather than stacking raw frames as channels, so a
+training sequence of ``T`` frames costs ``T + k - 1`` encoder images instead of ``k * T``.
+``hidden = (frames uint8 (B, k, H, W, 3), proprio (B, k, P))``, newest last.
+
+``StateActor`` (the state-based HER upper bound, Andrychowicz et al. 2017):
+``a_t = tanh(MLP([s_t, g_t]))``; privileged, never exported for a real robot.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Protocol, Sequence
+
+import torch
+from torch import Tensor, nn
+
+from robo_asym.networks.encoders import ConvEncoder, mlp
+from robo_asym.networks.normalizer import RunningNormalizer
+from robo_asym.networks.recurrent import RecurrentCore
+
+ActorHidden = tuple[Tensor, ...]
+
+
+class ActorObsLike(Protocol):
+    """One step of actor inputs as tensors (e.g. ``robo_asym.specs.ActorObs`` of tensors).
+
+    ``image`` uint8 ``(B, H, W, 3)``, ``proprio`` ``(B, P)`` and ``desired_goal`` ``(B, G)``,
+    the latter two already normalised.
+    """
+
+    image: Tensor | None
+    proprio: Tensor
+    desired_goal: Tensor
+
+
+class ActorOutput(NamedTuple):
+    """Result of an actor's sequence forward."""
+
+    action: Tensor  # (B, T, A) in [-1, 1]
+    hidden: ActorHidden  # state after the last step
+    features: Tensor | None  # (B, T, F) image features of each step's current frame (pixel actors)
+
+
+def _check_seq(name: str, x: Tensor, lead: tuple[int, ...], last: int | None) -> None:
+    if torch.jit.is_tracing():  # shapes are symbolic while tracing an export
+        return
+    if tuple(x.shape[:2]) != lead or (last is not None and x.shape[-1] != last):
+        want = f"{lead + ((last,) if last is not None else ())}"
+        raise ValueError(f"{name}: expected shape {want} (B, T, ...), got {tuple(x.shape)}")
+
+
+def _mask_prev_action(prev_action: Tensor, first: Tensor) -> Tensor:
+    """Zero ``a_{t-1}`` at episode starts: ``(B, T, A)``."""
+    return prev_action * (~first).to(prev_action.dtype).unsqueeze(-1)
+
+
+class PixelActor(nn.Module):
+    """Base of the deployable pixel actors: a single-step :meth:`act` over ``forward``."""
+
+    def act(
+        self, obs: ActorObsLike, prev_action: Tensor, hidden: ActorHidden, first: Tensor
+    ) -> tuple[Tensor, ActorHidden]:
+        """One step for ``B`` episodes: ``obs`` fields ``(B, ...)``, ``prev_action`` ``(B, A)``,
+        ``first`` bool ``(B,)`` -> (action ``(B, A)``, new hidden).  Same as ``forward``
+        with ``T = 1``; the memory (and ``prev_action``) is reset where ``first`` is True."""
+        if obs.image is None:
+            raise ValueError("a pixel actor needs obs.image (B, H, W, 3)")
+        out = self(
+            obs.image.unsqueeze(1), obs.proprio.unsqueeze(1), obs.desired_goal.unsqueeze(1),
+            prev_action.unsqueeze(1), hidden, first.unsqueeze(1),
+        )
+        return out.action.squeeze(1), out.hidden
+
+    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
+        """Memory before an episode's first step (implemented by subclasses)."""
+        raise NotImplementedError
+
+    def forward(
+        self,
+        image: Tensor,
+        proprio: Tensor,
+        desired_goal: Tensor,
+        prev_action: Tensor,
+        hidden: ActorHidden,
+        first: Tensor,
+    ) -> ActorOutput:
+        """Sequence forward over ``(B, T)`` (implemented by subclasses)."""
+        raise NotImplementedError
+
+
+class RecurrentPixelActor(PixelActor):
+    """CNN + proprio + goal + previous action -> GRU/LSTM -> MLP -> tanh."""
+
+    def __init__(
+        self,
+        image_shape: tuple[int, int, int],
+        proprio_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        core: str = "gru",
+        rnn_hidden_dim: int = 128,
+        mlp_hidden: Sequence[int] = (256, 256),
+        encoder_channels: int = 32,
+        encoder_strides: Sequence[int] = (2, 2, 1, 1),
+        feature_dim: int = 64,
+    ) -> None:
+        super().__init__()
+        self.proprio_dim, self.goal_dim, self.action_dim = proprio_dim, goal_dim, action_dim
+        self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim)
+        self.core = RecurrentCore(core, feature_dim + proprio_dim + goal_dim + action_dim, rnn_hidden_dim)
+        self.head = mlp(rnn_hidden_dim, mlp_hidden, action_dim)
+
+    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
+        """Zero recurrent state: ``(h,)`` (GRU) or ``(h, c)`` (LSTM), each ``(B, H)``."""
+        return self.core.initial_state(batch_size, device)
+
+    def forward(
+        self,
+        image: Tensor,
+        proprio: Tensor,
+        desired_goal: Tensor,
+        prev_action: Tensor,
+        hidden: ActorHidden,
+        first: Tensor,
+    ) -> ActorOutput:
+        """``image`` uint8 ``(B, T, H, W, 3)``, ``proprio`` ``(B, T, P)``, ``desired_goal``
+        ``(B, T, G)``, ``prev_action`` ``(B, T, A)``, ``first`` bool ``(B, T)``."""
+        lead = tuple(first.shape)
+        _check_seq("proprio", proprio, lead, self.proprio_dim)
+        _check_seq("desired_goal", desired_goal, lead, self.goal_dim)
+        _check_seq("prev_action", prev_action, lead, self.action_dim)
+        _check_seq("image", image, lead, None)
+        z = self.encoder(image)  # (B, T, F)
+        x = torch.cat([z, proprio, desired_goal, _mask_prev_action(prev_action, first)], dim=-1)
+        c, new_hidden = self.core(x, hidden, first)
+        return ActorOutput(torch.tanh(self.head(c)), new_hidden, z)
+
+
+class FrameStackPixelActor(PixelActor):
+    """Feed-forward actor on the last ``k`` frames (late fusion of per-frame CNN features)."""
+
+    def __init__(
+        self,
+        image_shape: tuple[int, int, int],
+        proprio_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        frame_stack: int = 3,
+        mlp_hidden: Sequence[int] = (256, 256),
+        encoder_channels: int = 32,
+        encoder_strides: Sequence[int] = (2, 2, 1, 1),
+        feature_dim: int = 64,
+    ) -> None:
+        super().__init__()
+        if frame_stack < 1:
+            raise ValueError(f"frame_stack must be >= 1, got {frame_stack}")
+        self.k = int(frame_stack)
+        self.image_shape = tuple(int(v) for v in image_shape)
+        self.proprio_dim, self.goal_dim, self.action_dim = proprio_dim, goal_dim, action_dim
+        self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim)
+        in_dim = self.k * (feature_dim + proprio_dim) + goal_dim + action_dim
+        self.head = mlp(in_dim, mlp_hidden, action_dim)
+
+    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
+        """Empty frame buffer ``(zeros uint8 (B, k, H, W, 3), zeros (B, k, P))``.
+
+        Its contents are never used: the first step of an episode has ``first=True`` and
+        fills the buffer with copies of that frame.
+        """
+        dev = device if device is not None else self.head[0].weight.device
+        return (
+            torch.zeros(batch_size, self.k, *self.image_shape, dtype=torch.uint8, device=dev),
+            torch.zeros(batch_size, self.k, self.proprio_dim, device=dev),
+        )
+
+    def forward(
+        self,
+        image: Tensor,
+        proprio: Tensor,
+        desired_goal: Tensor,
+        prev_action: Tensor,
+        hidden: ActorHidden,
+        first: Tensor,
+    ) -> ActorOutput:
+        """Same shapes as :meth:`RecurrentPixelActor.forward`; ``hidden`` is the frame buffer.
+
+        The ``k - 1`` buffered frames are re-encoded without gradient (the buffer plays the
+        role of a detached recurrent state); the ``T`` new frames are encoded once each.
+        """
+        lead = tuple(first.shape)
+        _check_seq("proprio", proprio, lead, self.proprio_dim)
+        _check_seq("desired_goal", desired_goal, lead, self.goal_dim)
+        _check_seq("prev_action", prev_action, lead, self.action_dim)
+        _check_seq("image", image, lead, None)
+        buf_frames, buf_proprio = hidden
+        b, t = lead
+        k = self.k
+        z_new = self.encoder(image)  # (B, T, F)
+        if k > 1:
+            with torch.no_grad():
+                z_buf = self.encoder(buf_frames[:, 1:])  # (B, k-1, F)
+            z_ext = torch.cat([z_buf, z_new], dim=1)  # (B, L, F), L = k - 1 + T
+            frames_ext = torch.cat([buf_frames[:, 1:], image], dim=1)
+            proprio_ext = torch.cat([buf_proprio[:, 1:], proprio], dim=1)
+            first_ext = torch.cat([torch.zeros_like(first[:, :1]).expand(b, k - 1), first], dim=1)
+        else:
+            z_ext, frames_ext, proprio_ext, first_ext = z_new, image, proprio, first
+        length = first_ext.shape[1]
+        pos = torch.arange(length, device=first.device).unsqueeze(0).expand(b, length)
+        # Index of the most recent episode start at or before each position (0 if none).
+        start = torch.where(first_ext, pos, torch.zeros_like(pos)).cummax(dim=1).values
+        out_pos = torch.arange(t, device=first.device) + (k - 1)  # (T,)
+        lags = torch.arange(k - 1, -1, -1, device=first.device)  # oldest .. newest
+        idx = out_pos[:, None] - lags[None, :]  # (T, k)
+        idx = torch.maximum(idx.unsqueeze(0), start[:, out_pos].unsqueeze(-1))  # (B, T, k)
+        bi = torch.arange(b, device=first.device)[:, None, None]
+        z_stack = z_ext[bi, idx]  # (B, T, k, F)
+        p_stack = proprio_ext[bi, idx]  # (B, T, k, P)
+        x = torch.cat(
+            [
+                z_stack.flatten(2),
+                p_stack.flatten(2),
+                desired_goal,
+                _mask_prev_action(prev_action, first),
+            ],
+            dim=-1,
+        )
+        action = torch.tanh(self.head(x))
+        last = idx[:, -1]  # (B, k)
+        bl = torch.arange(b, device=first.device)[:, None]
+        new_hidden = (frames_ext[bl, last], proprio_ext[bl, last])
+        return ActorOutput(action, new_hidden, z_new)
+
+
+class StateActor(nn.Module):
+    """Oracle actor ``tanh(MLP([s_t, g_t]))`` on the privileged state (no memory)."""
+
+    def __init__(
+        self, state_dim: int, goal_dim: int, action_dim: int, mlp_hidden: Sequence[int] = (256, 256)
+    ) -> None:
+        super().__init__()
+        self.state_dim, self.goal_dim, self.action_dim = state_dim, goal_dim, action_dim
+        self.head = mlp(state_dim + goal_dim, mlp_hidden, action_dim)
+
+    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
+        """No memory: the empty tuple."""
+        return ()
+
+    def act(
+        self, state: Tensor, desired_goal: Tensor, hidden: ActorHidden, first: Tensor
+    ) -> tuple[Tensor, ActorHidden]:
+        """One step: ``state`` ``(B, D)``, ``desired_goal`` ``(B, G)`` -> (action ``(B, A)``, ())."""
+        out = self(state.unsqueeze(1), desired_goal.unsqueeze(1), hidden, first.unsqueeze(1))
+        return out.action.squeeze(1), out.hidden
+
+    def forward(self, state: Tensor, desired_goal: Tensor, hidden: ActorHidden, first: Tensor) -> ActorOutput:
+        """``state`` ``(B, T, D)``, ``desired_goal`` ``(B, T, G)`` -> action ``(B, T, A)``."""
+        lead = tuple(first.shape)
+        _check_seq("state", state, lead, self.state_dim)
+        _check_seq("desired_goal", desired_goal, lead, self.goal_dim)
+        return ActorOutput(torch.tanh(self.head(torch.cat([state, desired_goal], dim=-1))), (), None)
+
+
+class ExportedPixelActor(nn.Module):
+    """Deployable single-step policy: normalisers + pixel actor, no privileged inputs.
+
+    ``forward(image uint8 (B, H, W, 3), proprio (B, P), desired_goal (B, G),
+    prev_action (B, A), hidden tuple, first bool (B,)) -> (action (B, A), hidden)``.
+    Raw (un-normalised) proprio and goal go in; the running statistics are buffers inside.
+    Traceable with ``torch.jit.trace``.
+    """
+
+    def __init__(
+        self, actor: PixelActor, proprio_norm: RunningNormalizer, goal_norm: RunningNormalizer
+    ) -> None:
+        super().__init__()
+        self.actor = actor
+        self.proprio_norm = proprio_norm
+        self.goal_norm = goal_norm
+
+
+    def forward(
+        self,
+        image: Tensor,
+        proprio: Tensor,
+        desired_goal: Tensor,
+        prev_action: Tensor,
+        hidden: ActorHidden,
+        first: Tensor,
+    ) -> tuple[Tensor, ActorHidden]:
+        out = self.actor(
+            image.unsqueeze(1),
+            self.proprio_norm(proprio).unsqueeze(1),
+            self.goal_norm(desired_goal).unsqueeze(1),
+            prev_action.float().unsqueeze(1),
+            hidden,
+            first.bool().unsqueeze(1),
+        )
+        return out.action.squeeze(1), out.hidden

@@ -1,0 +1,146 @@
+"""Pixel encoder, DrQ random-shift augmentation and the MLP builder.
+
+Pixel encoder
+    Yarats et al. 2021, "Mastering Visual Continuous Control: Improved Data-Augmented
+    Reinforcement Learning" (DrQ-v2): four 3x3 convolutions with 32 channels and ReLU, then a
+    trunk ``Linear -> LayerNorm -> tanh``.  DrQ-v2 uses strides (2, 1, 1, 1); on two CPU
+    cores that costs ~490 images/s forward+backward at 84x84, so the default here is
+    (2, 2, 1, 1) (~1460 images/s, 84 -> 41 -> 20 -> 18 -> 16 spatial) with a small trunk::
+
+        x: uint8 (N, H, W, 3) -> float /255 in [0, 1] -> (N, 3, H, W) [channels_last memory]
+        -> conv stack -> (N, C, H', W') -> flatten (N, C*H'*W')
+        -> Linear -> LayerNorm -> tanh -> (N, feature_dim)
+
+    The input stays HWC in memory and is viewed as NCHW with ``channels_last`` strides, which
+    is what oneDNN's CPU convolutions are fastest on (measured ~1.8x over contiguous NCHW).
+
+Random shift (DrQ)
+    Kostrikov et al. 2020, "Image Augmentation Is All You Need" (DrQ) and DrQ-v2: pad the
+    image by ``p = 4`` pixels replicating the border, then crop back to ``H x W`` at a random
+    integer offset ``(dy, dx) ~ U{0..2p}^2``.  Equivalently, for output pixel ``(i, j)``
+
+        out[i, j] = img[clamp(i + dy - p, 0, H - 1), clamp(j + dx - p, 0, W - 1)],
+
+    which is how it is implemented here: an exact integer gather on the uint8 image, no
+    padding buffer and no bilinear ``grid_sample``.  One offset is drawn per leading-batch
+    element and shared by every frame along the other leading dims, so a whole history
+    ``(B, T, H, W, 3)`` moves together (as the stacked frames of a DrQ frame-stack do).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torch import Tensor, nn
+
+
+def mlp(
+    in_dim: int,
+    hidden: Sequence[int],
+    out_dim: int,
+    activation: type[nn.Module] = nn.ReLU,
+) -> nn.Sequential:
+    """``in_dim -> hidden[0] -> ... -> hidden[-1] -> out_dim`` with ``activation`` between.
+
+    No activation after the last layer.  ``(..., in_dim) -> (..., out_dim)``.
+    """
+    if in_dim <= 0 or out_dim <= 0 or any(h <= 0 for h in hidden):
+        raise ValueError(f"MLP sizes must be positive: in={in_dim}, hidden={hidden}, out={out_dim}")
+    layers: list[nn.Module] = []
+    last = in_dim
+    for h in hidden:
+        layers += [nn.Linear(last, h), activation()]
+        last = h
+    layers.append(nn.Linear(last, out_dim))
+    return nn.Sequential(*layers)
+
+
+def conv_output_hw(hw: tuple[int, int], strides: Sequence[int], kernel: int = 3) -> tuple[int, int]:
+    """Spatial size after un-padded ``kernel x kernel`` convolutions with ``strides``."""
+    h, w = hw
+    for s in strides:
+        h = (h - kernel) // s + 1
+        w = (w - kernel) // s + 1
+        if h <= 0 or w <= 0:
+            raise ValueError(f"image {hw} is too small for conv strides {tuple(strides)}")
+    return h, w
+
+
+class ConvEncoder(nn.Module):
+    """DrQ-v2-style CNN: ``uint8 (N, H, W, 3) -> float (N, feature_dim)`` in ``(-1, 1)``.
+
+    Accepts any number of leading dims: ``(..., H, W, 3) -> (..., feature_dim)``.
+    """
+
+    def __init__(
+        self,
+        image_shape: tuple[int, int, int],
+        channels: int = 32,
+        strides: Sequence[int] = (2, 2, 1, 1),
+        feature_dim: int = 64,
+    ) -> None:
+        super().__init__()
+        if len(image_shape) != 3 or image_shape[2] != 3:
+            raise ValueError(f"image_shape must be (H, W, 3), got {image_shape}")
+        if channels <= 0 or feature_dim <= 0 or len(strides) == 0:
+            raise ValueError(
+                f"need channels > 0, feature_dim > 0 and at least one stride, got "
+                f"channels={channels}, feature_dim={feature_dim}, strides={tuple(strides)}"
+            )
+        if any(s not in (1, 2) for s in strides):
+            raise ValueError(f"conv strides must each be 1 or 2, got {tuple(strides)}")
+        self.image_shape = tuple(int(v) for v in image_shape)
+        self.feature_dim = int(feature_dim)
+        layers: list[nn.Module] = []
+        c_in = 3
+        for s in strides:
+            # In-place ReLU: the conv output is not needed for backward; saves a full
+            # memory pass per layer, which dominates on bandwidth-bound CPUs.
+            layers += [nn.Conv2d(c_in, channels, kernel_size=3, stride=s), nn.ReLU(inplace=True)]
+            c_in = channels
+        self.convs = nn.Sequential(*layers)
+        h, w = conv_output_hw(self.image_shape[:2], strides)
+        self.conv_out_dim = channels * h * w
+        self.trunk = nn.Sequential(
+            nn.Linear(self.conv_out_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
+        )
+        self.convs.to(memory_format=torch.channels_last)
+
+    def forward(self, image: Tensor) -> Tensor:
+        """``uint8 (..., H, W, 3) -> (..., feature_dim)``."""
+        if not torch.jit.is_tracing() and tuple(image.shape[-3:]) != self.image_shape:
+            raise ValueError(
+                f"expected images (..., {self.image_shape}), got {tuple(image.shape)}"
+            )
+        lead = image.shape[:-3]
+        x = image.reshape(-1, *self.image_shape)
+        # (N, H, W, 3) viewed as (N, 3, H, W) with channels_last strides; scale to [0, 1].
+        x = x.permute(0, 3, 1, 2).float().mul_(1.0 / 255.0)
+        x = self.convs(x)
+        x = self.trunk(x.flatten(1))
+        return x.reshape(*lead, self.feature_dim)
+
+
+def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor:
+    """DrQ random shift of ``(B, ..., H, W, C)`` images (any dtype), one offset per ``B``.
+
+    ``out[b, ..., i, j] = images[b, ..., clamp(i + dy_b - pad), clamp(j + dx_b - pad)]``
+    with ``dy_b, dx_b ~ U{0, ..., 2 * pad}`` drawn from ``generator``.  Same shape and dtype.
+    """
+    if pad < 0:
+        raise ValueError(f"pad must be >= 0, got {pad}")
+    if images.dim() < 4:
+        raise ValueError(f"expected (B, ..., H, W, C) images, got shape {tuple(images.shape)}")
+    if pad == 0:
+        return images
+    b, h, w = images.shape[0], images.shape[-3], images.shape[-2]
+    offsets = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator, device=generator.device)
+    offsets = offsets.to(images.device) - pad
+    rows = (torch.arange(h, device=images.device)[None, :] + offsets[:, :1]).clamp_(0, h - 1)  # (B, H)
+    cols = (torch.arange(w, device=images.device)[None, :] + offsets[:, 1:]).clamp_(0, w - 1)  # (B, W)
+    out = torch.empty_like(images)
+    # A loop over B of two index_selects measured ~5x faster on CPU than one 3-D gather.
+    for i in range(b):
+        out[i] = images[i].index_select(-3, rows[i]).index_select(-2, cols[i])
+    return out

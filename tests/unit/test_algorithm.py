@@ -1,0 +1,619 @@
+"""Unit tests for robo_asym.algorithms: AgentConfig and AsymmetricAgent (TD3/DDPG)."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import itertools
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from robo_asym.algorithms import (
+    ACTOR_KINDS,
+    ALGO_KINDS,
+    CORE_KINDS,
+    CRITIC_KINDS,
+    AgentConfig,
+    AsymmetricAgent,
+    NonFiniteLossError,
+    batch_to_torch,
+)
+from robo_asym.networks import CORE_KINDS as NET_CORE_KINDS
+from robo_asym.networks import CRITIC_KINDS as NET_CRITIC_KINDS
+from robo_asym.networks import ConvEncoder
+from robo_asym.specs import ObsSpec
+
+H = 32
+STATE_DIM = 25
+SPEC = ObsSpec(image_shape=(H, H, 3), proprio_dim=10, state_dim=STATE_DIM)
+STATE_SPEC = ObsSpec(image_shape=None, proprio_dim=10, state_dim=STATE_DIM)
+CPU = torch.device("cpu")
+# Small networks keep the whole file fast; the architecture is the same as the defaults.
+SMALL = dict(encoder_channels=8, feature_dim=16, rnn_hidden_dim=24, mlp_hidden=(32, 32))
+
+
+class FakeHerBatch(NamedTuple):
+    """Same fields as robo_asym.replay.HerBatch (duck-typed by the agent)."""
+
+    obs: dict[str, np.ndarray]
+    goal: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    is_first: np.ndarray
+    valid: np.ndarray
+    train_mask: np.ndarray
+    relabelled: np.ndarray
+
+
+def make_batch(
+    seed: int = 0, b: int = 3, burn_in: int = 1, seq_len: int = 4, image: bool = True, state_dim: int = STATE_DIM
+) -> FakeHerBatch:
+    """Row 0 starts 2 frames before its episode (padding repeats frame 0, zero actions)."""
+    rng = np.random.default_rng(seed)
+    s = burn_in + seq_len
+    t1 = s + 1
+    goal = rng.normal(size=(b, 3)).astype(np.float32)
+    obs = {
+        "proprio": rng.normal(size=(b, t1, 10)).astype(np.float32),
+        "desired_goal": np.repeat(goal[:, None], t1, axis=1),
+        "achieved_goal": rng.normal(size=(b, t1, 3)).astype(np.float32),
+        "state": rng.normal(size=(b, t1, state_dim)).astype(np.float32),
+    }
+    if image:
+        obs["image"] = rng.integers(0, 256, size=(b, t1, H, H, 3), dtype=np.uint8)
+    action = rng.uniform(-1, 1, size=(b, s, 4)).astype(np.float32)
+    reward = -(rng.random((b, s)) < 0.5).astype(np.float32)
+    is_first = np.zeros((b, t1), dtype=bool)
+    valid = np.ones((b, t1), dtype=bool)
+    pad = min(2, s - 1)
+    valid[0, :pad] = False
+    is_first[0, pad] = True
+    for key in obs:
+        if key != "desired_goal":
+            obs[key][0, :pad] = obs[key][0, pad]
+    action[0, :pad] = 0.0
+    reward[0, :pad] = 0.0
+    train_mask = np.zeros((b, s), dtype=bool)
+    train_mask[:, burn_in:] = True
+    return FakeHerBatch(obs, goal, action, reward, is_first, valid, train_mask, np.zeros(b, dtype=bool))
+
+
+def make_agent(seed: int = 0, spec: ObsSpec = SPEC, **kw: Any) -> AsymmetricAgent:
+    cfg = AgentConfig(**{**SMALL, **kw})
+    return AsymmetricAgent(cfg, spec, CPU, torch.Generator().manual_seed(seed))
+
+
+def params(module: nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def same(a: list[torch.Tensor], b: list[torch.Tensor]) -> bool:
+    return len(a) == len(b) and all(torch.equal(x, y) for x, y in zip(a, b))
+
+
+def step_obs(batch: FakeHerBatch, t: int) -> dict[str, np.ndarray]:
+    return {k: v[:, t] for k, v in batch.obs.items()}
+
+
+PIXEL_COMBOS = [
+    dict(actor=a, critic=c, algo=g) for a, c, g in itertools.product(ACTOR_KINDS, CRITIC_KINDS, ALGO_KINDS)
+] + [
+    dict(actor=a, critic=c, algo="td3", critic_share_actor_encoder=True, core="lstm")
+    for a, c in itertools.product(("recurrent", "frame-stack"), ("history-state", "history"))
+]
+STATE_COMBOS = [dict(actor="state", critic="state", algo=g) for g in ALGO_KINDS]
+
+
+def combo_id(kw: dict[str, Any]) -> str:
+    return "-".join(str(v) for v in kw.values())
+
+
+# ----------------------------------------------------------------------------- updates
+
+
+@pytest.mark.parametrize(
+    "kw,spec",
+    [(kw, SPEC) for kw in PIXEL_COMBOS] + [(kw, STATE_SPEC) for kw in STATE_COMBOS],
+    ids=[combo_id(kw) for kw in PIXEL_COMBOS] + ["stateonly-" + combo_id(kw) for kw in STATE_COMBOS],
+)
+def test_update_every_valid_combination(kw: dict[str, Any], spec: ObsSpec) -> None:
+    agent = make_agent(spec=spec, **kw)
+    batch = make_batch(image=spec.image_shape is not None)
+    agent.update_normalizers(batch.obs)
+    actor0, critic0 = params(agent.actor), params(agent.critic)
+    actor_t0, critic_t0 = params(agent.actor_target), params(agent.critic_target)
+    aux0 = params(agent.aux_head) if agent.aux_head is not None else []
+
+    m = agent.update(batch, update_actor=False)
+    assert set(m) >= {"losses/critic", "values/q_mean", "values/target_mean"}
+    assert "losses/actor" not in m
+    assert all(math.isfinite(v) for v in m.values())
+    assert not same(params(agent.critic), critic0), "critic must change"
+    assert same(params(agent.actor), actor0), "actor must not change without update_actor"
+    assert same(params(agent.actor_target), actor_t0) and same(params(agent.critic_target), critic_t0)
+    if agent.aux_head is not None:
+        assert same(params(agent.aux_head), aux0)
+
+    critic1 = params(agent.critic)
+    m = agent.update(batch, update_actor=True)
+    assert all(math.isfinite(v) for v in m.values())
+    assert "losses/actor" in m
+    assert ("losses/aux" in m) == (kw["actor"] != "state")
+    assert not same(params(agent.actor), actor0), "actor must change with update_actor"
+    assert not same(params(agent.critic), critic1)
+    assert not same(params(agent.actor_target), actor_t0), "targets soft-update with the actor"
+    assert not same(params(agent.critic_target), critic_t0)
+    if agent.aux_head is not None:
+        assert not same(params(agent.aux_head), aux0)
+    # clipped TD targets for sparse -1/0 rewards
+    assert -1.0 / (1.0 - agent.cfg.gamma) <= m["values/target_mean"] <= 0.0
+    assert agent.num_updates == 2 and agent.num_actor_updates == 1
+
+
+def test_targets_follow_polyak_averaging() -> None:
+    """theta_bar <- (1 - tau) theta_bar + tau theta, at actor updates only."""
+    agent = make_agent(tau=0.1)
+    batch = make_batch()
+    old_actor_t, old_critic_t = params(agent.actor_target), params(agent.critic_target)
+    agent.update(batch, update_actor=True)
+    for net, tgt, old in ((agent.actor, agent.actor_target, old_actor_t), (agent.critic, agent.critic_target, old_critic_t)):
+        for p, pt, po in zip(net.parameters(), tgt.parameters(), old):
+            torch.testing.assert_close(pt, 0.9 * po + 0.1 * p.detach(), rtol=1e-5, atol=1e-6)
+            assert not pt.requires_grad
+
+
+def test_resolved_algorithm_settings() -> None:
+    td3 = make_agent(algo="td3")
+    ddpg = make_agent(algo="ddpg", policy_delay=5, target_noise=0.7)
+    assert (td3.num_q, td3.policy_delay, td3.target_noise) == (2, 2, 0.2)
+    assert (ddpg.num_q, ddpg.policy_delay, ddpg.target_noise) == (1, 1, 0.0)
+    assert len(td3.critic.heads) == 2 and len(ddpg.critic.heads) == 1
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_state_target_matches_hand_computation(algo: str) -> None:
+    """y_t = clip(r_t + gamma * min_j Qbar_j(s_{t+1}, g, mubar(s_{t+1}, g)), -1/(1-gamma), 0).
+
+    TD3 runs with target_noise=0 so the target is deterministic; it must take the min.
+    """
+    agent = make_agent(actor="state", critic="state", algo=algo, target_noise=0.0, spec=STATE_SPEC)
+    batch = make_batch(image=False)
+    agent.update_normalizers(batch.obs)
+    tb = batch_to_torch(batch, CPU)
+    with torch.no_grad():
+        s = agent.state_norm(tb.obs["state"])
+        g = agent.goal_norm(tb.obs["desired_goal"])
+        a_next = agent.actor_target(s[:, 1:], g[:, 1:], (), torch.zeros(3, 5, dtype=torch.bool)).action
+        q_next = agent.critic_target(None, s[:, 1:], g[:, 1:], a_next).min(dim=-1).values
+        y = (tb.reward + agent.cfg.gamma * q_next).clamp(-1 / (1 - agent.cfg.gamma), 0.0)
+        q = agent.critic(None, s[:, :-1], g[:, :-1], tb.action)
+        mask = (tb.train_mask & tb.valid[:, :-1] & tb.valid[:, 1:] & ~tb.is_first[:, 1:]).float()
+        want_target = float((y * mask).sum() / mask.sum())
+        want_loss = sum(float((((q[..., j] - y) ** 2) * mask).sum() / mask.sum()) for j in range(agent.num_q))
+    m = agent.update(batch, update_actor=False)
+    assert m["values/target_mean"] == pytest.approx(want_target, rel=1e-5)
+    assert m["losses/critic"] == pytest.approx(want_loss, rel=1e-5)
+
+
+def test_burn_in_and_padding_transitions_do_not_enter_the_loss() -> None:
+    batch = make_batch(burn_in=2)
+    changed = batch._replace(reward=batch.reward.copy())
+    changed.reward[:, :2] = -1.0 - changed.reward[:, :2]  # burn-in rewards flipped
+    inside = batch._replace(reward=batch.reward.copy())
+    inside.reward[:, 3] = -1.0 - inside.reward[:, 3]  # a trained reward flipped
+    losses = [make_agent(seed=1).update(b, update_actor=False)["losses/critic"] for b in (batch, changed, inside)]
+    assert losses[0] == losses[1]
+    assert losses[0] != losses[2]
+
+
+@pytest.mark.parametrize("actor", ["recurrent", "frame-stack"])
+def test_training_sequence_inputs_are_aligned(actor: str) -> None:
+    """In update(), step t of the actor sees a_{t-1} (zero at t=0) and the window start is a reset."""
+    agent = make_agent(actor=actor, critic="history")
+    seen: dict[str, list[torch.Tensor]] = {"prev": [], "first": [], "hist_prev": []}
+
+    def pre(module: nn.Module, args: tuple) -> None:
+        seen["prev"].append(args[3])
+        seen["first"].append(args[5])
+
+    agent.actor.register_forward_pre_hook(pre)
+    agent.critic.history.register_forward_pre_hook(lambda m, args: seen["hist_prev"].append(args[2]))
+    batch = make_batch(b=3, burn_in=2, seq_len=3)
+    batch.is_first[1, 3] = True  # an episode start inside the window as well
+    agent.update(batch, update_actor=True)
+    s = batch.action.shape[1]
+    prev = torch.cat(seen["prev"], dim=1)
+    first = torch.cat(seen["first"], dim=1)
+    want_prev = np.concatenate([np.zeros((3, 1, 4), np.float32), batch.action[:, :-1]], axis=1)
+    want_first = batch.is_first[:, :s].copy()
+    want_first[:, 0] = True
+    np.testing.assert_array_equal(prev.numpy(), want_prev)
+    np.testing.assert_array_equal(first.numpy(), want_first)
+    np.testing.assert_array_equal(torch.cat(seen["hist_prev"][-2:], dim=1).numpy(), want_prev)
+
+
+def test_encoder_image_counts_match_what_runs() -> None:
+    """The analytic encoder_images_per_update equals the images the CNNs actually see."""
+    for kw in (
+        dict(actor="recurrent", critic="state"),
+        dict(actor="recurrent", critic="history-state"),
+        dict(actor="frame-stack", critic="history"),
+        dict(actor="recurrent", critic="history-state", critic_share_actor_encoder=True),
+    ):
+        agent = make_agent(**kw)
+        counts = {"fwd": 0, "bwd": 0}
+
+        def hook(module: nn.Module, args: tuple, out: torch.Tensor) -> None:
+            n = int(np.prod(args[0].shape[:-3]))
+            counts["bwd" if torch.is_grad_enabled() and any(p.requires_grad for p in module.parameters()) else "fwd"] += n
+
+        for net in (agent.actor, agent.actor_target, agent.critic, agent.critic_target):
+            for mod in net.modules():
+                if isinstance(mod, ConvEncoder):
+                    mod.register_forward_hook(hook)
+        batch = make_batch(b=2, burn_in=2, seq_len=3)
+        for update_actor in (False, True):
+            counts.update(fwd=0, bwd=0)
+            agent.update(batch, update_actor=update_actor)
+            want = agent.encoder_images_per_update(2, 6, 2, update_actor)
+            assert (counts["fwd"], counts["bwd"]) == (want["forward_only"], want["forward_backward"]), kw
+    cheap = make_agent(actor="recurrent", critic="state").encoder_images_per_update(32, 9, 0, False)
+    assert cheap == {"forward_only": 32 * 9, "forward_backward": 0}
+
+
+# ----------------------------------------------------------------------------- information flow
+
+
+def collect_inputs(modules: list[nn.Module]) -> tuple[list[torch.Tensor], list[Any]]:
+    """Record every tensor that reaches forward() of any submodule of ``modules``."""
+    seen: list[torch.Tensor] = []
+    handles = []
+
+    def flatten(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            seen.append(x)
+        elif isinstance(x, (tuple, list)):
+            for y in x:
+                flatten(y)
+        elif isinstance(x, dict):
+            for y in x.values():
+                flatten(y)
+
+    def pre(module: nn.Module, args: tuple, kwargs: dict) -> None:
+        flatten(args)
+        flatten(kwargs)
+
+    for m in modules:
+        for sub in m.modules():
+            handles.append(sub.register_forward_pre_hook(pre, with_kwargs=True))
+    return seen, handles
+
+
+@pytest.mark.parametrize("actor", ["recurrent", "frame-stack", "state"])
+def test_state_critic_never_receives_images(actor: str) -> None:
+    agent = make_agent(actor=actor, critic="state")
+    assert not any(isinstance(m, ConvEncoder) for m in agent.critic.modules())
+    seen, _ = collect_inputs([agent.critic, agent.critic_target])
+    batch = make_batch()
+    agent.update(batch, update_actor=True)
+    agent.critic_value({k: v[:1] for k, v in batch.obs.items()}, batch.action[:1])
+    assert len(seen) > 10, "hooks must have fired"
+    for x in seen:
+        assert x.dtype != torch.uint8 and x.dim() <= 3, f"image-like tensor {tuple(x.shape)} reached the state critic"
+        assert x.shape[-1] in {STATE_DIM, 3, 4, STATE_DIM + 7, 32}, tuple(x.shape)
+    widths = {x.shape[-1] for x in seen}
+    assert STATE_DIM + 3 + 4 in widths  # the head input is [s, g, a] and nothing else
+
+
+@pytest.mark.parametrize("actor", ["recurrent", "frame-stack"])
+@pytest.mark.parametrize("critic", ["state", "history-state"])
+def test_pixel_actor_never_receives_state(actor: str, critic: str) -> None:
+    agent = make_agent(actor=actor, critic=critic)
+    normalised_states: list[torch.Tensor] = []
+    agent.state_norm.register_forward_hook(lambda m, a, out: normalised_states.append(out))
+    seen, _ = collect_inputs([agent.actor, agent.actor_target])
+    batch = make_batch()
+    tb = batch_to_torch(batch, CPU)
+    agent.update(tb, update_actor=True)
+    assert normalised_states, "the critic's state input must have been computed"
+    assert len(seen) > 10
+    forbidden = [tb.obs["state"], tb.obs["achieved_goal"], *normalised_states]
+    ptrs = {x.untyped_storage().data_ptr() for x in forbidden}
+    for x in seen:
+        assert x.shape[-1] != STATE_DIM, f"state-sized tensor {tuple(x.shape)} reached the pixel actor"
+        assert x.untyped_storage().data_ptr() not in ptrs, "a privileged tensor reached the pixel actor"
+    # act(): privileged keys full of NaN must not matter (they are not read at all)
+    obs = step_obs(batch, 0)
+    obs["state"] = np.full_like(obs["state"], np.nan)
+    obs["achieved_goal"] = np.full_like(obs["achieved_goal"], np.nan)
+    action, _ = agent.act(obs, agent.initial_hidden(3), np.ones(3, dtype=bool), explore=False)
+    assert np.isfinite(action).all()
+
+
+def test_recurrent_act_depends_on_history_and_resets_at_first() -> None:
+    agent = make_agent(actor="recurrent")
+    batch = make_batch(b=2, burn_in=0, seq_len=3)
+    obs = {k: v.copy() for k, v in batch.obs.items()}
+    obs["image"][1, :3] = obs["image"][0, :3]
+    obs["proprio"][1] = obs["proprio"][0]
+    obs["desired_goal"][1] = obs["desired_goal"][0]
+    obs["image"][1, :2] = 255 - obs["image"][1, :2]  # row 1: different early frames, same last frame
+    first = np.array([True, True])
+    hidden = agent.initial_hidden(2)
+    for t in range(3):
+        action, hidden = agent.act({k: v[:, t] for k, v in obs.items()}, hidden, first, explore=False)
+        first = np.array([False, False])
+    assert not np.allclose(action[0], action[1], atol=1e-5), "output must depend on earlier frames"
+    # reset: a long history followed by first=True equals a fresh episode
+    fresh, _ = agent.act({k: v[:, 0] for k, v in obs.items()}, agent.initial_hidden(2), np.ones(2, bool), explore=False)
+    reset, _ = agent.act({k: v[:, 0] for k, v in obs.items()}, hidden, np.ones(2, bool), explore=False)
+    np.testing.assert_array_equal(fresh, reset)
+    partial, _ = agent.act({k: v[:, 0] for k, v in obs.items()}, hidden, np.array([True, False]), explore=False)
+    np.testing.assert_array_equal(partial[0], fresh[0])
+    assert not np.allclose(partial[1], fresh[1])
+
+
+def test_act_exploration_noise_and_state_actor() -> None:
+    agent = make_agent(actor="recurrent", explore_noise=0.5)
+    batch = make_batch()
+    obs, first = step_obs(batch, 0), np.ones(3, dtype=bool)
+    greedy, _ = agent.act(obs, agent.initial_hidden(3), first, explore=False)
+    greedy2, _ = agent.act(obs, agent.initial_hidden(3), first, explore=False)
+    noisy, h = agent.act(obs, agent.initial_hidden(3), first, explore=True)
+    assert greedy.shape == (3, 4) and greedy.dtype == np.float32
+    np.testing.assert_array_equal(greedy, greedy2)
+    assert not np.allclose(greedy, noisy) and np.abs(noisy).max() <= 1.0
+    np.testing.assert_array_equal(h.prev_action.numpy(), noisy)  # executed action is remembered
+    rand = make_agent(actor="recurrent", random_eps=1.0)
+    r, _ = rand.act(obs, rand.initial_hidden(3), first, explore=True)
+    assert np.abs(r).max() <= 1.0
+    oracle = make_agent(actor="state", spec=STATE_SPEC)
+    a, h = oracle.act({"state": obs["state"], "desired_goal": obs["desired_goal"]}, oracle.initial_hidden(3), first, False)
+    assert a.shape == (3, 4) and h.actor == ()
+    with pytest.raises(ValueError):
+        agent.act(obs, agent.initial_hidden(2), first, explore=False)
+
+
+def test_update_normalizers_routes_keys() -> None:
+    agent = make_agent()
+    batch = make_batch()
+    agent.update_normalizers({"proprio": batch.obs["proprio"], "image": batch.obs["image"]})
+    assert agent.proprio_norm.count.item() == 3 * 6 and agent.goal_norm.count.item() == 0
+    agent.update_normalizers({"desired_goal": batch.obs["desired_goal"], "achieved_goal": batch.obs["achieved_goal"]})
+    assert agent.goal_norm.count.item() == 2 * 3 * 6
+    agent.update_normalizers({"state": batch.obs["state"]})
+    assert agent.state_norm.count.item() == 3 * 6
+    with pytest.raises(ValueError, match="expected some of"):
+        agent.update_normalizers({"image": batch.obs["image"]})
+
+
+def test_critic_value_along_an_episode() -> None:
+    for kw in (dict(critic="state"), dict(critic="history-state"), dict(critic="history", critic_share_actor_encoder=True)):
+        agent = make_agent(**kw)
+        batch = make_batch(b=1, burn_in=0, seq_len=6)
+        obs = {k: v[:, 2:] for k, v in batch.obs.items()}  # the episode from its first frame
+        q = agent.critic_value(obs, batch.action[:, 2:])
+        assert q.shape == (4,) and q.dtype == np.float32 and np.isfinite(q).all()
+        if kw["critic"] == "state":
+            tb = batch_to_torch(batch, CPU)
+            with torch.no_grad():
+                ref = agent.critic(None, agent.state_norm(tb.obs["state"][:, 2:-1]),
+                                   agent.goal_norm(tb.obs["desired_goal"][:, 2:-1]), tb.action[:, 2:])[0, :, 0]
+            np.testing.assert_allclose(q, ref.numpy(), rtol=1e-6)
+
+
+# ----------------------------------------------------------------------------- robustness
+
+
+def test_nonfinite_reward_raises_before_any_step() -> None:
+    agent = make_agent()
+    batch = make_batch()
+    batch.reward[1, 3] = np.nan
+    critic0 = params(agent.critic)
+    exp_avg_before = len(agent.critic_opt.state)
+    with pytest.raises(NonFiniteLossError) as info:
+        agent.update(batch, update_actor=True)
+    assert info.value.name == "losses/critic"
+    assert same(params(agent.critic), critic0)
+    assert len(agent.critic_opt.state) == exp_avg_before == 0
+    assert agent.num_updates == 0
+
+
+def test_nonfinite_actor_and_aux_losses_are_named_and_block_the_actor_step() -> None:
+    agent = make_agent(actor="recurrent", critic="state")
+    batch = make_batch()
+    actor0 = params(agent.actor)
+    # Q(s, g, pi(h)) is the only critic call whose action input carries gradient.
+    handle = agent.critic.register_forward_hook(
+        lambda m, args, out: out * float("nan") if args[3].requires_grad else None
+    )
+    with pytest.raises(NonFiniteLossError) as info:
+        agent.update(batch, update_actor=True)
+    assert info.value.name == "losses/actor"
+    assert same(params(agent.actor), actor0)
+    handle.remove()
+    bad = make_batch()
+    bad.obs["achieved_goal"][2, 3] = np.nan  # only the auxiliary target reads it
+    with pytest.raises(NonFiniteLossError) as info:
+        agent.update(bad, update_actor=True)
+    assert info.value.name == "losses/aux"
+    assert same(params(agent.actor), actor0)
+    assert math.isfinite(agent.update(batch, update_actor=True)["losses/actor"])
+
+
+def test_bad_batch_shapes_raise_value_error() -> None:
+    agent = make_agent()
+    batch = make_batch()
+    with pytest.raises(ValueError, match="reward"):
+        agent.update(batch._replace(reward=batch.reward[:, :-1]), update_actor=False)
+    with pytest.raises(ValueError, match="train_mask has no True"):
+        agent.update(batch._replace(train_mask=np.zeros_like(batch.train_mask)), update_actor=False)
+    obs = dict(batch.obs)
+    del obs["image"]
+    with pytest.raises(ValueError, match="image"):
+        agent.update(batch._replace(obs=obs), update_actor=False)
+
+
+def test_determinism_same_seed_same_results() -> None:
+    def run(seed: int) -> tuple[list[dict[str, float]], list[torch.Tensor], np.ndarray]:
+        agent = make_agent(seed=seed, actor="recurrent", critic="history-state")
+        batch = make_batch()
+        agent.update_normalizers(batch.obs)
+        metrics = [agent.update(batch, update_actor=i % 2 == 1) for i in range(3)]
+        a, _ = agent.act(step_obs(batch, 0), agent.initial_hidden(3), np.ones(3, bool), explore=True)
+        return metrics, params(agent.actor) + params(agent.critic), a
+
+    m1, p1, a1 = run(0)
+    m2, p2, a2 = run(0)
+    m3, p3, _ = run(1)
+    assert m1 == m2 and same(p1, p2)
+    np.testing.assert_array_equal(a1, a2)
+    assert m1 != m3 and not same(p1, p3)
+
+
+def test_construction_does_not_touch_the_global_rng() -> None:
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    agent = make_agent(critic="history-state")
+    agent.update(make_batch(), update_actor=True)
+    assert torch.equal(before, torch.get_rng_state())
+
+
+# ----------------------------------------------------------------------------- checkpoint / export
+
+
+@pytest.mark.parametrize("kw", [dict(actor="recurrent", critic="history-state", core="lstm"),
+                                dict(actor="frame-stack", critic="state")])
+def test_checkpoint_roundtrip_reproduces_actions_and_updates(kw: dict[str, Any]) -> None:
+    agent = make_agent(seed=0, **kw)
+    batch = make_batch()
+    agent.update_normalizers(batch.obs)
+    for i in range(2):
+        agent.update(batch, update_actor=i == 1)
+    buf = io.BytesIO()
+    torch.save(agent.state_dict(), buf)
+    buf.seek(0)
+    fresh = make_agent(seed=99, **kw)
+    fresh.load_state_dict(torch.load(buf, weights_only=False))
+
+    def rollout(a: AsymmetricAgent) -> np.ndarray:
+        hidden, out = a.initial_hidden(3), []
+        for t in range(4):
+            act, hidden = a.act(step_obs(batch, t), hidden, batch.is_first[:, t] | (t == 0), explore=False)
+            out.append(act)
+        return np.stack(out)
+
+    np.testing.assert_array_equal(rollout(agent), rollout(fresh))
+    agent.generator.manual_seed(5)
+    fresh.generator.manual_seed(5)
+    for _ in range(2):  # optimiser states too: the parameters after a step must agree
+        assert agent.update(batch, update_actor=True) == fresh.update(batch, update_actor=True)
+        assert same(params(agent.actor), params(fresh.actor)) and same(params(agent.critic), params(fresh.critic))
+    np.testing.assert_array_equal(rollout(agent), rollout(fresh))
+    with pytest.raises(ValueError, match="aux_weight"):
+        make_agent(**kw, aux_weight=0.5).load_state_dict(agent.state_dict())
+
+
+@pytest.mark.parametrize("actor,core", [("recurrent", "gru"), ("recurrent", "lstm"), ("frame-stack", "gru")])
+def test_traced_export_matches_act(actor: str, core: str) -> None:
+    agent = make_agent(actor=actor, core=core)
+    batch = make_batch(seed=3, b=2)
+    agent.update_normalizers(batch.obs)
+    agent.update(batch, update_actor=True)
+    exported = agent.actor_for_export()
+    assert not any(p.requires_grad for p in exported.parameters())
+    hidden0 = agent.initial_hidden(2)
+    first0 = torch.ones(2, dtype=torch.bool)
+    o = step_obs(batch, 0)
+    example = (torch.from_numpy(o["image"]), torch.from_numpy(o["proprio"]), torch.from_numpy(o["desired_goal"]),
+               hidden0.prev_action, hidden0.actor, first0)
+    with torch.no_grad():
+        traced = torch.jit.trace(exported, example, check_trace=False)
+    hidden, ex_hidden, prev = agent.initial_hidden(2), hidden0.actor, hidden0.prev_action
+    for t in range(5):
+        first = np.array([t == 0, t in (0, 3)])
+        o = step_obs(batch, t)
+        a_act, hidden = agent.act(o, hidden, first, explore=False)
+        with torch.no_grad():
+            a_tr, ex_hidden = traced(torch.from_numpy(o["image"]), torch.from_numpy(o["proprio"]),
+                                     torch.from_numpy(o["desired_goal"]), prev, ex_hidden, torch.from_numpy(first))
+        prev = a_tr
+        np.testing.assert_allclose(a_tr.numpy(), a_act, atol=1e-5)
+    # the deployable module holds (copies of) the normalisers
+    assert torch.equal(exported.proprio_norm.mean_f32, agent.proprio_norm.mean_f32)
+    with pytest.raises(ValueError, match="cannot be exported"):
+        make_agent(actor="state").actor_for_export()
+
+
+# ----------------------------------------------------------------------------- config
+
+
+def test_kind_tuples_agree_between_config_and_networks() -> None:
+    assert CRITIC_KINDS == NET_CRITIC_KINDS and CORE_KINDS == NET_CORE_KINDS
+
+
+def test_config_roundtrip_and_every_field_documented() -> None:
+    import inspect
+
+    cfg = AgentConfig(mlp_hidden=[64, 64], encoder_strides=[2, 1, 1, 1])  # lists accepted
+    assert cfg.mlp_hidden == (64, 64) and hash(cfg)
+    assert AgentConfig.from_dict(cfg.to_dict()) == cfg
+    src = inspect.getsource(AgentConfig)
+    for f in dataclasses.fields(AgentConfig):
+        after = src.split(f"\n    {f.name}:", 1)[1].split("\n", 2)
+        assert after[1].strip().startswith('"""'), f"field {f.name} lacks a docstring line"
+    with pytest.raises(ValueError, match="valid fields"):
+        AgentConfig.from_dict({"gama": 0.9})
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(actor="pixels"), r"choose one of \('recurrent', 'frame-stack', 'state'\)"),
+        (dict(critic="q"), r"choose one of \('state', 'history-state', 'history'\)"),
+        (dict(algo="sac"), r"choose one of \('td3', 'ddpg'\)"),
+        (dict(core="rnn"), r"choose one of \('gru', 'lstm'\)"),
+        (dict(frame_stack=0), "frame_stack"),
+        (dict(policy_delay=0), "policy_delay"),
+        (dict(gamma=1.0), "gamma"),
+        (dict(tau=0.0), "tau"),
+        (dict(encoder_strides=(3,)), "encoder_strides"),
+        (dict(actor_lr=-1.0), "actor_lr"),
+        (dict(random_eps=2.0), "random_eps"),
+        (dict(aux_weight=-1.0), "aux_weight"),
+        (dict(critic="state", critic_share_actor_encoder=True), "history critics only"),
+        (dict(actor="state", critic="history", critic_share_actor_encoder=True), "pixel actor"),
+    ],
+)
+def test_bad_config_values_raise(kw: dict[str, Any], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        AgentConfig(**kw)
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(actor="recurrent", critic="state"), "needs images"),
+        (dict(actor="frame-stack", critic="state"), "needs images"),
+        (dict(actor="state", critic="history-state"), "needs images"),
+        (dict(actor="state", critic="history"), "needs images"),
+    ],
+)
+def test_image_kinds_need_an_image_spec(kw: dict[str, Any], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        make_agent(spec=STATE_SPEC, **kw)
+
+
+def test_load_state_dict_rejects_mismatched_config() -> None:
+    a = make_agent(tau=0.01)
+    b = make_agent(tau=0.02)
+    with pytest.raises(ValueError, match=r"\['tau'\]"):
+        b.load_state_dict(a.state_dict())
+    b.load_state_dict(a.state_dict(), strict_config=False)
+    with pytest.raises(ValueError, match="obs_spec"):
+        make_agent(spec=ObsSpec((H, H, 3), 10, 10)).load_state_dict(a.state_dict())
