@@ -1,0 +1,155 @@
+"""Training configuration: frozen dataclasses with every field documented (tyro reads the
+docstrings into ``robo-asym train --help``). Presets live as JSON in ``train/``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from robo_asym.algorithms.config import AgentConfig
+
+PRESET_DIR = Path(__file__).resolve().parents[1] / "train"
+HER_STRATEGIES = ("future", "final", "episode", "none")
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: environment, data collection, replay/HER, schedule, evaluation and output."""
+
+    task: str = "push"
+    """Fetch task: reach, push or pick_and_place."""
+    image_size: int = 84
+    """Actor camera resolution (square, pixels)."""
+    camera: str = "front"
+    """Actor camera: front, side or wrist."""
+    randomization: str = "train"
+    """Randomisation split used for training episodes."""
+    strength: float = 1.0
+    """Scale of every randomisation range during training."""
+    flicker: float = 0.0
+    """Probability per step that the actor's image is blanked (partial observability)."""
+    total_steps: int = 100_000
+    """Environment steps to train for (summed over all workers)."""
+    num_envs: int = 1
+    """Parallel environments. 1 steps in-process; more use gymnasium's AsyncVectorEnv (one process each)."""
+    seed: int = 0
+    """Run seed: every generator (envs, replay sampling, networks, exploration) derives from it."""
+    warmup_steps: int = 2_000
+    """Steps of uniform random actions before learning starts."""
+    batch_size: int = 32
+    """Sequences per update."""
+    seq_len: int = 8
+    """Transitions per sampled sequence (the part the losses use)."""
+    burn_in: int = 0
+    """Extra leading steps per sequence that only warm up recurrent state (no gradient)."""
+    updates_per_step: float = 0.25
+    """Gradient updates (critic) per environment step; the actor updates every policy_delay of them."""
+    replay_capacity: int = 200_000
+    """Replay size in environment steps (whole episodes; images stored once, uint8)."""
+    her_strategy: str = "future"
+    """Hindsight relabelling: future, final, episode or none."""
+    her_k: int = 4
+    """HER relabelled goals per real goal: a fraction k/(k+1) of sequences is relabelled."""
+    eval_every: int = 5_000
+    """Evaluate every N environment steps (0: only at the end)."""
+    eval_episodes: int = 10
+    """Episodes per split and evaluation."""
+    eval_splits: tuple[str, ...] = ("train", "heldout")
+    """Randomisation splits to evaluate on."""
+    log_every: int = 1_000
+    """Write a metrics line every N environment steps."""
+    checkpoint_every: int = 10_000
+    """Write checkpoints/latest.pt every N environment steps (at episode boundaries)."""
+    save_replay: bool = False
+    """Also save the replay buffer with each checkpoint, so --resume continues exactly."""
+    device: str = "auto"
+    """auto (CUDA when available, else CPU), cpu or cuda."""
+    torch_threads: int = 0
+    """torch intra-op threads (0: leave torch's default)."""
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """Agent hyper-parameters and kinds (actor, critic, algo)."""
+
+    def __post_init__(self) -> None:
+        from robo_asym.envs.tasks import TASKS
+        from robo_asym.randomisation import available_splits
+        from robo_asym.rendering.renderer import CAMERAS
+
+        def positive_int(name: str, minimum: int = 1) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+                raise ValueError(f"{name} must be a whole number >= {minimum}, got {v!r}")
+
+        if self.task not in TASKS:
+            raise ValueError(f"unknown task {self.task!r}; valid: {sorted(TASKS)}")
+        if self.camera not in CAMERAS:
+            raise ValueError(f"unknown camera {self.camera!r}; valid: {sorted(CAMERAS)}")
+        splits = available_splits()
+        for s in (self.randomization, *self.eval_splits):
+            if s not in splits:
+                raise ValueError(f"unknown randomisation split {s!r}; valid: {splits}")
+        for name in ("total_steps", "num_envs", "batch_size", "seq_len", "replay_capacity", "eval_episodes"):
+            positive_int(name)
+        for name in ("warmup_steps", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
+                     "torch_threads"):
+            positive_int(name, 0)
+        if not 16 <= self.image_size <= 1024:
+            raise ValueError(f"image_size must be in 16..1024, got {self.image_size}")
+        if not (math.isfinite(self.updates_per_step) and self.updates_per_step > 0):
+            raise ValueError(f"updates_per_step must be > 0, got {self.updates_per_step}")
+        if self.her_strategy not in HER_STRATEGIES:
+            raise ValueError(f"unknown her_strategy {self.her_strategy!r}; valid: {list(HER_STRATEGIES)}")
+        if self.device not in DEVICES:
+            raise ValueError(f"unknown device {self.device!r}; valid: {list(DEVICES)}")
+        if not 0.0 <= self.flicker <= 1.0:
+            raise ValueError(f"flicker must be in [0, 1], got {self.flicker}")
+        if not (math.isfinite(self.strength) and self.strength >= 0):
+            raise ValueError(f"strength must be >= 0, got {self.strength}")
+        if self.seq_len + self.burn_in > 50:
+            raise ValueError(f"seq_len + burn_in must fit a 50-step episode, got {self.seq_len + self.burn_in}")
+        object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
+
+    @property
+    def obs_mode(self) -> str:
+        """pixels unless no network needs images (oracle actor with the state critic)."""
+        a = self.agent
+        return "pixels" if (a.uses_pixel_actor or a.uses_history_critic) else "state"
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["eval_splits"] = list(self.eval_splits)
+        d["agent"] = self.agent.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "TrainConfig":
+        d = dict(d)
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown TrainConfig field(s) {sorted(unknown)}; valid: {sorted(names)}")
+        agent = d.pop("agent", {})
+        if not isinstance(agent, AgentConfig):
+            agent = AgentConfig.from_dict(agent) if hasattr(AgentConfig, "from_dict") else AgentConfig(**agent)
+        if "eval_splits" in d:
+            d["eval_splits"] = tuple(d["eval_splits"])
+        return cls(agent=agent, **d)
+
+
+def available_presets() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.json"))
+
+
+def load_preset(name: str) -> TrainConfig:
+    """A preset from ``train/NAME.json``: a partial TrainConfig dict (with an optional ``agent`` dict)."""
+    names = available_presets()
+    if name not in names:
+        raise ValueError(f"unknown preset {name!r}; valid: {names}")
+    raw = json.loads((PRESET_DIR / f"{name}.json").read_text())
+    raw.pop("_doc", None)
+    agent = AgentConfig(**raw.pop("agent", {}))
+    return TrainConfig.from_dict({**raw, "agent": agent})

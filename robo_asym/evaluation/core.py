@@ -1,0 +1,134 @@
+"""Roll a policy out on one randomisation split and summarise: success rate with a 95% Wilson
+interval, mean final goal distance, mean return. Deterministic for a given seed and policy."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Mapping, Protocol
+
+import numpy as np
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval for a binomial proportion (Wilson 1927)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+class RolloutPolicy(Protocol):
+    def reset(self, batch_size: int) -> None: ...
+
+    def act(self, obs: Mapping[str, np.ndarray], first: np.ndarray) -> np.ndarray: ...
+
+
+class AgentPolicy:
+    """A trained agent's actor, hidden state carried through each episode, no exploration noise."""
+
+    def __init__(self, agent: Any) -> None:
+        self.agent = agent
+        self.hidden = None
+
+    def reset(self, batch_size: int) -> None:
+        self.hidden = self.agent.initial_hidden(batch_size)
+
+    def act(self, obs: Mapping[str, np.ndarray], first: np.ndarray) -> np.ndarray:
+        action, self.hidden = self.agent.act(obs, self.hidden, first, explore=False)
+        return action
+
+
+class ExpertPolicy:
+    """Scripted experts (one per parallel episode) behind the same interface."""
+
+    def __init__(self, task: str) -> None:
+        from robo_asym.experts import scripted
+
+        self.task = task
+        self.experts: list = []
+        self._make = lambda: scripted(task)
+
+    def reset(self, batch_size: int) -> None:
+        self.experts = [self._make() for _ in range(batch_size)]
+        for e in self.experts:
+            e.reset()
+
+    def act(self, obs: Mapping[str, np.ndarray], first: np.ndarray) -> np.ndarray:
+        return np.stack([e.act({k: v[i] for k, v in obs.items()}) for i, e in enumerate(self.experts)])
+
+
+def evaluate(
+    policy: RolloutPolicy,
+    *,
+    task: str,
+    split: str,
+    episodes: int,
+    seed: int,
+    image_size: int = 84,
+    camera: str = "front",
+    obs_mode: str = "pixels",
+    strength: float = 1.0,
+    group_strength: Mapping[str, float] | None = None,
+    flicker: float = 0.0,
+    recorder: Any | None = None,
+    record_episodes: int = 0,
+    q_fn: Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """Run ``episodes`` episodes; episode ``i`` uses env seed ``seed + i`` (paired across splits: the
+    same seeds give the same object and goal layouts under every split).
+
+    With a ``recorder`` (:class:`~robo_asym.evaluation.recording.RolloutRecorder`) the first
+    ``record_episodes`` episodes are recorded; ``q_fn(obs_seq, actions) -> (T,)`` gives the critic's
+    value of the taken actions (``obs_seq``: key -> (1, T+1, ...), actions (1, T, A)).
+    """
+    import robo_asym
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    env = robo_asym.make(task, randomization=split, image_size=image_size, camera=camera, obs_mode=obs_mode,
+               strength=strength, group_strength=group_strength, flicker=flicker)
+    successes, final_dist, returns = [], [], []
+    try:
+        for ep in range(episodes):
+            obs, info = env.reset(seed=seed + ep)
+            policy.reset(1)
+            first = np.ones(1, dtype=bool)
+            ret, done = 0.0, False
+            record = recorder is not None and ep < record_episodes
+            if record:
+                recorder.begin_episode(env, obs, info)
+                seq, acts = {k: [v] for k, v in obs.items()}, []
+            while not done:
+                action = policy.act({k: v[None] for k, v in obs.items()}, first)[0]
+                obs, r, term, trunc, info = env.step(action)
+                if record:
+                    recorder.step(env, action, r, obs, info)
+                    acts.append(np.asarray(action, dtype=np.float32))
+                    for k, v in obs.items():
+                        seq[k].append(v)
+                first[:] = False
+                ret += r
+                done = term or trunc
+            if record:
+                if q_fn is not None:
+                    q = q_fn({k: np.stack(v)[None] for k, v in seq.items()}, np.stack(acts)[None])
+                    recorder.log_critic_values(np.asarray(q).reshape(-1))
+                recorder.end_episode()
+            successes.append(float(info["is_success"]))
+            final_dist.append(float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])))
+            returns.append(ret)
+    finally:
+        env.close()
+    k = int(round(sum(successes)))
+    return {
+        "success_rate": k / episodes,
+        "ci95": list(wilson_interval(k, episodes)),
+        "episodes": episodes,
+        "successes": k,
+        "mean_final_distance": float(np.mean(final_dist)),
+        "mean_return": float(np.mean(returns)),
+        "seed": seed,
+    }

@@ -1,0 +1,1 @@
+"""The training loop: stepping, replay, updates, evaluation, checkpoints, metrics."""

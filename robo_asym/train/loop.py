@@ -1,0 +1,343 @@
+"""The one training loop for every actor/critic/algo variant.
+
+Owns stepping, replay, HER, the update schedule, evaluation, checkpoints and metrics; the agent
+(:class:`robo_asym.algorithms.td3.AsymmetricAgent`) owns only networks and update rules.
+
+Update schedule: after ``warmup_steps`` random steps, ``updates_per_step`` gradient updates per
+env step (fractions accumulate), each on ``batch_size`` sequences of ``seq_len`` transitions
+(+ ``burn_in``); the actor and targets update on every ``policy_delay``-th one (TD3). With the
+``state`` critic a critic-only update touches no image gradient, which is what makes pixel
+training fit a CPU budget (../shared/FACTS.md).
+
+Resume: checkpoints are written at episode boundaries with every generator's state (envs,
+replay sampling, the agent's torch generator); with ``save_replay`` the replay is saved too and a
+resumed run reproduces the uninterrupted one. Without it the replay restarts empty (learning
+pauses until ``batch_size`` episodes are back). A checkpoint written on Ctrl-C drops the episode
+in flight, so a run resumed from it is not bit-identical.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import shutil
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import robo_asym
+from robo_asym.algorithms.td3 import AsymmetricAgent, NonFiniteLossError
+from robo_asym.config import TrainConfig
+from robo_asym.envs.tasks import get_task
+from robo_asym.evaluation import AgentPolicy, evaluate
+from robo_asym.io import atomic_write_json, git_revision, machine_info
+from robo_asym.logging import ProgressLine, make_logger
+from robo_asym.replay import EpisodeReplay, relabel
+from robo_asym.rewards import sparse_goal_reward
+from robo_asym.train.checkpoint import load_checkpoint, save_checkpoint
+from robo_asym.train.collect import EnvPool, EpisodeBuffer
+
+
+class TrainingStopped(RuntimeError):
+    """Raised (after saving what can be saved) when a run stops early: Ctrl-C or a non-finite loss."""
+
+    def __init__(self, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+def available_memory_bytes() -> int | None:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' requested but CUDA is not available; use --device cpu or auto")
+    return torch.device(name)
+
+
+def _derive_seeds(seed: int) -> dict[str, int]:
+    children = np.random.SeedSequence(seed).spawn(4)
+    names = ("envs", "replay", "torch", "warmup")
+    return {n: int(c.generate_state(1, dtype=np.uint32)[0]) for n, c in zip(names, children)}
+
+
+def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if not overwrite:
+            raise ValueError(
+                f"run directory {run_dir} already exists and is not empty; pass --resume to continue it, "
+                "--overwrite to replace it, or choose another --out"
+            )
+        shutil.rmtree(run_dir)
+    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+
+
+class Trainer:
+    """Builds everything for one run; :meth:`run` trains to ``cfg.total_steps``."""
+
+    def __init__(self, cfg: TrainConfig | None, run_dir: str | Path, *, resume: bool = False,
+                 overwrite: bool = False, progress: bool = True, total_steps: int | None = None) -> None:
+        self.run_dir = Path(run_dir)
+        ckpt = None
+        if resume:
+            ckpt = load_checkpoint(self.run_dir / "checkpoints" / "latest.pt")
+            saved = TrainConfig.from_dict(ckpt["config"])
+            # Only the length of the run may change on resume.
+            cfg = dataclasses.replace(saved, total_steps=total_steps or saved.total_steps)
+        elif cfg is None:
+            raise ValueError("a TrainConfig is required unless resuming")
+        self.cfg = cfg
+        self.task = get_task(cfg.task)
+        obs_mode = cfg.obs_mode
+        spec_probe = robo_asym.make(cfg.task, obs_mode="state", randomization="none")
+        state_dim = spec_probe.obs_spec.state_dim
+        spec_probe.close()
+        from robo_asym.specs import PROPRIO_DIM, ObsSpec
+
+        obs_spec = ObsSpec(
+            image_shape=(cfg.image_size, cfg.image_size, 3) if obs_mode == "pixels" else None,
+            proprio_dim=PROPRIO_DIM,
+            state_dim=state_dim,
+        )
+        need = EpisodeReplay.bytes_needed(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
+        avail = available_memory_bytes()
+        self.replay_bytes = need
+        print(f"replay: {cfg.replay_capacity} steps, {need / 2**30:.2f} GiB"
+              + (f" (available: {avail / 2**30:.1f} GiB)" if avail else ""))
+        if avail is not None and need > 0.8 * avail:
+            raise ValueError(
+                f"the replay would take {need / 2**30:.1f} GiB but only {avail / 2**30:.1f} GiB is available; "
+                f"lower --replay-capacity (each 84x84 step costs ~{max(1, need // cfg.replay_capacity) // 1024} KiB)"
+            )
+        if not resume:
+            prepare_run_dir(self.run_dir, overwrite)
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
+        self.device = resolve_device(cfg.device)
+        self.seeds = _derive_seeds(cfg.seed)
+        self.generator = torch.Generator(device="cpu").manual_seed(self.seeds["torch"])
+        self.rng = np.random.default_rng(self.seeds["replay"])
+        self.warmup_rng = np.random.default_rng(self.seeds["warmup"])
+        self.agent = AsymmetricAgent(cfg.agent, obs_spec, self.device, self.generator)
+        self.replay = EpisodeReplay(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
+        self.reward_fn = functools.partial(sparse_goal_reward, threshold=self.task.distance_threshold)
+        self.pool = EnvPool(
+            cfg.num_envs, self.seeds["envs"], task=cfg.task, randomization=cfg.randomization,
+            image_size=cfg.image_size, obs_mode=obs_mode, camera=cfg.camera, strength=cfg.strength,
+            flicker=cfg.flicker,
+        )
+        self.obs_spec = obs_spec
+        self.env_steps = 0
+        self.episodes = 0
+        self.pending_updates = 0.0
+        self.recent_success: deque[float] = deque(maxlen=100)
+        self.last_metrics: dict[str, float] = {}
+        self.update_seconds = 0.0
+        self.evals: list[dict[str, Any]] = []
+        if ckpt is not None:
+            self._restore(ckpt)
+        else:
+            atomic_write_json(self.run_dir / "config.json", {
+                "config": cfg.to_dict(), "seed": cfg.seed, "version": robo_asym.__version__,
+                "revision": git_revision(), "machine": machine_info(), "device": str(self.device),
+                "obs_spec": obs_spec.to_dict(),
+            })
+        self.logger = make_logger(self.run_dir)
+        self.progress = ProgressLine(cfg.total_steps) if progress else None
+
+    # ------------------------------------------------------------------ checkpoints
+    def _payload(self) -> dict[str, Any]:
+        return {
+            "version": robo_asym.__version__,
+            "config": self.cfg.to_dict(),
+            "task": self.cfg.task,
+            "obs_spec": self.obs_spec.to_dict(),
+            "agent": self.agent.state_dict(),
+            "env_steps": self.env_steps,
+            "episodes": self.episodes,
+            "pending_updates": self.pending_updates,
+            "recent_success": list(self.recent_success),
+            "rng": {
+                "replay": self.rng.bit_generator.state,
+                "warmup": self.warmup_rng.bit_generator.state,
+                "torch": self.generator.get_state(),
+            },
+            "env_rng": self.pool.rng_states(),
+            "has_replay": self.cfg.save_replay,
+        }
+
+    def save(self, name: str = "latest.pt") -> Path:
+        ckdir = self.run_dir / "checkpoints"
+        if self.cfg.save_replay:
+            from robo_asym.io import atomic_write
+
+            state = self.replay.state_dict()
+            atomic_write(ckdir / "replay.npz", lambda f: np.savez(f, **state))
+        return save_checkpoint(ckdir / name, self._payload())
+
+    def _restore(self, ckpt: dict[str, Any]) -> None:
+        if ckpt.get("version") != robo_asym.__version__:
+            raise ValueError(f"checkpoint is from robo_asym {ckpt.get('version')}, this is {robo_asym.__version__}")
+        self.agent.load_state_dict(ckpt["agent"])
+        self.env_steps = int(ckpt["env_steps"])
+        self.episodes = int(ckpt["episodes"])
+        self.pending_updates = float(ckpt["pending_updates"])
+        self.recent_success.extend(ckpt["recent_success"])
+        self.rng.bit_generator.state = ckpt["rng"]["replay"]
+        self.warmup_rng.bit_generator.state = ckpt["rng"]["warmup"]
+        self.generator.set_state(ckpt["rng"]["torch"])
+        self.pool.set_rng_states(ckpt["env_rng"])
+        replay_file = self.run_dir / "checkpoints" / "replay.npz"
+        if ckpt.get("has_replay") and replay_file.is_file():
+            with np.load(replay_file) as z:
+                self.replay.load_state_dict({k: z[k] for k in z.files})
+        print(f"resumed {self.run_dir} at {self.env_steps} env steps ({self.replay.num_episodes} episodes in replay)")
+
+    # ------------------------------------------------------------------ training
+    def _update(self) -> None:
+        cfg = self.cfg
+        sample = self.replay.sample(cfg.batch_size, cfg.seq_len, self.rng, burn_in=cfg.burn_in)
+        batch = relabel(sample, cfg.her_strategy, cfg.her_k, self.rng, self.reward_fn)
+        t0 = time.perf_counter()
+        update_actor = self.agent.num_updates % self.agent.policy_delay == 0
+        self.last_metrics.update(self.agent.update(batch, update_actor=update_actor))
+        self.update_seconds += time.perf_counter() - t0
+
+    def evaluate(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for split in self.cfg.eval_splits:
+            res = evaluate(AgentPolicy(self.agent), task=self.cfg.task, split=split,
+                           episodes=self.cfg.eval_episodes, seed=10_000_000 + self.cfg.seed,
+                           image_size=self.cfg.image_size, camera=self.cfg.camera, obs_mode=self.cfg.obs_mode)
+            out[f"eval/{split}/success_rate"] = res["success_rate"]
+            out[f"eval/{split}/mean_final_distance"] = res["mean_final_distance"]
+        self.evals.append({"env_steps": self.env_steps, **out})
+        return out
+
+    def _log(self, t_start: float, steps_start: int, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        elapsed = time.perf_counter() - t_start
+        m: dict[str, Any] = {
+            "env_steps": self.env_steps,
+            "episodes": self.episodes,
+            "updates": self.agent.num_updates,
+            "charts/sps": (self.env_steps - steps_start) / max(elapsed, 1e-9),
+            "charts/elapsed_s": elapsed,
+            "charts/update_s": self.update_seconds,
+            "rollout/success_rate": float(np.mean(self.recent_success)) if self.recent_success else float("nan"),
+        }
+        m.update(self.last_metrics)
+        if extra:
+            m.update(extra)
+        self.logger.log(m)
+        return m
+
+    def run(self) -> dict[str, Any]:
+        cfg = self.cfg
+        K, T = cfg.num_envs, self.task.max_episode_steps
+        buf = EpisodeBuffer(self.obs_spec, K, T)
+        t_start, steps_start = time.perf_counter(), self.env_steps
+        next_log = (self.env_steps // cfg.log_every + 1) * cfg.log_every if cfg.log_every else math.inf
+        next_eval = (self.env_steps // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else math.inf
+        next_ckpt = (self.env_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every if cfg.checkpoint_every else math.inf
+        min_episodes = max(1, math.ceil(cfg.batch_size / 8))
+        try:
+            while self.env_steps < cfg.total_steps:
+                obs, _ = self.pool.reset()
+                buf.start(obs)
+                hidden = self.agent.initial_hidden(K)
+                first = np.ones(K, dtype=bool)
+                for _ in range(T):
+                    if self.env_steps < cfg.warmup_steps:
+                        action = self.warmup_rng.uniform(-1, 1, size=(K, 4)).astype(np.float32)
+                    else:
+                        action, hidden = self.agent.act(obs, hidden, first, explore=True)
+                    obs, reward, done, info = self.pool.step(action)
+                    buf.add(action, reward, obs)
+                    first[:] = False
+                    self.env_steps += K
+                    if self.env_steps >= cfg.warmup_steps and self.replay.num_episodes >= min_episodes:
+                        self.pending_updates += cfg.updates_per_step * K
+                        while self.pending_updates >= 1.0:
+                            self._update()
+                            self.pending_updates -= 1.0
+                    if self.progress is not None:
+                        self.progress.update(self.env_steps, self._progress_fields(t_start, steps_start))
+                    if done.all():
+                        break
+                for ep in buf.episodes():
+                    ep.pop("reward")
+                    self.replay.add_episode(ep)
+                    self.agent.update_normalizers(ep["obs"])
+                self.recent_success.extend(info["is_success"].tolist())
+                self.episodes += K
+                extra: dict[str, Any] = {}
+                if self.env_steps >= next_eval:
+                    extra.update(self.evaluate())
+                    next_eval += cfg.eval_every * max(1, math.ceil((self.env_steps - next_eval) / cfg.eval_every + 1e-9))
+                if self.env_steps >= next_log or extra:
+                    self._log(t_start, steps_start, extra)
+                    while next_log <= self.env_steps:
+                        next_log += cfg.log_every
+                if self.env_steps >= next_ckpt:
+                    self.save("latest.pt")
+                    while next_ckpt <= self.env_steps:
+                        next_ckpt += cfg.checkpoint_every
+        except NonFiniteLossError as exc:
+            self._close()
+            raise TrainingStopped(
+                f"stopped: {exc.name} became {exc.value} at {self.env_steps} env steps; the last good checkpoint "
+                f"is {self.run_dir / 'checkpoints' / 'latest.pt'} (not overwritten)", exit_code=3
+            ) from exc
+        except KeyboardInterrupt as exc:
+            path = self.save("latest.pt")
+            self._close()
+            raise TrainingStopped(f"interrupted at {self.env_steps} env steps; wrote {path} "
+                                  f"(resume with --resume {self.run_dir})", exit_code=130) from exc
+        final_eval = self.evaluate()
+        summary = self._log(t_start, steps_start, final_eval)
+        self.save("latest.pt")
+        self.save("final.pt")
+        summary["throughput/updates_per_s"] = self.agent.num_updates / max(self.update_seconds, 1e-9)
+        atomic_write_json(self.run_dir / "summary.json", {"final": summary, "evals": self.evals})
+        self._close()
+        return summary
+
+    def _progress_fields(self, t_start: float, steps_start: int) -> dict[str, float]:
+        f = {"sps": (self.env_steps - steps_start) / max(time.perf_counter() - t_start, 1e-9)}
+        if self.recent_success:
+            f["success"] = float(np.mean(self.recent_success))
+        for k in ("losses/critic", "losses/actor", "losses/aux"):
+            if k in self.last_metrics:
+                f[k.split("/")[1]] = self.last_metrics[k]
+        return f
+
+    def _close(self) -> None:
+        if self.progress is not None:
+            self.progress.close()
+        self.logger.close()
+        self.pool.close()
+
+
+def train(cfg: TrainConfig, run_dir: str | Path, **kwargs: Any) -> dict[str, Any]:
+    return Trainer(cfg, run_dir, **kwargs).run()
+
+
+def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:
+    path = Path(run_dir) / "metrics.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]

@@ -1,0 +1,158 @@
+"""The train command end to end, CI-sized: every critic variant and actor kind, resume, stops, errors."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from robo_asym.config import TrainConfig, load_preset
+from robo_asym.train.checkpoint import load_checkpoint
+from robo_asym.train.cli import train_main
+from robo_asym.train.loop import Trainer, TrainingStopped, read_metrics
+
+
+def tiny(**changes) -> TrainConfig:
+    cfg = load_preset("debug")
+    agent_changes = {k: changes.pop(k) for k in list(changes) if k in ("actor", "critic", "algo", "core")}
+    return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **agent_changes), **changes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "kinds",
+    [
+        {"critic": "state"},
+        {"critic": "history-state"},
+        {"critic": "history"},
+        {"actor": "frame-stack"},
+        {"actor": "state"},
+        {"algo": "ddpg", "core": "lstm"},
+    ],
+)
+def test_short_run_writes_checkpoint_and_metrics(tmp_path, kinds):
+    summary = Trainer(tiny(total_steps=200, **kinds), tmp_path / "run", progress=False).run()
+    assert summary["env_steps"] == 200 and summary["updates"] > 0
+    for name in ("config.json", "metrics.jsonl", "summary.json", "checkpoints/latest.pt", "checkpoints/final.pt"):
+        assert (tmp_path / "run" / name).is_file(), name
+    rows = read_metrics(tmp_path / "run")
+    assert rows[-1]["env_steps"] == 200 and "eval/train/success_rate" in rows[-1]
+    assert all(np.isfinite(rows[-1][k]) for k in ("losses/critic",))
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert cfg["seed"] == 0 and cfg["version"] and cfg["revision"]
+    ckpt = load_checkpoint(tmp_path / "run")
+    assert ckpt["config"]["agent"][next(iter(kinds))] == next(iter(kinds.values()))
+
+
+def _actor_params(run_dir):
+    ck = load_checkpoint(run_dir / "checkpoints" / "final.pt")
+    return ck["agent"]["actor"], ck["env_steps"]
+
+
+@pytest.mark.slow
+def test_resume_continues_exactly_with_saved_replay(tmp_path):
+    cfg = tiny(total_steps=400, checkpoint_every=200, save_replay=True)
+    Trainer(cfg, tmp_path / "straight", progress=False).run()
+    Trainer(dataclasses.replace(cfg, total_steps=200), tmp_path / "split", progress=False).run()
+    assert load_checkpoint(tmp_path / "split")["env_steps"] == 200
+    Trainer(None, tmp_path / "split", resume=True, total_steps=400, progress=False).run()
+    a, steps_a = _actor_params(tmp_path / "straight")
+    b, steps_b = _actor_params(tmp_path / "split")
+    assert steps_a == steps_b == 400
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    steps = [r["env_steps"] for r in read_metrics(tmp_path / "split")]
+    assert steps == sorted(steps) and steps[-1] == 400  # the resumed run appended, continuing the count
+
+
+def test_ctrl_c_writes_a_checkpoint(tmp_path, monkeypatch):
+    tr = Trainer(tiny(total_steps=300), tmp_path / "run", progress=False)
+    calls = {"n": 0}
+    real = tr.agent.update
+
+    def interrupt(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(tr.agent, "update", interrupt)
+    with pytest.raises(TrainingStopped) as err:
+        tr.run()
+    assert err.value.exit_code == 130
+    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["env_steps"] > 0
+
+
+def test_nonfinite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
+    from robo_asym.algorithms.td3 import NonFiniteLossError
+
+    tr = Trainer(tiny(total_steps=400, checkpoint_every=200), tmp_path / "run", progress=False)
+    real = tr.agent.update
+
+    def poisoned(*a, **k):
+        if tr.env_steps > 250:
+            raise NonFiniteLossError("losses/critic", float("nan"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(tr.agent, "update", poisoned)
+    with pytest.raises(TrainingStopped) as err:
+        tr.run()
+    assert err.value.exit_code == 3 and "losses/critic" in str(err.value)
+    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["env_steps"] == 200
+
+
+@pytest.mark.slow
+def test_oracle_actor_learns_reach(tmp_path):
+    """A learnability test that really learns: the state actor solves reach in a few thousand steps."""
+    cfg = TrainConfig(
+        task="reach", total_steps=3000, warmup_steps=500, batch_size=128, seq_len=1, updates_per_step=0.5,
+        replay_capacity=10_000, eval_every=0, eval_episodes=20, eval_splits=("train",), log_every=1000,
+        checkpoint_every=0, seed=1,
+        agent=dataclasses.replace(load_preset("push-state").agent, mlp_hidden=(64, 64)),
+    )
+    summary = Trainer(cfg, tmp_path / "run", progress=False).run()
+    assert summary["eval/train/success_rate"] >= 0.9
+
+
+def test_cli_bad_inputs(tmp_path, capsys):
+    assert train_main(["--preset", "nope", "--out", str(tmp_path / "a")]) == 2
+    assert "unknown preset 'nope'" in capsys.readouterr().err
+    assert train_main(["--preset", "debug", "--critic", "oracle", "--out", str(tmp_path / "b")]) == 2
+    assert "critic" in capsys.readouterr().err
+    assert train_main(["--preset", "debug", "--actor", "transformer", "--out", str(tmp_path / "c")]) == 2
+    assert train_main(["--preset", "debug", "--total-steps", "0", "--out", str(tmp_path / "d")]) == 2
+    assert "total_steps" in capsys.readouterr().err
+    assert train_main(["--preset", "debug", "--batch-size", "-1", "--out", str(tmp_path / "e")]) == 2
+    assert train_main(["--preset", "debug"]) == 2  # no --out
+    for name in "abcde":
+        assert not (tmp_path / name).exists()  # nothing written for rejected input
+
+
+def test_existing_run_is_not_overwritten(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "notes.txt").write_text("keep me")
+    assert train_main(["--preset", "debug", "--out", str(run)]) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert (run / "notes.txt").read_text() == "keep me"
+
+
+def test_unreadable_and_mismatched_checkpoints(tmp_path):
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="unreadable or corrupt"):
+        Trainer(None, run, resume=True, progress=False)
+    torch.save({"format": "something else"}, run / "checkpoints" / "latest.pt")
+    with pytest.raises(ValueError, match="not a robo_asym training checkpoint"):
+        Trainer(None, run, resume=True, progress=False)
+    with pytest.raises(ValueError, match="does not exist"):
+        Trainer(None, tmp_path / "missing", resume=True, progress=False)
+
+
+def test_replay_that_does_not_fit_is_refused_before_training(tmp_path):
+    cfg = tiny(image_size=256, replay_capacity=50_000_000)
+    with pytest.raises(ValueError, match="GiB"):
+        Trainer(cfg, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
