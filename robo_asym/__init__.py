@@ -10,7 +10,15 @@ configure_gl()
 
 __version__ = "0.1.0"
 
-from robo_asym.envs import make  # noqa: E402
+
+
+def make(task: str, **kwargs):
+    """Build a randomised Fetch env: see :func:`robo_asym.envs.make` (imported lazily, so that the
+    deploy layer can import ``robo_asym.deploy`` without MuJoCo)."""
+    from robo_asym.envs import make as _make
+
+    return _make(task, **kwargs)
+
 
 _ENV_IDS = {"robo_asym/Reach-v0": "reach", "robo_asym/Push-v0": "push", "robo_asym/PickAndPlace-v0": "pick_and_place"}
 

@@ -23,6 +23,50 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from robo_asym.deploy.export import export_policy
+
+    try:
+        path = export_policy(args.target, args.out, fmt=args.format)
+    except ValueError as exc:
+        print(f"robo-asym export: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+def view_file(path: str, environ=None) -> tuple[int, str]:
+    """Open a recording in the rerun viewer, or explain how to view it elsewhere (no display here)."""
+    import os
+    import shutil
+    from pathlib import Path
+
+    environ = os.environ if environ is None else environ
+    if not Path(path).is_file():
+        return 2, f"robo-asym view: error: recording {path} does not exist"
+    has_display = bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+    viewer = shutil.which("rerun")
+    if has_display and viewer:
+        import subprocess
+
+        return subprocess.call([viewer, path]), ""
+    reason = "no display (DISPLAY/WAYLAND_DISPLAY unset)" if not has_display else "the `rerun` viewer is not on PATH"
+    return 0, (
+        f"cannot open a viewer here: {reason}. To look at {path}:\n"
+        f"  - copy it to a machine with a display and run `rerun {Path(path).name}` "
+        "(pip install rerun-sdk==0.41.*), or\n"
+        f"  - run `rerun --serve-web {path}` here and open the printed address in a browser, or\n"
+        "  - drag the file onto the web viewer at rerun.io/viewer (same version as the file)."
+    )
+
+
+def _view(args: argparse.Namespace) -> int:
+    code, msg = view_file(args.file)
+    if msg:
+        print(msg, file=sys.stderr if code else sys.stdout)
+    return code
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="robo-asym", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -43,6 +87,19 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--episodes", type=int, default=2)
     d.add_argument("--seed", type=int, default=0)
     d.set_defaults(func=_demo)
+
+    sub.add_parser("train", help="train a policy (robo-asym train --help)", add_help=False)
+    sub.add_parser("eval", help="transfer evaluation, sweeps, recordings (robo-asym eval --help)", add_help=False)
+
+    x = sub.add_parser("export", help="write a self-contained deployable actor")
+    x.add_argument("target", help="run directory or checkpoint")
+    x.add_argument("--out", required=True, help="policy file to write (e.g. policy.pt)")
+    x.add_argument("--format", default="torchscript", choices=["torchscript", "onnx"])
+    x.set_defaults(func=_export)
+
+    v = sub.add_parser("view", help="open a rerun recording")
+    v.add_argument("file", help=".rrd file")
+    v.set_defaults(func=_view)
     return p
 
 
@@ -52,6 +109,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from robo_asym.train.cli import train_main
 
         return train_main(argv[1:])
+    if argv and argv[0] == "eval":
+        from robo_asym.evaluation.cli import eval_main
+
+        return eval_main(argv[1:])
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 

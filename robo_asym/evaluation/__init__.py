@@ -1,5 +1,5 @@
 """Evaluation: policies rolled out on randomisation splits, success with Wilson intervals."""
 
-from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy, evaluate, wilson_interval
+from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy, evaluate, summarise, wilson_interval
 
-__all__ = ["AgentPolicy", "ExpertPolicy", "evaluate", "wilson_interval"]
+__all__ = ["AgentPolicy", "ExpertPolicy", "evaluate", "summarise", "wilson_interval"]

@@ -76,6 +76,7 @@ def evaluate(
     recorder: Any | None = None,
     record_episodes: int = 0,
     q_fn: Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray] | None = None,
+    per_episode: bool = False,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes; episode ``i`` uses env seed ``seed + i`` (paired across splits: the
     same seeds give the same object and goal layouts under every split).
@@ -90,7 +91,7 @@ def evaluate(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     env = robo_asym.make(task, randomization=split, image_size=image_size, camera=camera, obs_mode=obs_mode,
                strength=strength, group_strength=group_strength, flicker=flicker)
-    successes, final_dist, returns = [], [], []
+    rows: list[dict[str, Any]] = []
     try:
         for ep in range(episodes):
             obs, info = env.reset(seed=seed + ep)
@@ -117,18 +118,30 @@ def evaluate(
                     q = q_fn({k: np.stack(v)[None] for k, v in seq.items()}, np.stack(acts)[None])
                     recorder.log_critic_values(np.asarray(q).reshape(-1))
                 recorder.end_episode()
-            successes.append(float(info["is_success"]))
-            final_dist.append(float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])))
-            returns.append(ret)
+            rows.append({
+                "seed": seed + ep,
+                "success": float(info["is_success"]),
+                "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
+                "return": ret,
+            })
     finally:
         env.close()
-    k = int(round(sum(successes)))
+    out = summarise(rows, seed=seed)
+    if per_episode:
+        out["per_episode"] = rows
+    return out
+
+
+def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
+    """Aggregate per-episode rows (success, final_distance, return) into the report fields."""
+    n = len(rows)
+    k = int(round(sum(r["success"] for r in rows)))
     return {
-        "success_rate": k / episodes,
-        "ci95": list(wilson_interval(k, episodes)),
-        "episodes": episodes,
+        "success_rate": k / n,
+        "ci95": list(wilson_interval(k, n)),
+        "episodes": n,
         "successes": k,
-        "mean_final_distance": float(np.mean(final_dist)),
-        "mean_return": float(np.mean(returns)),
+        "mean_final_distance": float(np.mean([r["final_distance"] for r in rows])),
+        "mean_return": float(np.mean([r["return"] for r in rows])),
         "seed": seed,
     }

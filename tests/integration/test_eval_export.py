@@ -1,0 +1,196 @@
+"""eval / recordings / export / Policy, on a seconds-long trained run."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import robo_asym
+from robo_asym.cli import main as cli_main
+from robo_asym.cli import view_file
+from robo_asym.config import load_preset
+from robo_asym.deploy import Policy
+from robo_asym.deploy.export import export_policy, load_agent
+from robo_asym.evaluation import AgentPolicy, evaluate, wilson_interval
+from robo_asym.evaluation.cli import eval_main
+from robo_asym.evaluation.recording import RolloutRecorder
+from robo_asym.train.loop import Trainer
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("runs") / "debug"
+    Trainer(load_preset("debug"), d, progress=False).run()
+    return d
+
+
+def test_wilson_interval():
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
+    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(20, 20)[1] == 1.0
+
+
+@pytest.mark.slow
+def test_eval_writes_reports_and_is_deterministic(run_dir, tmp_path):
+    args = [str(run_dir), "--expert", "reach", "--splits", "train,heldout", "--episodes", "3", "--seed", "5"]
+    assert eval_main(args + ["--out", str(tmp_path / "a")]) == 0
+    assert eval_main(args + ["--out", str(tmp_path / "b"), "--num-envs", "2"]) == 0
+    a = json.loads((tmp_path / "a" / "eval.json").read_text())
+    b = json.loads((tmp_path / "b" / "eval.json").read_text())
+    assert a["runs"] == b["runs"]  # same seed, same checkpoint: same numbers, whatever the worker count
+    res = a["runs"]["debug"]["splits"]["heldout"]
+    assert set(res) >= {"success_rate", "ci95", "episodes", "mean_final_distance", "mean_return"}
+    assert res["episodes"] == 3 and a["seed"] == 5
+    assert a["runs"]["expert:reach"]["splits"]["train"]["success_rate"] == 1.0
+    assert "| expert:reach |" in (tmp_path / "a" / "eval.md").read_text()
+    assert (tmp_path / "a" / "eval.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_sweep_writes_curve(tmp_path):
+    assert eval_main(["--expert", "push", "--sweep", "camera", "--levels", "0,2", "--episodes", "2",
+                      "--splits", "train", "--out", str(tmp_path)]) == 0
+    sweep = json.loads((tmp_path / "sweep_camera.json").read_text())
+    assert [p["level"] for p in sweep["runs"]["expert:push"]] == [0.0, 2.0]
+    assert (tmp_path / "sweep_camera.png").is_file()
+
+
+def test_eval_bad_input_writes_nothing(run_dir, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert eval_main([str(run_dir), "--splits", "train,mars", "--out", str(out)]) == 2
+    assert "unknown split(s) ['mars']" in capsys.readouterr().err
+    assert eval_main([str(tmp_path / "missing"), "--out", str(out)]) == 2
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    assert eval_main([str(bad), "--out", str(out)]) == 2
+    assert "corrupt" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        eval_main([str(run_dir), "--sweep", "gravity", "--out", str(out)])
+    assert eval_main([str(run_dir), "--expert", "push", "--out", str(out)]) == 2  # different tasks
+    assert not out.exists()
+
+
+def test_recording_reads_back(run_dir, tmp_path):
+    from rerun.chunk import RrdReader
+
+    agent, cfg, _ = load_agent(run_dir)
+    taken = []
+
+    class Spy(AgentPolicy):
+        def act(self, obs, first):
+            a = super().act(obs, first)
+            taken.append(a[0].copy())
+            return a
+
+    path = tmp_path / "roll.rrd"
+    with RolloutRecorder(path) as rec:
+        evaluate(Spy(agent), task="reach", split="train", episodes=1, seed=0, image_size=cfg.image_size,
+                 recorder=rec, record_episodes=1, q_fn=agent.critic_value)
+    rows: dict[str, list] = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        rows.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    for entity in ("/camera/image", "/world/goal", "/world/geoms/table0", "/critic/q", "/reward", "/success",
+                   "/episodes/0/domain", "/world/trajectory/gripper"):
+        assert entity in rows, entity
+    n_images = sum(b.num_rows for b in rows["/camera/image"])
+    assert n_images == 51  # T+1 frames
+    import cv2
+
+    blob = np.asarray(rows["/camera/image"][0].column("EncodedImage:blob")[0].values.to_pylist(), dtype=np.uint8)
+    img = cv2.imdecode(np.frombuffer(blob.tobytes(), np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape == (cfg.image_size, cfg.image_size, 3)
+    logged = {}
+    for name in ("dx", "dy", "dz", "gripper"):
+        batches = rows[f"/action/{name}"]
+        vals = np.concatenate([np.concatenate(b.column("Scalars:scalars").to_pylist()) for b in batches])
+        steps = np.concatenate([b.column("step").to_numpy() for b in batches])
+        logged[name] = vals[np.argsort(steps)]
+    np.testing.assert_allclose(np.stack([logged[n] for n in ("dx", "dy", "dz", "gripper")], 1), np.stack(taken),
+                               rtol=0, atol=1e-6)
+
+
+def test_export_matches_in_process_actor(run_dir, tmp_path):
+    path = export_policy(run_dir, tmp_path / "policy.pt")
+    policy = Policy.load(path)
+    agent, cfg, _ = load_agent(run_dir)
+    env = robo_asym.make(cfg.task, image_size=cfg.image_size)
+    obs, _ = env.reset(seed=3)
+    hidden = agent.initial_hidden(1)
+    first = np.ones(1, dtype=bool)
+    policy.reset()
+    for _ in range(8):
+        a_ref, hidden = agent.act({k: v[None] for k, v in obs.items()}, hidden, first, explore=False)
+        # the robot loop hands the frame as OpenCV gives it: BGR, any size
+        import cv2
+
+        frame = cv2.cvtColor(obs["image"], cv2.COLOR_RGB2BGR)
+        a = policy.act(frame, obs["proprio"], obs["desired_goal"], color="bgr")
+        np.testing.assert_allclose(a, a_ref[0], rtol=1e-5, atol=1e-6)
+        obs, *_ = env.step(a)
+        first[:] = False
+    env.close()
+
+
+def test_policy_bad_input_and_resizing(run_dir, tmp_path):
+    policy = Policy.load(export_policy(run_dir, tmp_path / "p.pt"))
+    with pytest.raises(ValueError, match="3 colour channels"):
+        policy.act(np.zeros((48, 64, 4), np.uint8), np.zeros(10), np.zeros(3))
+    with pytest.raises(ValueError, match="3 colour channels"):
+        policy.act(np.zeros((48, 64), np.uint8), np.zeros(10), np.zeros(3))
+    with pytest.raises(ValueError, match="proprio"):
+        policy.act(np.zeros((48, 64, 3), np.uint8), np.zeros(7), np.zeros(3))
+    assert policy.act(np.zeros((480, 640, 3), np.uint8), np.zeros(10), np.zeros(3)).shape == (4,)
+    with pytest.raises(ValueError, match="does not exist"):
+        Policy.load(tmp_path / "nope.pt")
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(ValueError, match="not a loadable"):
+        Policy.load(tmp_path / "junk.pt")
+
+
+def test_state_actor_is_not_exportable(tmp_path):
+    import dataclasses
+
+    cfg = load_preset("debug")
+    cfg = dataclasses.replace(cfg, total_steps=100, agent=dataclasses.replace(cfg.agent, actor="state"))
+    Trainer(cfg, tmp_path / "run", progress=False).run()
+    with pytest.raises(ValueError, match="privileged"):
+        export_policy(tmp_path / "run", tmp_path / "p.pt")
+    assert not (tmp_path / "p.pt").exists()
+
+
+def test_deploy_layer_does_not_import_mujoco():
+    # gymnasium (pure Python) is imported to register the env ids; MuJoCo and the simulator are not.
+    code = "import sys, robo_asym.deploy; print('mujoco' in sys.modules, 'robo_asym.envs' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False"]
+
+
+def test_layers_import_downward_only():
+    code = (
+        "import sys, robo_asym.envs, robo_asym.replay;"
+        "print('torch' in sys.modules);"
+        "import robo_asym.algorithms.td3; print('rerun' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False"]  # the env never imports torch; the algorithm never imports rerun
+
+
+def test_view_without_display_explains(tmp_path):
+    f = tmp_path / "x.rrd"
+    f.write_bytes(b"")
+    code, msg = view_file(str(f), environ={})
+    assert code == 0 and "no display" in msg and "rerun" in msg
+    code, msg = view_file(str(tmp_path / "missing.rrd"), environ={})
+    assert code == 2 and "does not exist" in msg
+
+
+def test_cli_help_for_each_subcommand(capsys):
+    for sub in (["bench", "--help"], ["demo", "--help"], ["export", "--help"], ["view", "--help"], ["eval", "--help"]):
+        with pytest.raises(SystemExit) as e:
+            cli_main(sub)
+        assert e.value.code == 0
+    with pytest.raises(SystemExit):
+        cli_main(["train", "--help"])
+    assert "--critic" in capsys.readouterr().out
