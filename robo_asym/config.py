@@ -67,6 +67,8 @@ class TrainConfig:
     """Write checkpoints/latest.pt every N environment steps (at episode boundaries)."""
     save_replay: bool = False
     """Also save the replay buffer with each checkpoint, so --resume continues exactly."""
+    rerun_every: int = 0
+    """Every N training episodes, record one evaluation episode (train split) to RUN_DIR/recordings/ (0: off)."""
     device: str = "auto"
     """auto (CUDA when available, else CPU), cpu or cuda."""
     torch_threads: int = 0
@@ -95,7 +97,7 @@ class TrainConfig:
         for name in ("total_steps", "num_envs", "batch_size", "seq_len", "replay_capacity", "eval_episodes"):
             positive_int(name)
         for name in ("warmup_steps", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
-                     "torch_threads"):
+                     "torch_threads", "rerun_every"):
             positive_int(name, 0)
         if not 16 <= self.image_size <= 1024:
             raise ValueError(f"image_size must be in 16..1024, got {self.image_size}")

@@ -1,5 +1,10 @@
-"""The quick-start job: a short randomised rollout of the scripted expert, saved as a PNG contact sheet,
-per-episode JSON and a rerun recording."""
+"""The quick-start job (``make demo``), on the default push scene:
+
+1. a randomised rollout of the scripted expert: ``rollouts.png`` (contact sheet), ``rollouts.rrd``;
+2. a short training run (the ``debug`` preset moved to push; seconds, not a trained policy): ``run/``;
+3. ``robo-asym eval`` of that run beside the expert on none/train/heldout, with a rerun recording: ``eval/``;
+4. ``robo-asym export`` of its actor: ``policy.pt``.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,7 @@ import numpy as np
 from robo_asym.io import atomic_write, atomic_write_json
 
 
-def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int = 0) -> dict:
+def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int = 0, train: bool = True) -> dict:
     import cv2
 
     import robo_asym
@@ -51,7 +56,29 @@ def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int =
     _write_rerun(out / "rollouts.rrd", frames_log)
     atomic_write_json(out / "summary.json", summary)
     print(f"wrote {out / 'rollouts.png'}, {out / 'rollouts.rrd'}, {out / 'summary.json'}")
+    if train:
+        _train_eval_export(out, task, seed)
     return summary
+
+
+def _train_eval_export(out: Path, task: str, seed: int) -> None:
+    import dataclasses
+
+    from robo_asym.config import load_preset
+    from robo_asym.deploy.export import export_policy
+    from robo_asym.evaluation.cli import eval_main
+    from robo_asym.train.loop import Trainer
+
+    cfg = dataclasses.replace(load_preset("debug"), task=task, seed=seed, total_steps=500, eval_splits=("train",))
+    print(f"training the debug preset on {task} for {cfg.total_steps} steps (a smoke run, not a trained policy)")
+    Trainer(cfg, out / "run", overwrite=True, progress=False).run()
+    code = eval_main([str(out / "run"), "--expert", task, "--episodes", "4", "--seed", str(seed),
+                      "--out", str(out / "eval"), "--rerun", str(out / "eval" / "rollouts.rrd"),
+                      "--rerun-episodes", "1"])
+    if code != 0:
+        raise RuntimeError("demo evaluation failed")
+    print(f"wrote {export_policy(out / 'run', out / 'policy.pt')}")
+    print(f"view the recordings with: robo-asym view {out / 'eval' / 'rollouts.rrd'}")
 
 
 def _write_rerun(path: Path, episodes) -> None:

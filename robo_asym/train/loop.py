@@ -230,6 +230,17 @@ class Trainer:
         self.evals.append({"env_steps": self.env_steps, **out})
         return out
 
+    def record_rollout(self) -> Path:
+        """One evaluation episode on the training split, recorded for rerun (camera, scene, actions, Q)."""
+        from robo_asym.evaluation.recording import RolloutRecorder
+
+        path = self.run_dir / "recordings" / f"episode_{self.episodes:07d}.rrd"
+        with RolloutRecorder(path, application_id="robo_asym_train") as rec:
+            evaluate(AgentPolicy(self.agent), task=self.cfg.task, split=self.cfg.randomization, episodes=1,
+                     seed=20_000_000 + self.episodes, image_size=self.cfg.image_size, camera=self.cfg.camera,
+                     obs_mode="pixels", recorder=rec, record_episodes=1, q_fn=self.agent.critic_value)
+        return path
+
     def _log(self, t_start: float, steps_start: int, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         elapsed = time.perf_counter() - t_start
         m: dict[str, Any] = {
@@ -294,6 +305,8 @@ class Trainer:
                     self._log(t_start, steps_start, extra)
                     while next_log <= self.env_steps:
                         next_log += cfg.log_every
+                if cfg.rerun_every and (self.episodes // K) % max(1, cfg.rerun_every // K) == 0:
+                    self.record_rollout()
                 if self.env_steps >= next_ckpt:
                     self.save("latest.pt")
                     while next_ckpt <= self.env_steps:

@@ -156,3 +156,9 @@ def test_replay_that_does_not_fit_is_refused_before_training(tmp_path):
     with pytest.raises(ValueError, match="GiB"):
         Trainer(cfg, tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_rerun_recordings_during_training(tmp_path):
+    Trainer(tiny(total_steps=200, rerun_every=2), tmp_path / "run", progress=False).run()
+    recs = sorted((tmp_path / "run" / "recordings").glob("*.rrd"))
+    assert len(recs) == 2 and all(r.stat().st_size > 10_000 for r in recs)  # after episodes 2 and 4
