@@ -94,7 +94,7 @@
     <light name="light_fill" directional="false" pos="1.2 1.4 1.8" dir="0 -0.4 -1" diffuse="0.35 0.35 0.35" ambient="0.05 0.05 0.05" specular="0.1 0.1 0.1" castshadow="false" attenuation="1 0 0"/>
     <light name="light_top" directional="true" pos="1.3 0.75 3.0" dir="0 0 -1" diffuse="0.25 0.25 0.25" ambient="0.05 0.05 0.05" specular="0.1 0.1 0.1" castshadow="false"/>
     <!-- The actor's fixed third-person camera, facing the robot across the table. -->
-    <camera name="front" pos="1.85 0.75 1.35" xyaxes="0 1 0 -0.93 0 0.6" fovy="50"/>
+    <camera name="front" pos="1.8 0.75 1.2" xyaxes="0 1 0 -0.842 0 0.540" fovy="45"/>
     <!-- A second fixed view from the robot's left. -->
     <camera name="side" pos="1.3 -0.05 1.05" xyaxes="1 0 0 0 0.6 0.8" fovy="55"/>
   </worldbody>
