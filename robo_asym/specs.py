@@ -10,8 +10,9 @@ simulator and are for the critic and for losses, never for the actor's input.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -94,7 +95,7 @@ class ObsSpec:
         }
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "ObsSpec":
+    def from_dict(cls, d: Mapping) -> ObsSpec:
         shape = d.get("image_shape")
         return cls(
             image_shape=tuple(shape) if shape else None,

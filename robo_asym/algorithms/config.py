@@ -9,8 +9,9 @@ observation spec (e.g. a pixel actor needs images) run in the agent's constructo
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 ACTOR_KINDS: tuple[str, ...] = ("recurrent", "frame-stack", "state")
 CRITIC_KINDS: tuple[str, ...] = ("state", "history-state", "history")
@@ -170,7 +171,7 @@ class AgentConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "AgentConfig":
+    def from_dict(cls, d: Mapping[str, Any]) -> AgentConfig:
         """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError`` naming the valid ones."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)

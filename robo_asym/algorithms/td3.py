@@ -58,7 +58,8 @@ frames; ``act`` never augments.
 from __future__ import annotations
 
 import copy
-from typing import Any, Mapping, NamedTuple, TypeVar
+from collections.abc import Mapping
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import torch

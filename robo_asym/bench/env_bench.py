@@ -13,9 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from robo_asym.io import atomic_write_json, git_revision, machine_info
-
 from robo_asym.bench.gym_robotics_rate import gym_robotics_rate
+from robo_asym.io import atomic_write_json, git_revision, machine_info
 
 
 def _rate(fn, seconds: float) -> tuple[float, int]:

@@ -58,7 +58,7 @@ class Policy:
         self.reset()
 
     @classmethod
-    def load(cls, path: str | Path) -> "Policy":
+    def load(cls, path: str | Path) -> Policy:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"policy file {path} does not exist")

@@ -15,7 +15,8 @@ Every reset draws a :class:`~robo_asym.randomisation.DomainSample` from the env'
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import gymnasium as gym
 import mujoco

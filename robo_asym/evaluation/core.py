@@ -4,7 +4,8 @@ interval, mean final goal distance, mean return. Deterministic for a given seed 
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping, Protocol
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol
 
 import numpy as np
 

@@ -17,8 +17,9 @@ One file per process: pass a distinct path per worker.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -168,7 +169,7 @@ class RolloutRecorder:
         self._tmp.replace(self.path)
         return self.path
 
-    def __enter__(self) -> "RolloutRecorder":
+    def __enter__(self) -> RolloutRecorder:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -7,7 +7,7 @@ displacement in units of 5 cm (clipped to [-1, 1]) and a finger command (+1 open
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 

@@ -33,7 +33,8 @@ training sequence of ``T`` frames costs ``T + k - 1`` encoder images instead of 
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple, Protocol
 
 import torch
 from torch import Tensor, nn

@@ -24,7 +24,7 @@ one history encoder (as DrQ-v2's twin heads share one image encoder).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn

@@ -29,7 +29,7 @@ Random shift (DrQ)
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn

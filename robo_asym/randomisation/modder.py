@@ -15,8 +15,9 @@ MuJoCo changes that silently do nothing unless one more call is made (../shared/
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 SPLITS_FILE = Path(__file__).resolve().parents[2] / "assets" / "splits" / "splits.json"
 

@@ -27,7 +27,7 @@ CAMERAS: dict[str, str] = {
 }
 
 
-_LIVE: "weakref.WeakSet[OffscreenRenderer]" = weakref.WeakSet()
+_LIVE: weakref.WeakSet[OffscreenRenderer] = weakref.WeakSet()
 _exit_hook_registered = False
 
 

@@ -9,7 +9,8 @@ constant goal over its window, as it would in a real episode.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 

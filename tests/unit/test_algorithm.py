@@ -6,7 +6,7 @@ import dataclasses
 import io
 import itertools
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import pytest
@@ -26,6 +26,7 @@ from robo_asym.algorithms import (
 from robo_asym.networks import CORE_KINDS as NET_CORE_KINDS
 from robo_asym.networks import CRITIC_KINDS as NET_CRITIC_KINDS
 from robo_asym.networks import ConvEncoder
+from robo_asym.replay import HerBatch
 from robo_asym.specs import ObsSpec
 
 H = 32
@@ -37,17 +38,8 @@ CPU = torch.device("cpu")
 SMALL = dict(encoder_channels=8, feature_dim=16, rnn_hidden_dim=24, mlp_hidden=(32, 32))
 
 
-class FakeHerBatch(NamedTuple):
-    """Same fields as robo_asym.replay.HerBatch (duck-typed by the agent)."""
-
-    obs: dict[str, np.ndarray]
-    goal: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    is_first: np.ndarray
-    valid: np.ndarray
-    train_mask: np.ndarray
-    relabelled: np.ndarray
+# The replay module's batch type: the agent must consume exactly what the loop hands it.
+FakeHerBatch = HerBatch
 
 
 def make_batch(

@@ -1,0 +1,39 @@
+"""Scripted-expert success over 100 episodes per task and split (targets: >= 95% train, >= 90% heldout).
+
+    .venv/bin/python eval/bench_experts.py [--episodes 100] [--json eval/results/experts.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import robo_asym  # noqa: F401  (GL backend first)
+from robo_asym.evaluation import ExpertPolicy, evaluate
+from robo_asym.io import atomic_write_json, git_revision, machine_info
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--json", default="eval/results/experts.json")
+    args = p.parse_args()
+    rows = {}
+    print(f"{'task':>16} {'split':>8} {'success':>8} {'95% CI':>16} {'final dist':>10}")
+    t0 = time.time()
+    for task in ("reach", "push", "pick_and_place"):
+        for split in ("train", "heldout"):
+            r = evaluate(ExpertPolicy(task), task=task, split=split, episodes=args.episodes, seed=args.seed,
+                         obs_mode="state")
+            rows[f"{task}/{split}"] = r
+            print(f"{task:>16} {split:>8} {r['success_rate']:>8.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
+                  f" {r['mean_final_distance']:>10.3f}")
+    atomic_write_json(args.json, {"benchmark": "experts", "episodes": args.episodes, "seed": args.seed,
+                                  "revision": git_revision(), "machine": machine_info(), "results": rows,
+                                  "seconds": time.time() - t0})
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""Learning benchmark: train a preset, evaluate the final policy, write JSON + a PNG learning curve.
+
+    .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
+        --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50]
+
+Not a test: it prints a table and writes RUN/benchmark.json and RUN/curve.png, and
+eval/results/<name>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import io
+import time
+from pathlib import Path
+
+import robo_asym  # noqa: F401
+from robo_asym.config import load_preset
+from robo_asym.evaluation import AgentPolicy, evaluate
+from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
+from robo_asym.train.loop import Trainer, read_metrics
+
+
+def curve_png(rows: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for key in sorted({k for r in rows for k in r if k.startswith("eval/") and k.endswith("success_rate")}):
+        pts = [(r["env_steps"], r[key]) for r in rows if key in r]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=key.split("/")[1])
+    pts = [(r["env_steps"], r["rollout/success_rate"]) for r in rows if r.get("rollout/success_rate") is not None]
+    ax.plot([p[0] for p in pts], [p[1] for p in pts], alpha=0.5, label="training episodes (with noise)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(0, 1.05)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    atomic_write(path, lambda f: f.write(buf.getvalue()))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--preset", required=True)
+    p.add_argument("--critic", default=None)
+    p.add_argument("--actor", default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--total-steps", type=int, default=None)
+    p.add_argument("--torch-threads", type=int, default=0)
+    p.add_argument("--final-episodes", type=int, default=50)
+    p.add_argument("--out", required=True)
+    args = p.parse_args()
+    cfg = load_preset(args.preset)
+    agent = cfg.agent
+    if args.critic:
+        agent = dataclasses.replace(agent, critic=args.critic)
+    if args.actor:
+        agent = dataclasses.replace(agent, actor=args.actor)
+    cfg = dataclasses.replace(cfg, seed=args.seed, agent=agent, torch_threads=args.torch_threads,
+                              total_steps=args.total_steps or cfg.total_steps)
+    out = Path(args.out)
+    t0 = time.time()
+    trainer = Trainer(cfg, out, overwrite=True, progress=False)
+    summary = trainer.run()
+    train_s = time.time() - t0
+    final = {}
+    for split in ("train", "heldout"):
+        final[split] = evaluate(AgentPolicy(trainer.agent), task=cfg.task, split=split,
+                                episodes=args.final_episodes, seed=50_000_000 + args.seed,
+                                image_size=cfg.image_size, camera=cfg.camera, obs_mode=cfg.obs_mode)
+    rows = read_metrics(out)
+    name = f"{args.preset}-{agent.critic}-{agent.actor}-seed{args.seed}"
+    report = {
+        "benchmark": "learning", "name": name, "preset": args.preset, "seed": args.seed,
+        "critic": agent.critic, "actor": agent.actor, "total_steps": cfg.total_steps,
+        "train_wall_s": train_s, "updates": summary["updates"],
+        "updates_per_s": summary.get("throughput/updates_per_s"),
+        "final_eval": final, "curve": [{k: r[k] for k in r if k == "env_steps" or k.startswith("eval/")}
+                                       for r in rows if any(k.startswith("eval/") for k in r)],
+        "revision": git_revision(), "machine": machine_info(),
+    }
+    atomic_write_json(out / "benchmark.json", report)
+    atomic_write_json(Path("eval/results") / f"{name}.json", report)
+    curve_png(rows, out / "curve.png", name)
+    curve_png(rows, Path("eval/results") / f"{name}.png", name)
+    print(f"{name}: {cfg.total_steps} steps in {train_s / 60:.1f} min, {summary['updates']} updates; final "
+          + ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]" for s, r in final.items()))
+
+
+if __name__ == "__main__":
+    main()
