@@ -61,6 +61,21 @@ REACH_STATE_LAYOUT: dict[str, tuple[int, int]] = {
 }
 
 
+def state_dim(has_object: bool) -> int:
+    """Length of ``state``: 25 with an object (OBJECT_STATE_LAYOUT), 10 without (REACH_STATE_LAYOUT)."""
+    layout = OBJECT_STATE_LAYOUT if has_object else REACH_STATE_LAYOUT
+    return max(stop for _, stop in layout.values())
+
+
+def obs_spec_for(has_object: bool, image_size: int | None) -> "ObsSpec":
+    """The observation spec of a Fetch task; ``image_size=None`` for ``obs_mode="state"``."""
+    return ObsSpec(
+        image_shape=(image_size, image_size, 3) if image_size else None,
+        proprio_dim=PROPRIO_DIM,
+        state_dim=state_dim(has_object),
+    )
+
+
 @dataclass(frozen=True)
 class ObsSpec:
     """Shapes of one environment's observation.

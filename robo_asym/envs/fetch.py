@@ -146,12 +146,8 @@ class FetchEnv(gym.Env):
         )
         self._env_setup()
 
-        state_dim = 25 if self.task.has_object else 10
-        self.obs_spec = specs.ObsSpec(
-            image_shape=(self.image_size, self.image_size, 3) if obs_mode == "pixels" else None,
-            proprio_dim=specs.PROPRIO_DIM,
-            state_dim=state_dim,
-        )
+        self.obs_spec = specs.obs_spec_for(self.task.has_object, self.image_size if obs_mode == "pixels" else None)
+        state_dim = self.obs_spec.state_dim
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
         obs_spaces: dict[str, spaces.Space] = {}
         if obs_mode == "pixels":

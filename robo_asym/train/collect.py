@@ -45,15 +45,12 @@ class EnvPool:
                 fns, shared_memory=True, context="forkserver", autoreset_mode=gym.vector.AutoresetMode.DISABLED
             )
             self._env = None
-            probe = _make_env(**{**make_kwargs, "obs_mode": "state"})  # spaces only, no renderer
-            image_size = make_kwargs.get("image_size", 84)
-            self.obs_spec = specs.ObsSpec(
-                image_shape=(image_size, image_size, 3) if make_kwargs.get("obs_mode", "pixels") == "pixels" else None,
-                proprio_dim=probe.obs_spec.proprio_dim,
-                state_dim=probe.obs_spec.state_dim,
-            )
-            self.max_episode_steps = probe.task.max_episode_steps
-            probe.close()
+            from robo_asym.envs.tasks import get_task
+
+            task = get_task(make_kwargs["task"])
+            pixels = make_kwargs.get("obs_mode", "pixels") == "pixels"
+            self.obs_spec = specs.obs_spec_for(task.has_object, make_kwargs.get("image_size", 84) if pixels else None)
+            self.max_episode_steps = task.max_episode_steps
 
     def reset(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Reset all envs. The first call seeds env i with ``seed + i``; later calls continue each env's stream."""

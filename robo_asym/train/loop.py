@@ -105,16 +105,9 @@ class Trainer:
         self.cfg = cfg
         self.task = get_task(cfg.task)
         obs_mode = cfg.obs_mode
-        spec_probe = robo_asym.make(cfg.task, obs_mode="state", randomization="none")
-        state_dim = spec_probe.obs_spec.state_dim
-        spec_probe.close()
-        from robo_asym.specs import PROPRIO_DIM, ObsSpec
+        from robo_asym.specs import obs_spec_for
 
-        obs_spec = ObsSpec(
-            image_shape=(cfg.image_size, cfg.image_size, 3) if obs_mode == "pixels" else None,
-            proprio_dim=PROPRIO_DIM,
-            state_dim=state_dim,
-        )
+        obs_spec = obs_spec_for(self.task.has_object, cfg.image_size if obs_mode == "pixels" else None)
         need = EpisodeReplay.bytes_needed(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
         avail = available_memory_bytes()
         self.replay_bytes = need

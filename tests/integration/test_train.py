@@ -162,3 +162,26 @@ def test_rerun_recordings_during_training(tmp_path):
     Trainer(tiny(total_steps=200, rerun_every=2), tmp_path / "run", progress=False).run()
     recs = sorted((tmp_path / "run" / "recordings").glob("*.rrd"))
     assert len(recs) == 2 and all(r.stat().st_size > 10_000 for r in recs)  # after episodes 2 and 4
+
+
+@pytest.mark.slow
+def test_vectorised_workers_match_one_env_per_seed(tmp_path):
+    """num_envs=2 runs in worker processes (AsyncVectorEnv); env i is seeded like a single env would be."""
+    from robo_asym.train.collect import EnvPool
+
+    pool = EnvPool(2, seed=11, task="reach", image_size=32, randomization="train")
+    single = EnvPool(1, seed=12, task="reach", image_size=32, randomization="train")
+    obs, info = pool.reset()
+    obs1, _ = single.reset()
+    assert obs["image"].shape == (2, 32, 32, 3) and len(info["domain"]) == 2
+    np.testing.assert_array_equal(obs["image"][1], obs1["image"][0])  # worker 1 got seed 11 + 1
+    a = np.zeros((2, 4), np.float32)
+    o2, r, done, _ = pool.step(a)
+    o1, *_ = single.step(a[:1])
+    np.testing.assert_array_equal(o2["state"][1], o1["state"][0])
+    states = pool.rng_states()
+    pool.set_rng_states(states)
+    pool.close()
+    single.close()
+    summary = Trainer(tiny(total_steps=200, num_envs=2), tmp_path / "run", progress=False).run()
+    assert summary["env_steps"] == 200
