@@ -137,7 +137,7 @@ class TrainConfig:
             raise ValueError(f"unknown TrainConfig field(s) {sorted(unknown)}; valid: {sorted(names)}")
         agent = d.pop("agent", {})
         if not isinstance(agent, AgentConfig):
-            agent = AgentConfig.from_dict(agent) if hasattr(AgentConfig, "from_dict") else AgentConfig(**agent)
+            agent = AgentConfig.from_dict(agent)
         if "eval_splits" in d:
             d["eval_splits"] = tuple(d["eval_splits"])
         return cls(agent=agent, **d)

@@ -1,6 +1,6 @@
 """Domain randomisation: data-defined splits, per-episode samples, exact restore."""
 
-from robo_asym.randomisation.modder import DomainModder, DomainSample, ImageNoise, apply_image_noise
+from robo_asym.randomisation.modder import DomainModder, DomainSample, ImageNoise
 from robo_asym.randomisation.splits import (
     GROUPS,
     SPLITS_FILE,
@@ -22,7 +22,6 @@ __all__ = [
     "DomainSample",
     "ImageNoise",
     "Split",
-    "apply_image_noise",
     "available_splits",
     "get_split",
     "load_splits",

@@ -325,9 +325,3 @@ class ImageNoise:
         noisy += self.bank[start : start + self.size]
         return np.clip(noisy, 0, 255).astype(np.uint8).reshape(self.shape)
 
-
-def apply_image_noise(image: np.ndarray, noise: Mapping[str, Any], rng: np.random.Generator) -> np.ndarray:
-    """One-off application of :class:`ImageNoise` (the env keeps one per episode instead)."""
-    if not noise:
-        return image
-    return ImageNoise(noise, image.shape, rng, bank_frames=1)(image, rng)
