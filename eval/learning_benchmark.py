@@ -1,7 +1,7 @@
 """Learning benchmark: train a preset, evaluate the final policy, write JSON + a PNG learning curve.
 
     .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
-        --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50]
+        --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N]
 
 Not a test: it prints a table and writes RUN/benchmark.json and RUN/curve.png, and
 eval/results/<name>.json.
@@ -52,6 +52,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--torch-threads", type=int, default=0)
+    p.add_argument("--demo-episodes", type=int, default=None, help="override the preset's demo_episodes")
+    p.add_argument("--time-limit-minutes", type=float, default=0.0, help="stop training after this long (0: none)")
     p.add_argument("--final-episodes", type=int, default=50)
     p.add_argument("--out", required=True)
     args = p.parse_args()
@@ -63,6 +65,9 @@ def main() -> None:
         agent = dataclasses.replace(agent, actor=args.actor)
     cfg = dataclasses.replace(cfg, seed=args.seed, agent=agent, torch_threads=args.torch_threads,
                               total_steps=args.total_steps or cfg.total_steps)
+    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes)
+    if args.demo_episodes is not None:
+        cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
     out = Path(args.out)
     t0 = time.time()
     trainer = Trainer(cfg, out, overwrite=True, progress=False)
@@ -74,10 +79,13 @@ def main() -> None:
                                 episodes=args.final_episodes, seed=50_000_000 + args.seed,
                                 image_size=cfg.image_size, camera=cfg.camera, obs_mode=cfg.obs_mode)
     rows = read_metrics(out)
-    name = f"{args.preset}-{agent.critic}-{agent.actor}-seed{args.seed}"
+    demos = f"-demos{cfg.demo_episodes}" if cfg.demo_episodes else ""
+    name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{args.seed}"
     report = {
         "benchmark": "learning", "name": name, "preset": args.preset, "seed": args.seed,
         "critic": agent.critic, "actor": agent.actor, "total_steps": cfg.total_steps,
+        "demo_episodes": cfg.demo_episodes, "config": cfg.to_dict(),
+        "env_steps": trainer.env_steps, "stopped_by": summary["stopped_by"],
         "train_wall_s": train_s, "updates": summary["updates"],
         "updates_per_s": summary.get("throughput/updates_per_s"),
         "final_eval": final, "curve": [{k: r[k] for k in r if k == "env_steps" or k.startswith("eval/")}
@@ -88,7 +96,7 @@ def main() -> None:
     atomic_write_json(Path("eval/results") / f"{name}.json", report)
     curve_png(rows, out / "curve.png", name)
     curve_png(rows, Path("eval/results") / f"{name}.png", name)
-    print(f"{name}: {cfg.total_steps} steps in {train_s / 60:.1f} min, {summary['updates']} updates; final "
+    print(f"{name}: {trainer.env_steps} of {cfg.total_steps} steps ({summary['stopped_by']}) in {train_s / 60:.1f} min, {summary['updates']} updates; final "
           + ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]" for s, r in final.items()))
 
 

@@ -42,6 +42,13 @@ class TrainConfig:
     """Run seed: every generator (envs, replay sampling, networks, exploration) derives from it."""
     warmup_steps: int = 2_000
     """Steps of uniform random actions before learning starts."""
+    demo_episodes: int = 0
+    """Episodes of the task's scripted expert (robo_asym.experts) put into the replay before warm-up
+    (Nair et al. 2018 seed their replay with demonstrations; we seed only, there is no BC loss).
+    The expert reads privileged state; the actor still never does. Their steps count as env steps."""
+    demo_noise: float = 0.1
+    """Std of Gaussian noise added to the expert's actions (clipped to [-1, 1]), so the demos cover
+    more than the expert's own path."""
     batch_size: int = 32
     """Sequences per update."""
     seq_len: int = 8
@@ -64,6 +71,9 @@ class TrainConfig:
     """Randomisation splits to evaluate on."""
     log_every: int = 1_000
     """Write a metrics line every N environment steps."""
+    time_limit_minutes: float = 0.0
+    """Stop at the first episode boundary after this much wall-clock time (0: no limit). The run then
+    ends as if total_steps were reached (final evaluation, final.pt) and summary.json says so."""
     checkpoint_every: int = 10_000
     """Write checkpoints/latest.pt every N environment steps (at episode boundaries)."""
     save_replay: bool = False
@@ -97,7 +107,7 @@ class TrainConfig:
                 raise ValueError(f"unknown randomisation split {s!r}; valid: {splits}")
         for name in ("total_steps", "num_envs", "batch_size", "seq_len", "replay_capacity", "eval_episodes"):
             positive_int(name)
-        for name in ("warmup_steps", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
+        for name in ("warmup_steps", "demo_episodes", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
                      "torch_threads", "rerun_every"):
             positive_int(name, 0)
         if not 16 <= self.image_size <= 1024:
@@ -108,6 +118,10 @@ class TrainConfig:
             raise ValueError(f"unknown her_strategy {self.her_strategy!r}; valid: {list(HER_STRATEGIES)}")
         if self.device not in DEVICES:
             raise ValueError(f"unknown device {self.device!r}; valid: {list(DEVICES)}")
+        if not (math.isfinite(self.time_limit_minutes) and self.time_limit_minutes >= 0):
+            raise ValueError(f"time_limit_minutes must be >= 0 (0: no limit), got {self.time_limit_minutes}")
+        if not (math.isfinite(self.demo_noise) and self.demo_noise >= 0):
+            raise ValueError(f"demo_noise must be >= 0, got {self.demo_noise}")
         if not 0.0 <= self.flicker <= 1.0:
             raise ValueError(f"flicker must be in [0, 1], got {self.flicker}")
         if not (math.isfinite(self.strength) and self.strength >= 0):

@@ -9,6 +9,10 @@ env step (fractions accumulate), each on ``batch_size`` sequences of ``seq_len``
 ``state`` critic a critic-only update touches no image gradient, which is what makes pixel
 training fit a CPU budget (../shared/FACTS.md).
 
+Demonstrations: with ``demo_episodes > 0`` the first episodes are driven by the task's scripted
+expert (plus ``demo_noise``) and go into the replay like any other episode (HER relabels them
+too). Their steps count as env steps and towards ``warmup_steps``.
+
 Resume: checkpoints are written at episode boundaries with every generator's state (envs,
 replay sampling, the agent's torch generator); with ``save_replay`` the replay is saved too and a
 resumed run reproduces the uninterrupted one. Without it the replay restarts empty (learning
@@ -260,14 +264,23 @@ class Trainer:
         next_eval = (self.env_steps // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else math.inf
         next_ckpt = (self.env_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every if cfg.checkpoint_every else math.inf
         min_episodes = max(1, math.ceil(cfg.batch_size / 8))
+        deadline = t_start + 60.0 * cfg.time_limit_minutes if cfg.time_limit_minutes else math.inf
+        stopped_by = "total_steps"
         try:
             while self.env_steps < cfg.total_steps:
+                if time.perf_counter() >= deadline:
+                    stopped_by = "time_limit"
+                    print(f"time limit of {cfg.time_limit_minutes} min reached at {self.env_steps} env steps")
+                    break
                 obs, _ = self.pool.reset()
                 buf.start(obs)
                 hidden = self.agent.initial_hidden(K)
                 first = np.ones(K, dtype=bool)
+                experts = self._demo_experts(K) if self.episodes < cfg.demo_episodes else None
                 for _ in range(T):
-                    if self.env_steps < cfg.warmup_steps:
+                    if experts is not None:
+                        action = self._demo_actions(experts, obs)
+                    elif self.env_steps < cfg.warmup_steps:
                         action = self.warmup_rng.uniform(-1, 1, size=(K, 4)).astype(np.float32)
                     else:
                         action, hidden = self.agent.act(obs, hidden, first, explore=True)
@@ -320,9 +333,25 @@ class Trainer:
         self.save("latest.pt")
         self.save("final.pt")
         summary["throughput/updates_per_s"] = self.agent.num_updates / max(self.update_seconds, 1e-9)
+        summary["stopped_by"] = stopped_by
         atomic_write_json(self.run_dir / "summary.json", {"final": summary, "evals": self.evals})
         self._close()
         return summary
+
+    def _demo_experts(self, k: int) -> list[Any]:
+        from robo_asym.experts import scripted
+
+        experts = [scripted(self.cfg.task) for _ in range(k)]
+        for e in experts:
+            e.reset()
+        return experts
+
+    def _demo_actions(self, experts: list[Any], obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The scripted experts' actions for the K envs, plus ``demo_noise`` Gaussian noise."""
+        action = np.stack([e.act({k: v[i] for k, v in obs.items()}) for i, e in enumerate(experts)])
+        if self.cfg.demo_noise > 0:
+            action = action + self.cfg.demo_noise * self.warmup_rng.standard_normal(action.shape)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def _progress_fields(self, t_start: float, steps_start: int) -> dict[str, float]:
         f = {"sps": (self.env_steps - steps_start) / max(time.perf_counter() - t_start, 1e-9)}

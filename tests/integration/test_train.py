@@ -185,3 +185,37 @@ def test_vectorised_workers_match_one_env_per_seed(tmp_path):
     single.close()
     summary = Trainer(tiny(total_steps=200, num_envs=2), tmp_path / "run", progress=False).run()
     assert summary["env_steps"] == 200
+
+
+@pytest.mark.slow
+def test_demo_episodes_seed_the_replay_with_expert_episodes(tmp_path):
+    """The first demo_episodes episodes are the scripted expert's (they succeed); then the agent acts."""
+    cfg = tiny(task="push", total_steps=150, warmup_steps=0, demo_episodes=2, demo_noise=0.05,
+               eval_every=0, eval_episodes=1, eval_splits=("train",), actor="state")
+    tr = Trainer(cfg, tmp_path / "run", progress=False)
+    tr.run()
+    assert tr.replay.num_episodes == 3
+    ag = tr.replay.state_dict()["obs.achieved_goal"]
+    dg = tr.replay.state_dict()["obs.desired_goal"]
+    final_dist = np.linalg.norm(ag[:3, 50] - dg[:3, 50], axis=-1)
+    moved = np.linalg.norm(ag[:3, 50] - ag[:3, 0], axis=-1)
+    assert (final_dist[:2] < 0.05).all() and (moved[:2] > 0.02).all()  # the demos pushed the block home
+    assert list(tr.recent_success)[:2] == [1.0, 1.0]
+
+
+def test_bad_demo_settings_are_refused():
+    with pytest.raises(ValueError, match="demo_episodes"):
+        tiny(demo_episodes=-1)
+    with pytest.raises(ValueError, match="demo_noise"):
+        tiny(demo_noise=-0.5)
+
+
+def test_time_limit_ends_the_run_normally(tmp_path):
+    cfg = tiny(total_steps=100_000, time_limit_minutes=1e-6, checkpoint_every=0)
+    summary = Trainer(cfg, tmp_path / "run", progress=False).run()
+    assert summary["stopped_by"] == "time_limit" and summary["env_steps"] < 100_000
+    assert (tmp_path / "run" / "checkpoints" / "final.pt").is_file()
+    saved = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert saved["final"]["stopped_by"] == "time_limit"
+    with pytest.raises(ValueError, match="time_limit_minutes"):
+        tiny(time_limit_minutes=-1.0)
