@@ -96,8 +96,10 @@ def main() -> None:
     atomic_write_json(Path("eval/results") / f"{name}.json", report)
     curve_png(rows, out / "curve.png", name)
     curve_png(rows, Path("eval/results") / f"{name}.png", name)
-    print(f"{name}: {trainer.env_steps} of {cfg.total_steps} steps ({summary['stopped_by']}) in {train_s / 60:.1f} min, {summary['updates']} updates; final "
-          + ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]" for s, r in final.items()))
+    finals = ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
+                       for s, r in final.items())
+    print(f"{name}: {trainer.env_steps} of {cfg.total_steps} steps ({summary['stopped_by']}) in "
+          f"{train_s / 60:.1f} min, {summary['updates']} updates; final {finals}")
 
 
 if __name__ == "__main__":

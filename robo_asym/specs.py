@@ -67,7 +67,7 @@ def state_dim(has_object: bool) -> int:
     return max(stop for _, stop in layout.values())
 
 
-def obs_spec_for(has_object: bool, image_size: int | None) -> "ObsSpec":
+def obs_spec_for(has_object: bool, image_size: int | None) -> ObsSpec:
     """The observation spec of a Fetch task; ``image_size=None`` for ``obs_mode="state"``."""
     return ObsSpec(
         image_shape=(image_size, image_size, 3) if image_size else None,
