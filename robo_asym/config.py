@@ -45,7 +45,8 @@ class TrainConfig:
     demo_episodes: int = 0
     """Episodes of the task's scripted expert (robo_asym.experts) put into the replay before warm-up
     (Nair et al. 2018 seed their replay with demonstrations; we seed only, there is no BC loss).
-    The expert reads privileged state; the actor still never does. Their steps count as env steps."""
+    The expert reads privileged state; the actor still never does. Their steps count as env steps.
+    With num_envs K the count is rounded up to a multiple of K (all K envs run the expert together)."""
     demo_noise: float = 0.1
     """Std of Gaussian noise added to the expert's actions (clipped to [-1, 1]), so the demos cover
     more than the expert's own path."""
