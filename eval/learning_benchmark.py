@@ -69,6 +69,7 @@ def main() -> None:
     if args.demo_episodes is not None:
         cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
     out = Path(args.out)
+    revision = git_revision()  # the code the run starts with, not whatever is checked out when it ends
     t0 = time.time()
     trainer = Trainer(cfg, out, overwrite=True, progress=False)
     summary = trainer.run()
@@ -90,7 +91,7 @@ def main() -> None:
         "updates_per_s": summary.get("throughput/updates_per_s"),
         "final_eval": final, "curve": [{k: r[k] for k in r if k == "env_steps" or k.startswith("eval/")}
                                        for r in rows if any(k.startswith("eval/") for k in r)],
-        "revision": git_revision(), "machine": machine_info(),
+        "revision": revision, "machine": machine_info(),
     }
     atomic_write_json(out / "benchmark.json", report)
     atomic_write_json(Path("eval/results") / f"{name}.json", report)
