@@ -24,6 +24,7 @@ import numpy as np
 
 from robo_asym import specs
 from robo_asym.config import load_preset
+from robo_asym.evaluation import AgentPolicy, evaluate
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 
 GYM_IDS = {"reach": "FetchReach-v4", "push": "FetchPush-v4", "pick_and_place": "FetchPickAndPlace-v4"}
@@ -82,25 +83,6 @@ class GymRoboticsAdapter:
         self._env.close()
 
 
-def evaluate_adapter(agent, task: str, episodes: int, seed: int) -> dict[str, float]:
-    env = GymRoboticsAdapter(task)
-    env.reset(seed=seed)
-    succ, dist = [], []
-    for _ in range(episodes):
-        obs, _ = env.reset()
-        hidden = agent.initial_hidden(1)
-        first = np.ones(1, dtype=bool)
-        info: dict[str, Any] = {}
-        for _ in range(env.task.max_episode_steps):
-            a, hidden = agent.act({k: v[None] for k, v in obs.items()}, hidden, first, explore=False)
-            first[:] = False
-            obs, _, _, _, info = env.step(a[0])
-        succ.append(info["is_success"])
-        dist.append(float(np.linalg.norm(obs[specs.ACHIEVED_GOAL] - obs[specs.DESIRED_GOAL])))
-    env.close()
-    return {"success_rate": float(np.mean(succ)), "mean_final_distance": float(np.mean(dist)), "episodes": episodes}
-
-
 def parse_overrides(items: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
     top: dict[str, Any] = {}
     agent: dict[str, Any] = {}
@@ -146,7 +128,8 @@ def main() -> None:
     trainer.evaluate = lambda: {}  # our evaluator runs our env; evaluate on the adapter below
     trainer.run()
     wall = time.perf_counter() - t0
-    final = evaluate_adapter(trainer.agent, args.task, args.final_episodes, seed=50_000_000 + args.seed)
+    final = evaluate(AgentPolicy(trainer.agent), task=args.task, split="none", episodes=args.final_episodes,
+                     seed=50_000_000 + args.seed, make_env=lambda: GymRoboticsAdapter(args.task))
     rows = read_metrics(args.out)
     curve = [(r["env_steps"], r.get("rollout/success_rate")) for r in rows]
     result = {

@@ -78,6 +78,7 @@ def evaluate(
     record_episodes: int = 0,
     q_fn: Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray] | None = None,
     per_episode: bool = False,
+    make_env: Callable[[], Any] | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes; episode ``i`` uses env seed ``seed + i`` (paired across splits: the
     same seeds give the same object and goal layouts under every split).
@@ -85,13 +86,18 @@ def evaluate(
     With a ``recorder`` (:class:`~robo_asym.evaluation.recording.RolloutRecorder`) the first
     ``record_episodes`` episodes are recorded; ``q_fn(obs_seq, actions) -> (T,)`` gives the critic's
     value of the taken actions (``obs_seq``: key -> (1, T+1, ...), actions (1, T, A)).
+    ``make_env()`` replaces ``robo_asym.make`` (e.g. another simulator behind the same observation
+    keys); ``split``, ``image_size`` and the other env arguments are then unused.
     """
     import robo_asym
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    env = robo_asym.make(task, randomization=split, image_size=image_size, camera=camera, obs_mode=obs_mode,
-               strength=strength, group_strength=group_strength, flicker=flicker)
+    if make_env is not None:
+        env = make_env()
+    else:
+        env = robo_asym.make(task, randomization=split, image_size=image_size, camera=camera, obs_mode=obs_mode,
+                             strength=strength, group_strength=group_strength, flicker=flicker)
     rows: list[dict[str, Any]] = []
     try:
         for ep in range(episodes):

@@ -39,11 +39,12 @@ import robo_asym
 from robo_asym.algorithms.td3 import AsymmetricAgent, NonFiniteLossError
 from robo_asym.config import TrainConfig
 from robo_asym.envs.tasks import get_task
-from robo_asym.evaluation import AgentPolicy, evaluate
+from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
+from robo_asym.specs import obs_spec_for
 from robo_asym.train.checkpoint import load_checkpoint, save_checkpoint
 from robo_asym.train.collect import EnvPool, EpisodeBuffer
 
@@ -109,8 +110,6 @@ class Trainer:
         self.cfg = cfg
         self.task = get_task(cfg.task)
         obs_mode = cfg.obs_mode
-        from robo_asym.specs import obs_spec_for
-
         obs_spec = obs_spec_for(self.task.has_object, cfg.image_size if obs_mode == "pixels" else None)
         need = EpisodeReplay.bytes_needed(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
         avail = available_memory_bytes()
@@ -140,6 +139,7 @@ class Trainer:
             flicker=cfg.flicker,
         )
         self.obs_spec = obs_spec
+        self.demo_policy = ExpertPolicy(cfg.task)
         self.env_steps = 0
         self.episodes = 0
         self.pending_updates = 0.0
@@ -276,10 +276,12 @@ class Trainer:
                 buf.start(obs)
                 hidden = self.agent.initial_hidden(K)
                 first = np.ones(K, dtype=bool)
-                experts = self._demo_experts(K) if self.episodes < cfg.demo_episodes else None
+                demo = self.episodes < cfg.demo_episodes
+                if demo:
+                    self.demo_policy.reset(K)
                 for _ in range(T):
-                    if experts is not None:
-                        action = self._demo_actions(experts, obs)
+                    if demo:
+                        action = self._demo_actions(obs, first)
                     elif self.env_steps < cfg.warmup_steps:
                         action = self.warmup_rng.uniform(-1, 1, size=(K, 4)).astype(np.float32)
                     else:
@@ -338,17 +340,9 @@ class Trainer:
         self._close()
         return summary
 
-    def _demo_experts(self, k: int) -> list[Any]:
-        from robo_asym.experts import scripted
-
-        experts = [scripted(self.cfg.task) for _ in range(k)]
-        for e in experts:
-            e.reset()
-        return experts
-
-    def _demo_actions(self, experts: list[Any], obs: dict[str, np.ndarray]) -> np.ndarray:
+    def _demo_actions(self, obs: dict[str, np.ndarray], first: np.ndarray) -> np.ndarray:
         """The scripted experts' actions for the K envs, plus ``demo_noise`` Gaussian noise."""
-        action = np.stack([e.act({k: v[i] for k, v in obs.items()}) for i, e in enumerate(experts)])
+        action = self.demo_policy.act(obs, first)
         if self.cfg.demo_noise > 0:
             action = action + self.cfg.demo_noise * self.warmup_rng.standard_normal(action.shape)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
