@@ -3,7 +3,9 @@
 Whole episodes are stored in fixed-size slots. Each slot holds the ``T + 1`` observations
 ``o_0 .. o_T`` of one episode and its ``T`` actions, so every frame is stored exactly once:
 there is no separate next-observation array, a transition ``i`` is ``(o_i, a_i, o_{i+1})``.
-Slots form a ring: when all are used the oldest episode is overwritten.
+Slots form a ring: when all are used the oldest episode is overwritten, except that episodes
+added as demonstrations (``add_episode(..., demo=True)``) are never overwritten (Nair et al.
+2018 keep demonstrations in their own buffer for the whole run; here they keep their slots).
 
 Because a sampled window is always cut out of a single slot, it can never cross an episode
 boundary or the ring's wrap point.
@@ -44,6 +46,7 @@ class SequenceSample(NamedTuple):
         length: int64 ``(B,)`` number of transitions ``T`` of the sampled episode.
         future_achieved_goal: float32 ``(B, M + 1, 3)`` achieved goals of the whole sampled
             episode (rows beyond ``T`` repeat row ``T``), for hindsight relabelling.
+        demo: bool ``(B,)``; True where the window comes from a demonstration episode.
     """
 
     obs: dict[str, np.ndarray]
@@ -55,6 +58,7 @@ class SequenceSample(NamedTuple):
     start: np.ndarray
     length: np.ndarray
     future_achieved_goal: np.ndarray
+    demo: np.ndarray
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -74,7 +78,8 @@ class EpisodeReplay:
 
     - per observation key: ``(N, M + 1, *shape)`` of the spec's dtype;
     - actions: float32 ``(N, M, A)``;
-    - lengths: int64 ``(N,)`` (``T`` of each stored episode, 0 for an empty slot).
+    - lengths: int64 ``(N,)`` (``T`` of each stored episode, 0 for an empty slot);
+    - demo flags: bool ``(N,)`` (True for a demonstration episode, which is never overwritten).
 
     Args:
         obs_spec: shapes of the environment's observation (see :class:`ObsSpec`).
@@ -100,6 +105,7 @@ class EpisodeReplay:
         }
         self._action = np.empty((n_slots, m, obs_spec.action_dim), dtype=_ACTION_DTYPE)
         self._length = np.zeros((n_slots,), dtype=_LENGTH_DTYPE)
+        self._demo = np.zeros((n_slots,), dtype=bool)
         self._next_slot = 0  # slot the next episode is written to
         self._num_filled = 0  # slots 0 .. _num_filled - 1 hold episodes
         self._total_added = 0  # episodes ever added (including overwritten ones)
@@ -140,16 +146,18 @@ class EpisodeReplay:
             (m + 1) * frame
             + m * obs_spec.action_dim * _ACTION_DTYPE.itemsize
             + _LENGTH_DTYPE.itemsize
+            + 1  # demo flag
         )
         return int(n_slots) * int(per_slot)
 
     @property
     def nbytes(self) -> int:
-        """Bytes of all allocated arrays (observations, actions, lengths)."""
+        """Bytes of all allocated arrays (observations, actions, lengths, demo flags)."""
         return (
             sum(int(a.nbytes) for a in self._obs.values())
             + int(self._action.nbytes)
             + int(self._length.nbytes)
+            + int(self._demo.nbytes)
         )
 
     # ------------------------------------------------------------------ info
@@ -187,6 +195,11 @@ class EpisodeReplay:
     def total_episodes_added(self) -> int:
         """Episodes ever added, including ones since overwritten."""
         return self._total_added
+
+    @property
+    def num_demo_episodes(self) -> int:
+        """Demonstration episodes currently stored."""
+        return int(self._demo[: self._num_filled].sum())
 
     def __len__(self) -> int:
         """Number of stored transitions (same as :attr:`num_steps`)."""
@@ -238,22 +251,33 @@ class EpisodeReplay:
             obs[key] = arr
         return obs, action
 
-    def add_episode(self, episode: Mapping[str, Any]) -> int:
-        """Store one episode, overwriting the oldest when the ring is full.
+    def add_episode(self, episode: Mapping[str, Any], demo: bool = False) -> int:
+        """Store one episode, overwriting the oldest non-demonstration one when the ring is full.
 
         Args:
             episode: ``{"obs": {key: (T+1, ...)}, "action": float32 (T, A)}`` with the keys,
                 per-frame shapes and dtypes of the ObsSpec and ``1 <= T <= max_episode_steps``.
+            demo: mark the episode as a demonstration: it is never overwritten and
+                ``sample(demo_fraction=...)`` can draw from it on purpose.
 
         Returns:
             The slot id the episode was written to.
 
         Raises:
-            ValueError: on missing/unexpected keys, wrong shapes or dtypes, or a bad ``T``.
+            ValueError: on missing/unexpected keys, wrong shapes or dtypes, or a bad ``T``;
+                or when the ring is full and every slot holds a demonstration.
         """
         obs, action = self._validate_episode(episode)
         t = action.shape[0]
         slot = self._next_slot
+        if self._num_filled == self._n_slots_:
+            if bool(self._demo.all()):
+                raise ValueError(
+                    f"the replay's {self._n_slots_} slots all hold demonstrations, which are never "
+                    "overwritten; raise replay_capacity or add fewer demonstration episodes"
+                )
+            while self._demo[slot]:
+                slot = (slot + 1) % self._n_slots_
         for key, arr in obs.items():
             dst = self._obs[key][slot]
             dst[: t + 1] = arr
@@ -262,6 +286,7 @@ class EpisodeReplay:
         self._action[slot, :t] = action
         self._action[slot, t:] = 0.0
         self._length[slot] = t
+        self._demo[slot] = bool(demo)
         self._next_slot = (slot + 1) % self._n_slots_
         self._num_filled = min(self._num_filled + 1, self._n_slots_)
         self._total_added += 1
@@ -269,7 +294,12 @@ class EpisodeReplay:
 
     # ------------------------------------------------------------------ sampling
     def sample(
-        self, batch_size: int, seq_len: int, rng: np.random.Generator, burn_in: int = 0
+        self,
+        batch_size: int,
+        seq_len: int,
+        rng: np.random.Generator,
+        burn_in: int = 0,
+        demo_fraction: float = 0.0,
     ) -> SequenceSample:
         """Sample ``batch_size`` windows of ``burn_in + seq_len`` transitions.
 
@@ -280,17 +310,23 @@ class EpisodeReplay:
         of steps ``t0 - burn_in .. t0 + seq_len - 1``; steps before 0 are padding (frame 0
         repeated, zero actions, ``valid = False``).
 
+        With ``demo_fraction > 0`` the first ``round(batch_size * demo_fraction)`` windows are
+        drawn (the same way) from the demonstration episodes only, the rest from all episodes,
+        as Nair et al. 2018 draw a fixed share of each batch from their demonstration buffer.
+
         Args:
             batch_size: ``B >= 1``.
             seq_len: trained transitions per window, ``1 <= seq_len <= max_episode_steps``.
             rng: the only source of randomness.
             burn_in: extra leading transitions for warming up recurrent state (>= 0).
+            demo_fraction: share of the batch drawn from demonstration episodes, in [0, 1].
 
         Returns:
             A :class:`SequenceSample` of copies (never views into the buffer).
 
         Raises:
-            ValueError: on bad arguments, or when no stored episode has ``T >= seq_len``.
+            ValueError: on bad arguments, when no stored episode has ``T >= seq_len``, or
+                when ``demo_fraction`` asks for demonstrations and none is eligible.
         """
         b = _check_int("batch_size", batch_size, 1)
         sl = _check_int("seq_len", seq_len, 1)
@@ -302,6 +338,8 @@ class EpisodeReplay:
                 f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got "
                 f"{type(rng).__name__}"
             )
+        if not (isinstance(demo_fraction, (int, float, np.floating)) and 0.0 <= demo_fraction <= 1.0):
+            raise ValueError(f"demo_fraction must be a number in [0, 1], got {demo_fraction!r}")
         lengths = self._length[: self._num_filled]
         weights = np.where(lengths >= sl, lengths, 0).astype(np.float64)
         total = weights.sum()
@@ -311,7 +349,19 @@ class EpisodeReplay:
                 f"({self._num_filled} episodes stored, longest T = "
                 f"{int(lengths.max()) if lengths.size else 0}); add episodes or lower seq_len"
             )
-        ep = rng.choice(self._num_filled, size=b, p=weights / total).astype(np.int64)
+        n_demo = int(round(b * float(demo_fraction)))
+        ep = np.empty((b,), dtype=np.int64)
+        if n_demo > 0:
+            demo_weights = np.where(self._demo[: self._num_filled], weights, 0.0)
+            demo_total = demo_weights.sum()
+            if demo_total <= 0:
+                raise ValueError(
+                    f"demo_fraction = {demo_fraction} asks for {n_demo} demonstration windows but the "
+                    f"replay holds no demonstration episode with T >= seq_len = {sl} "
+                    f"({self.num_demo_episodes} demonstrations stored); add some or set demo_fraction=0"
+                )
+            ep[:n_demo] = rng.choice(self._num_filled, size=n_demo, p=demo_weights / demo_total)
+        ep[n_demo:] = rng.choice(self._num_filled, size=b - n_demo, p=weights / total)
         ep_len = self._length[ep]
         start = rng.integers(0, ep_len - sl + 1).astype(np.int64)  # inclusive of T - seq_len
 
@@ -340,6 +390,7 @@ class EpisodeReplay:
             start=start,
             length=ep_len.astype(np.int64, copy=True),
             future_achieved_goal=future_ag,
+            demo=self._demo[ep].copy(),
         )
 
     # ------------------------------------------------------------------ checkpointing
@@ -360,13 +411,15 @@ class EpisodeReplay:
         episodes (or ``.copy()`` them).
 
         Keys: ``obs.<key>`` ``(n_filled, M + 1, ...)``, ``action`` ``(n_filled, M, A)``,
-        ``length`` ``(n_filled,)``, plus scalar ``ring.*`` counters and ``meta.*`` layout.
+        ``length`` ``(n_filled,)``, ``demo`` bool ``(n_filled,)``, plus scalar ``ring.*``
+        counters and ``meta.*`` layout.
         """
         n = self._num_filled
         out: dict[str, np.ndarray] = self._config_arrays()
         data: dict[str, np.ndarray] = {f"obs.{k}": v[:n] for k, v in self._obs.items()}
         data["action"] = self._action[:n]
         data["length"] = self._length[:n]
+        data["demo"] = self._demo[:n]
         for key, view in data.items():
             view = view.view()
             view.flags.writeable = False
@@ -378,6 +431,9 @@ class EpisodeReplay:
 
     def load_state_dict(self, d: Mapping[str, np.ndarray]) -> None:
         """Restore contents saved by :meth:`state_dict` (data is copied into this buffer).
+
+        A state saved before demonstration flags existed (no ``demo`` key) loads with every
+        episode marked as a non-demonstration.
 
         Raises:
             ValueError: if ``d`` lacks keys or was saved from a buffer with a different
@@ -426,6 +482,9 @@ class EpisodeReplay:
                     f"replay state_dict[{key!r}] has shape {arr.shape} dtype {arr.dtype}, "
                     f"expected {(n, *tail)} {dtype}"
                 )
+        demo = np.asarray(d["demo"]) if "demo" in d else np.zeros((n,), dtype=bool)
+        if demo.shape != (n,) or demo.dtype != np.bool_:
+            raise ValueError(f"replay state_dict['demo'] has shape {demo.shape} dtype {demo.dtype}, expected {(n,)} bool")
         lengths = np.asarray(d["length"])
         if n and (lengths.min() < 1 or lengths.max() > self._max_steps):
             raise ValueError(
@@ -437,6 +496,8 @@ class EpisodeReplay:
         self._action[:n] = d["action"]
         self._length[:] = 0
         self._length[:n] = lengths
+        self._demo[:] = False
+        self._demo[:n] = demo
         self._num_filled = n
         self._next_slot = next_slot
         self._total_added = total

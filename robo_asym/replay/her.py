@@ -38,6 +38,7 @@ class HerBatch(NamedTuple):
         valid: bool ``(B, S + 1)``.
         train_mask: bool ``(B, S)``.
         relabelled: bool ``(B,)``; True where the goal was replaced by an achieved goal.
+        demo: bool ``(B,)``; True where the sequence comes from a demonstration episode.
     """
 
     obs: dict[str, np.ndarray]
@@ -48,6 +49,7 @@ class HerBatch(NamedTuple):
     valid: np.ndarray
     train_mask: np.ndarray
     relabelled: np.ndarray
+    demo: np.ndarray
 
 
 def _check_k(k: int) -> int:
@@ -170,4 +172,5 @@ def relabel(
         valid=sample.valid,
         train_mask=sample.train_mask,
         relabelled=relabelled,
+        demo=np.asarray(sample.demo, dtype=bool),
     )

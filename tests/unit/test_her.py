@@ -172,6 +172,7 @@ def test_same_goal_at_every_step_and_passthrough(strategy: str) -> None:
         assert out.obs[key] is s.obs[key]
     assert out.action is s.action and out.valid is s.valid
     assert out.is_first is s.is_first and out.train_mask is s.train_mask
+    np.testing.assert_array_equal(out.demo, s.demo)
 
 
 def test_does_not_modify_sample() -> None:

@@ -80,7 +80,7 @@ def test_each_frame_stored_once_and_bytes_needed_matches() -> None:
     m, cap = 50, 1000
     need = EpisodeReplay.bytes_needed(IMG_SPEC, cap, m)
     n_slots = cap // m
-    expected = n_slots * ((m + 1) * frame_bytes(IMG_SPEC) + m * IMG_SPEC.action_dim * 4 + 8)
+    expected = n_slots * ((m + 1) * frame_bytes(IMG_SPEC) + m * IMG_SPEC.action_dim * 4 + 8 + 1)  # + length, demo flag
     assert need == expected  # T+1 frames per slot, no next-observation copies
     buf = EpisodeReplay(IMG_SPEC, cap, m)
     assert buf.nbytes == need
@@ -416,3 +416,61 @@ def test_load_state_dict_rejects_mismatch() -> None:
     del bad["length"]
     with pytest.raises(ValueError, match="missing keys"):
         EpisodeReplay(IMG_SPEC, 40, 10).load_state_dict(bad)
+
+
+# --------------------------------------------------------------------- demonstrations
+
+
+def _buffer_with_demos(n_demo: int, n_other: int, slots: int = 6) -> EpisodeReplay:
+    buf = EpisodeReplay(STATE_SPEC, capacity_steps=slots * 10, max_episode_steps=10)
+    for e in range(n_demo):
+        buf.add_episode(make_episode(STATE_SPEC, e, 10), demo=True)
+    for e in range(n_demo, n_demo + n_other):
+        buf.add_episode(make_episode(STATE_SPEC, e, 10))
+    return buf
+
+
+def test_demonstrations_are_never_overwritten() -> None:
+    buf = _buffer_with_demos(2, 10, slots=6)  # 12 episodes into 6 slots
+    ids = sorted(int(x) for x in buf.state_dict()["obs.proprio"][:, 0, 0])
+    assert ids == [0, 1, 8, 9, 10, 11]  # both demos kept, the newest 4 others
+    assert buf.num_demo_episodes == 2 and buf.num_episodes == 6
+
+
+def test_a_replay_full_of_demonstrations_refuses_more() -> None:
+    buf = _buffer_with_demos(3, 0, slots=3)
+    with pytest.raises(ValueError, match="all hold demonstrations"):
+        buf.add_episode(make_episode(STATE_SPEC, 9, 10))
+
+
+def test_demo_fraction_draws_that_share_from_demonstrations() -> None:
+    buf = _buffer_with_demos(1, 5)
+    rng = np.random.default_rng(0)
+    s = buf.sample(8, 3, rng, demo_fraction=0.25)
+    ep_ids = s.obs["proprio"][:, 0, 0]
+    assert (ep_ids[:2] == 0).all() and s.demo[:2].all()
+    assert (s.demo == (ep_ids == 0)).all()  # the flag says where each window came from
+    uniform = buf.sample(4000, 3, rng)
+    assert 0.1 < uniform.demo.mean() < 0.24  # 1 of 6 equal episodes without the fraction
+
+
+def test_demo_fraction_errors_name_the_problem() -> None:
+    buf = _buffer_with_demos(0, 3)
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="no demonstration episode"):
+        buf.sample(4, 3, rng, demo_fraction=0.5)
+    with pytest.raises(ValueError, match="demo_fraction"):
+        buf.sample(4, 3, rng, demo_fraction=1.5)
+    assert not buf.sample(4, 3, rng, demo_fraction=0.1).demo.any()  # rounds to 0 demo windows
+
+
+def test_demo_flags_survive_state_dict_and_old_states_load() -> None:
+    buf = _buffer_with_demos(2, 3)
+    state = {k: np.array(v) for k, v in buf.state_dict().items()}
+    other = EpisodeReplay(STATE_SPEC, capacity_steps=60, max_episode_steps=10)
+    other.load_state_dict(state)
+    assert other.num_demo_episodes == 2
+    del state["demo"]  # saved before demo flags existed
+    old = EpisodeReplay(STATE_SPEC, capacity_steps=60, max_episode_steps=10)
+    old.load_state_dict(state)
+    assert old.num_demo_episodes == 0 and old.num_episodes == 5
