@@ -44,12 +44,16 @@ class TrainConfig:
     """Steps of uniform random actions before learning starts."""
     demo_episodes: int = 0
     """Episodes of the task's scripted expert (robo_asym.experts) put into the replay before warm-up
-    (Nair et al. 2018 seed their replay with demonstrations; we seed only, there is no BC loss).
+    (Nair et al. 2018 seed their replay with demonstrations). They are kept for the whole run (never
+    overwritten); agent.bc_weight adds Nair et al.'s behaviour-cloning loss on them (0: replay seeding only).
     The expert reads privileged state; the actor still never does. Their steps count as env steps.
     With num_envs K the count is rounded up to a multiple of K (all K envs run the expert together)."""
     demo_noise: float = 0.1
     """Std of Gaussian noise added to the expert's actions (clipped to [-1, 1]), so the demos cover
     more than the expert's own path."""
+    demo_fraction: float = 0.0
+    """Share of each batch's sequences drawn from the demonstration episodes (Nair et al. 2018 draw
+    128 of 1024); the rest is drawn from the whole replay. 0: uniform over all episodes."""
     batch_size: int = 32
     """Sequences per update."""
     seq_len: int = 8
@@ -123,6 +127,13 @@ class TrainConfig:
             raise ValueError(f"time_limit_minutes must be >= 0 (0: no limit), got {self.time_limit_minutes}")
         if not (math.isfinite(self.demo_noise) and self.demo_noise >= 0):
             raise ValueError(f"demo_noise must be >= 0, got {self.demo_noise}")
+        if not (math.isfinite(self.demo_fraction) and 0.0 <= self.demo_fraction <= 1.0):
+            raise ValueError(f"demo_fraction must be in [0, 1], got {self.demo_fraction}")
+        if self.demo_episodes == 0 and (self.demo_fraction > 0 or self.agent.bc_weight > 0):
+            raise ValueError(
+                f"demo_fraction={self.demo_fraction} and agent.bc_weight={self.agent.bc_weight} need demonstrations; "
+                "set demo_episodes > 0 (or both to 0)"
+            )
         if not 0.0 <= self.flicker <= 1.0:
             raise ValueError(f"flicker must be in [0, 1], got {self.flicker}")
         if not (math.isfinite(self.strength) and self.strength >= 0):

@@ -86,6 +86,13 @@ class AgentConfig:
     """Weight of the auxiliary loss: a linear head on the pixel actor's image features regresses the
     normalised achieved_goal (object position; gripper for reach). Unit weight: both the loss and
     the normalised target are O(1). A loss term only, never an input. Ignored for actor "state"."""
+    bc_weight: float = 0.0
+    """Weight of the behaviour-cloning loss on demonstration steps of the batch (Nair et al. 2018):
+    mean over demo steps of mean_a (mu(x_t) - a_t)^2. 0 disables it. Needs demonstrations in the
+    replay (TrainConfig.demo_episodes) and a share of them in each batch (TrainConfig.demo_fraction)."""
+    bc_q_filter: bool = True
+    """Nair et al.'s Q-filter: clone a demonstrated action only where Q_1(c, g, a_demo) > Q_1(c, g, mu(x)),
+    so the actor stops imitating where the critic already rates its own action higher."""
 
     explore_noise: float = 0.2
     """Std of the Gaussian exploration noise added in `act(explore=True)` (HER: noise_eps 0.2)."""
@@ -135,7 +142,7 @@ class AgentConfig:
         for name in ("actor_lr", "critic_lr", "adam_eps", "norm_clip", "norm_eps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"AgentConfig.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("target_noise", "target_noise_clip", "action_l2", "aux_weight", "explore_noise"):
+        for name in ("target_noise", "target_noise_clip", "action_l2", "aux_weight", "bc_weight", "explore_noise"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"AgentConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.random_eps <= 1.0:

@@ -30,12 +30,19 @@ Losses over the training mask ``m_t`` (``train_mask`` and both frames valid)::
     L_Q  = sum_j  sum_t m_t (Q_j(c_t, g, a_t) - y_t)^2 / sum_t m_t
     L_mu = - sum_t m_t Q_1(c_t, g, mu(x_t)) / sum_t m_t  +  lambda_a * mean_t m_t ||mu(x_t)||^2 / A
     L_aux = sum_t m'_t ||W z_t + b - norm(achieved_goal_t)||^2 / (3 sum_t m'_t)   (pixel actors)
+    L_bc  = sum_t m_t d_t f_t ||mu(x_t) - a_t||^2 / (A sum_t m_t d_t)          (demonstrations)
+    f_t   = 1[Q_1(c_t, g, a_t) > Q_1(c_t, g, mu(x_t))]                       (Q-filter; else f_t = 1)
 
 ``c_t`` are the critic's inputs at ``t`` (state, history features, or both); for history
 critics the actor loss reuses the ``c_t`` computed in the same update's critic step, detached
 (as DrQ-v2 reuses the critic encoder's features).  ``lambda_a`` is HER's ``action_l2`` on the
-[-1, 1] actions.  The actor optimiser minimises ``L_mu + aux_weight * L_aux``; the auxiliary
-linear head ``(W, b)`` reads the actor's image features ``z_t`` and is never an input.
+[-1, 1] actions.  The actor optimiser minimises ``L_mu + aux_weight * L_aux + bc_weight * L_bc``;
+the auxiliary linear head ``(W, b)`` reads the actor's image features ``z_t`` and is never an
+input.  ``d_t`` marks steps of demonstration episodes (``batch.demo``); ``L_bc`` is the
+behaviour-cloning loss of Nair et al. 2018 ("Overcoming Exploration in Reinforcement Learning
+with Demonstrations"), whose Q-filter ``f_t`` clones a demonstrated action only where the
+critic rates it above the actor's own.  The goal is the batch's (possibly hindsight) goal, as
+Nair et al. also relabel demonstrations.
 
 Sequences and cost
 ------------------
@@ -113,6 +120,7 @@ class TorchBatch(NamedTuple):
     is_first: Tensor  # (B, S+1) bool
     valid: Tensor  # (B, S+1) bool
     train_mask: Tensor  # (B, S) bool
+    demo: Tensor | None = None  # (B,) bool: sequence from a demonstration episode; None = none is
 
 
 def batch_to_torch(her_batch: Any, device: torch.device | str) -> TorchBatch:
@@ -120,7 +128,8 @@ def batch_to_torch(her_batch: Any, device: torch.device | str) -> TorchBatch:
 
     Reads ``obs`` (dict of ``(B, S+1, ...)`` arrays), ``action`` ``(B, S, A)``, ``reward``
     ``(B, S)``, ``is_first`` ``(B, S+1)``, ``valid`` ``(B, S+1)``, ``train_mask`` ``(B, S)``.
-    ``goal`` and ``relabelled`` are not needed (``obs["desired_goal"]`` carries the goal).
+    ``goal`` and ``relabelled`` are not needed (``obs["desired_goal"]`` carries the goal); an
+    optional ``demo`` ``(B,)`` marks demonstration sequences (for the BC loss).
     Images stay uint8; other observations become float32; masks become bool.
     """
     dev = torch.device(device)
@@ -138,6 +147,7 @@ def batch_to_torch(her_batch: Any, device: torch.device | str) -> TorchBatch:
         is_first=tensor(her_batch.is_first, torch.bool),
         valid=tensor(her_batch.valid, torch.bool),
         train_mask=tensor(her_batch.train_mask, torch.bool),
+        demo=None if getattr(her_batch, "demo", None) is None else tensor(her_batch.demo, torch.bool),
     )
 
 
@@ -494,6 +504,8 @@ class AsymmetricAgent:
         for name, (x, shape) in expect.items():
             if tuple(x.shape) != shape:
                 raise ValueError(f"batch.{name} must be {shape}, got {tuple(x.shape)}")
+        if tb.demo is not None and tuple(tb.demo.shape) != (b,):
+            raise ValueError(f"batch.demo must be ({b},), got {tuple(tb.demo.shape)}")
         for key in (PROPRIO, DESIRED_GOAL):
             if key not in tb.obs:
                 raise ValueError(f"batch.obs needs {key!r}; has {sorted(tb.obs)}")
@@ -530,7 +542,8 @@ class AsymmetricAgent:
         ``batch``: a replay ``HerBatch`` (numpy) or a :class:`TorchBatch`.  Returns metrics
         ``losses/critic``, ``values/q_mean``, ``values/target_mean``, and, when the actor
         was updated, ``losses/actor`` and ``losses/aux`` (the latter for pixel actors with
-        ``aux_weight > 0``); plus ``perf/encoder_images_fwd`` / ``perf/encoder_images_fwd_bwd``.
+        ``aux_weight > 0``), and ``losses/bc`` / ``bc/q_filter_pass`` when ``bc_weight > 0``
+        and the batch holds demonstration steps; plus ``perf/encoder_images_fwd`` / ``perf/encoder_images_fwd_bwd``.
         Raises :class:`NonFiniteLossError` before stepping an optimiser on a NaN/inf loss.
         """
         tb = batch if isinstance(batch, TorchBatch) else batch_to_torch(batch, self.device)
@@ -606,6 +619,21 @@ class AsymmetricAgent:
                 self._check_finite("losses/aux", aux_loss)
                 total = total + cfg.aux_weight * aux_loss
                 metrics["losses/aux"] = float(aux_loss.item())
+            if cfg.bc_weight > 0 and tb.demo is not None and bool(tb.demo.any()):
+                demo_mask = mask * tb.demo[:, None].float()
+                keep = demo_mask
+                if cfg.bc_q_filter:  # both values from the critic as it is now (after its step)
+                    with torch.no_grad():
+                        q_demo = self.critic(
+                            None if hist is None else hist.detach(), cur_state, seq.goal[:, :s], tb.action
+                        )[..., 0]
+                    keep = demo_mask * (q_demo > q_pi.detach()).float()
+                    metrics["bc/q_filter_pass"] = float((keep.sum() / demo_mask.sum().clamp_min(1.0)).item())
+                bc_err = (pi - tb.action).pow(2).mean(dim=-1)
+                bc_loss = _masked_mean(bc_err, keep, demo_mask.sum().clamp_min(1.0))
+                self._check_finite("losses/bc", bc_loss)
+                total = total + cfg.bc_weight * bc_loss
+                metrics["losses/bc"] = float(bc_loss.item())
             self._step(self.actor_opt, total)
             self._soft_update()
             self.num_actor_updates += 1

@@ -11,7 +11,10 @@ training fit a CPU budget (../shared/FACTS.md).
 
 Demonstrations: with ``demo_episodes > 0`` the first episodes are driven by the task's scripted
 expert (plus ``demo_noise``) and go into the replay like any other episode (HER relabels them
-too). Their steps count as env steps and towards ``warmup_steps``.
+too). Their steps count as env steps and towards ``warmup_steps``. They are never overwritten;
+``demo_fraction`` draws a fixed share of every batch from them and ``agent.bc_weight`` adds the
+behaviour-cloning loss (Nair et al. 2018). A run resumed without a saved replay has lost its
+demonstrations: it then samples uniformly (a warning says so).
 
 Resume: checkpoints are written at episode boundaries with every generator's state (envs,
 replay sampling, the agent's torch generator); with ``save_replay`` the replay is saved too and a
@@ -205,11 +208,16 @@ class Trainer:
             with np.load(replay_file) as z:
                 self.replay.load_state_dict({k: z[k] for k in z.files})
         print(f"resumed {self.run_dir} at {self.env_steps} env steps ({self.replay.num_episodes} episodes in replay)")
+        if self.cfg.demo_episodes and self.episodes >= self.cfg.demo_episodes and not self.replay.num_demo_episodes:
+            print("warning: the replay was not saved (--save-replay), so its demonstrations are gone; "
+                  "batches are now drawn uniformly and the BC loss has no demonstration steps")
 
     # ------------------------------------------------------------------ training
     def _update(self) -> None:
         cfg = self.cfg
-        sample = self.replay.sample(cfg.batch_size, cfg.seq_len, self.rng, burn_in=cfg.burn_in)
+        demo_fraction = cfg.demo_fraction if self.replay.num_demo_episodes else 0.0
+        sample = self.replay.sample(cfg.batch_size, cfg.seq_len, self.rng, burn_in=cfg.burn_in,
+                                    demo_fraction=demo_fraction)
         batch = relabel(sample, cfg.her_strategy, cfg.her_k, self.rng, self.reward_fn)
         t0 = time.perf_counter()
         update_actor = self.agent.num_updates % self.agent.policy_delay == 0
@@ -301,7 +309,7 @@ class Trainer:
                         break
                 for ep in buf.episodes():
                     ep.pop("reward")
-                    self.replay.add_episode(ep)
+                    self.replay.add_episode(ep, demo=demo)
                     self.agent.update_normalizers(ep["obs"])
                 self.recent_success.extend(info["is_success"].tolist())
                 self.episodes += K

@@ -15,7 +15,7 @@ from robo_asym.train.loop import Trainer, TrainingStopped, read_metrics
 
 def tiny(**changes) -> TrainConfig:
     cfg = load_preset("debug")
-    agent_changes = {k: changes.pop(k) for k in list(changes) if k in ("actor", "critic", "algo", "core")}
+    agent_changes = {k: changes.pop(k) for k in list(changes) if k in ("actor", "critic", "algo", "core", "bc_weight")}
     return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **agent_changes), **changes)
 
 
@@ -191,10 +191,12 @@ def test_vectorised_workers_match_one_env_per_seed(tmp_path):
 def test_demo_episodes_seed_the_replay_with_expert_episodes(tmp_path):
     """The first demo_episodes episodes are the scripted expert's (they succeed); then the agent acts."""
     cfg = tiny(task="push", total_steps=150, warmup_steps=0, demo_episodes=2, demo_noise=0.05,
-               eval_every=0, eval_episodes=1, eval_splits=("train",), actor="state")
+               eval_every=0, eval_episodes=1, eval_splits=("train",), actor="state",
+               demo_fraction=0.5, bc_weight=1.0, log_every=50)
     tr = Trainer(cfg, tmp_path / "run", progress=False)
     tr.run()
-    assert tr.replay.num_episodes == 3
+    assert tr.replay.num_episodes == 3 and tr.replay.num_demo_episodes == 2
+    assert any("losses/bc" in row for row in read_metrics(tmp_path / "run"))  # half of each batch is demos
     ag = tr.replay.state_dict()["obs.achieved_goal"]
     dg = tr.replay.state_dict()["obs.desired_goal"]
     final_dist = np.linalg.norm(ag[:3, 50] - dg[:3, 50], axis=-1)
@@ -208,6 +210,12 @@ def test_bad_demo_settings_are_refused():
         tiny(demo_episodes=-1)
     with pytest.raises(ValueError, match="demo_noise"):
         tiny(demo_noise=-0.5)
+    with pytest.raises(ValueError, match="demo_fraction"):
+        tiny(demo_episodes=4, demo_fraction=1.5)
+    with pytest.raises(ValueError, match="need demonstrations; set demo_episodes > 0"):
+        tiny(demo_episodes=0, bc_weight=1.0)
+    with pytest.raises(ValueError, match="need demonstrations; set demo_episodes > 0"):
+        tiny(demo_episodes=0, demo_fraction=0.25)
 
 
 def test_time_limit_ends_the_run_normally(tmp_path):

@@ -43,7 +43,8 @@ FakeHerBatch = HerBatch
 
 
 def make_batch(
-    seed: int = 0, b: int = 3, burn_in: int = 1, seq_len: int = 4, image: bool = True, state_dim: int = STATE_DIM
+    seed: int = 0, b: int = 3, burn_in: int = 1, seq_len: int = 4, image: bool = True, state_dim: int = STATE_DIM,
+    demo: np.ndarray | None = None,
 ) -> FakeHerBatch:
     """Row 0 starts 2 frames before its episode (padding repeats frame 0, zero actions)."""
     rng = np.random.default_rng(seed)
@@ -72,7 +73,8 @@ def make_batch(
     reward[0, :pad] = 0.0
     train_mask = np.zeros((b, s), dtype=bool)
     train_mask[:, burn_in:] = True
-    return FakeHerBatch(obs, goal, action, reward, is_first, valid, train_mask, np.zeros(b, dtype=bool))
+    demo = np.zeros(b, dtype=bool) if demo is None else np.asarray(demo, dtype=bool)
+    return FakeHerBatch(obs, goal, action, reward, is_first, valid, train_mask, np.zeros(b, dtype=bool), demo)
 
 
 def make_agent(seed: int = 0, spec: ObsSpec = SPEC, **kw: Any) -> AsymmetricAgent:
@@ -578,6 +580,7 @@ def test_config_roundtrip_and_every_field_documented() -> None:
         (dict(actor_lr=-1.0), "actor_lr"),
         (dict(random_eps=2.0), "random_eps"),
         (dict(aux_weight=-1.0), "aux_weight"),
+        (dict(bc_weight=-1.0), "bc_weight"),
         (dict(critic="state", critic_share_actor_encoder=True), "history critics only"),
         (dict(actor="state", critic="history", critic_share_actor_encoder=True), "pixel actor"),
     ],
@@ -609,3 +612,42 @@ def test_load_state_dict_rejects_mismatched_config() -> None:
     b.load_state_dict(a.state_dict(), strict_config=False)
     with pytest.raises(ValueError, match="obs_spec"):
         make_agent(spec=ObsSpec((H, H, 3), 10, 10)).load_state_dict(a.state_dict())
+
+
+# --------------------------------------------------------------------- behaviour cloning (Nair et al. 2018)
+
+
+def test_bc_loss_clones_the_demonstrated_actions() -> None:
+    agent = make_agent(actor="recurrent", critic="state", bc_weight=50.0, bc_q_filter=False, aux_weight=0.0)
+    batch = make_batch(demo=[True, True, False])
+    first = agent.update(batch, update_actor=True)["losses/bc"]
+    for _ in range(60):
+        last = agent.update(batch, update_actor=True)["losses/bc"]
+    assert last < 0.2 * first  # the actor moved onto the demonstrated actions
+    assert "losses/bc" not in agent.update(make_batch(), update_actor=True)  # no demo step, no BC term
+    assert "losses/bc" not in make_agent(bc_weight=0.0).update(batch, update_actor=True)
+
+
+def _q_of_action_hook(sign: float):
+    """Critic output replaced by sign * ||a||^2 (kept attached to the parameters)."""
+    return lambda m, args, out: out * 0.0 + sign * args[3].pow(2).sum(-1, keepdim=True)
+
+
+@pytest.mark.parametrize("sign,expect_pass", [(-1.0, False), (1.0, True)])
+def test_q_filter_clones_only_where_the_critic_prefers_the_demo(sign: float, expect_pass: bool) -> None:
+    agent = make_agent(actor="recurrent", critic="state", bc_weight=1.0, bc_q_filter=True)
+    batch = make_batch(b=4, demo=[True, True, True, False])
+    batch.action[:] = np.sign(batch.action) * 0.95  # demonstrated actions far from the initial actor's
+    agent.critic.register_forward_hook(_q_of_action_hook(sign))
+    m = agent.update(batch, update_actor=True)
+    # Q = -||a||^2 prefers the actor's small actions (nothing cloned); Q = +||a||^2 prefers the demos.
+    assert m["bc/q_filter_pass"] == (1.0 if expect_pass else 0.0)
+    assert (m["losses/bc"] > 0) == expect_pass
+
+
+def test_q_filter_never_adds_bc_loss() -> None:
+    batch = make_batch(demo=[True, False, True])
+    on = make_agent(seed=3, bc_weight=1.0, bc_q_filter=True).update(batch, update_actor=True)
+    off = make_agent(seed=3, bc_weight=1.0, bc_q_filter=False).update(batch, update_actor=True)
+    assert 0.0 <= on["bc/q_filter_pass"] <= 1.0 and "bc/q_filter_pass" not in off
+    assert on["losses/bc"] <= off["losses/bc"] + 1e-7
