@@ -1,7 +1,8 @@
 """Learning benchmark: train a preset, evaluate the final policy, write JSON + a PNG learning curve.
 
     .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
-        --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N]
+        --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N] \
+        [--demo-fraction F] [--bc-weight W]
 
 Not a test: it prints a table and writes RUN/benchmark.json and RUN/curve.png, and
 eval/results/<name>.json.
@@ -53,6 +54,8 @@ def main() -> None:
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--torch-threads", type=int, default=0)
     p.add_argument("--demo-episodes", type=int, default=None, help="override the preset's demo_episodes")
+    p.add_argument("--demo-fraction", type=float, default=None, help="override the preset's demo_fraction")
+    p.add_argument("--bc-weight", type=float, default=None, help="override the preset's agent.bc_weight")
     p.add_argument("--time-limit-minutes", type=float, default=0.0, help="stop training after this long (0: none)")
     p.add_argument("--final-episodes", type=int, default=50)
     p.add_argument("--out", required=True)
@@ -61,6 +64,8 @@ def main() -> None:
     agent = cfg.agent
     if args.critic:
         agent = dataclasses.replace(agent, critic=args.critic)
+    if args.bc_weight is not None:
+        agent = dataclasses.replace(agent, bc_weight=args.bc_weight)
     if args.actor:
         agent = dataclasses.replace(agent, actor=args.actor)
     cfg = dataclasses.replace(cfg, seed=args.seed, agent=agent, torch_threads=args.torch_threads,
@@ -68,6 +73,8 @@ def main() -> None:
     cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes)
     if args.demo_episodes is not None:
         cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
+    if args.demo_fraction is not None:
+        cfg = dataclasses.replace(cfg, demo_fraction=args.demo_fraction)
     out = Path(args.out)
     revision = git_revision()  # the code the run starts with, not whatever is checked out when it ends
     t0 = time.time()
@@ -81,11 +88,13 @@ def main() -> None:
                                 image_size=cfg.image_size, camera=cfg.camera, obs_mode=cfg.obs_mode)
     rows = read_metrics(out)
     demos = f"-demos{cfg.demo_episodes}" if cfg.demo_episodes else ""
+    demos += f"-bc{agent.bc_weight:g}" if agent.bc_weight else ""
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{args.seed}"
     report = {
         "benchmark": "learning", "name": name, "preset": args.preset, "seed": args.seed,
         "critic": agent.critic, "actor": agent.actor, "total_steps": cfg.total_steps,
-        "demo_episodes": cfg.demo_episodes, "config": cfg.to_dict(),
+        "demo_episodes": cfg.demo_episodes, "demo_fraction": cfg.demo_fraction,
+        "bc_weight": agent.bc_weight, "config": cfg.to_dict(),
         "env_steps": trainer.env_steps, "stopped_by": summary["stopped_by"],
         "train_wall_s": train_s, "updates": summary["updates"],
         "updates_per_s": summary.get("throughput/updates_per_s"),
