@@ -2,7 +2,7 @@
 
     .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
         --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N] \
-        [--demo-fraction F] [--bc-weight W]
+        [--demo-fraction F] [--bc-weight W] [--no-bc-q-filter]
 
 Not a test: it prints a table and writes RUN/benchmark.json and RUN/curve.png, and
 eval/results/<name>.json.
@@ -56,6 +56,7 @@ def main() -> None:
     p.add_argument("--demo-episodes", type=int, default=None, help="override the preset's demo_episodes")
     p.add_argument("--demo-fraction", type=float, default=None, help="override the preset's demo_fraction")
     p.add_argument("--bc-weight", type=float, default=None, help="override the preset's agent.bc_weight")
+    p.add_argument("--no-bc-q-filter", action="store_true", help="clone demonstrations without Nair's Q-filter")
     p.add_argument("--time-limit-minutes", type=float, default=0.0, help="stop training after this long (0: none)")
     p.add_argument("--final-episodes", type=int, default=50)
     p.add_argument("--out", required=True)
@@ -66,6 +67,8 @@ def main() -> None:
         agent = dataclasses.replace(agent, critic=args.critic)
     if args.bc_weight is not None:
         agent = dataclasses.replace(agent, bc_weight=args.bc_weight)
+    if args.no_bc_q_filter:
+        agent = dataclasses.replace(agent, bc_q_filter=False)
     if args.actor:
         agent = dataclasses.replace(agent, actor=args.actor)
     cfg = dataclasses.replace(cfg, seed=args.seed, agent=agent, torch_threads=args.torch_threads,
@@ -89,12 +92,13 @@ def main() -> None:
     rows = read_metrics(out)
     demos = f"-demos{cfg.demo_episodes}" if cfg.demo_episodes else ""
     demos += f"-bc{agent.bc_weight:g}" if agent.bc_weight else ""
+    demos += "-nofilter" if agent.bc_weight and not agent.bc_q_filter else ""
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{args.seed}"
     report = {
         "benchmark": "learning", "name": name, "preset": args.preset, "seed": args.seed,
         "critic": agent.critic, "actor": agent.actor, "total_steps": cfg.total_steps,
         "demo_episodes": cfg.demo_episodes, "demo_fraction": cfg.demo_fraction,
-        "bc_weight": agent.bc_weight, "config": cfg.to_dict(),
+        "bc_weight": agent.bc_weight, "bc_q_filter": agent.bc_q_filter, "config": cfg.to_dict(),
         "env_steps": trainer.env_steps, "stopped_by": summary["stopped_by"],
         "train_wall_s": train_s, "updates": summary["updates"],
         "updates_per_s": summary.get("throughput/updates_per_s"),
