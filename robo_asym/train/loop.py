@@ -359,7 +359,7 @@ class Trainer:
         f = {"sps": (self.env_steps - steps_start) / max(time.perf_counter() - t_start, 1e-9)}
         if self.recent_success:
             f["success"] = float(np.mean(self.recent_success))
-        for k in ("losses/critic", "losses/actor", "losses/aux"):
+        for k in ("losses/critic", "losses/actor", "losses/aux", "losses/bc"):
             if k in self.last_metrics:
                 f[k.split("/")[1]] = self.last_metrics[k]
         return f
