@@ -621,6 +621,7 @@ class AsymmetricAgent:
                 metrics["losses/aux"] = float(aux_loss.item())
             if cfg.bc_weight > 0 and tb.demo is not None and bool(tb.demo.any()):
                 demo_mask = mask * tb.demo[:, None].float()
+                demo_count = demo_mask.sum().clamp_min(1.0)
                 keep = demo_mask
                 if cfg.bc_q_filter:  # both values from the critic as it is now (after its step)
                     with torch.no_grad():
@@ -628,9 +629,9 @@ class AsymmetricAgent:
                             None if hist is None else hist.detach(), cur_state, seq.goal[:, :s], tb.action
                         )[..., 0]
                     keep = demo_mask * (q_demo > q_pi.detach()).float()
-                    metrics["bc/q_filter_pass"] = float((keep.sum() / demo_mask.sum().clamp_min(1.0)).item())
+                    metrics["bc/q_filter_pass"] = float((keep.sum() / demo_count).item())
                 bc_err = (pi - tb.action).pow(2).mean(dim=-1)
-                bc_loss = _masked_mean(bc_err, keep, demo_mask.sum().clamp_min(1.0))
+                bc_loss = _masked_mean(bc_err, keep, demo_count)
                 self._check_finite("losses/bc", bc_loss)
                 total = total + cfg.bc_weight * bc_loss
                 metrics["losses/bc"] = float(bc_loss.item())

@@ -390,7 +390,7 @@ class EpisodeReplay:
             start=start,
             length=ep_len.astype(np.int64, copy=True),
             future_achieved_goal=future_ag,
-            demo=self._demo[ep].copy(),
+            demo=self._demo[ep],  # fancy index: a copy
         )
 
     # ------------------------------------------------------------------ checkpointing
