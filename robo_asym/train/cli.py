@@ -1,7 +1,7 @@
 """``robo-asym train``: presets from ``train/*.json``, every TrainConfig/AgentConfig field a flag.
 
     robo-asym train --preset reach-pixels --critic state --out runs/reach
-    robo-asym train --resume runs/reach [--total-steps N]
+    robo-asym train --resume runs/reach [--total-steps N] [--time-limit-minutes M]
 
 Agent fields are flags without a prefix (``--critic``, ``--actor``, ``--algo``, ``--gamma`` ...).
 """
@@ -44,7 +44,8 @@ HEADER = (
     "robo-asym train --preset NAME --out RUN_DIR [flags]   |   robo-asym train --resume RUN_DIR\n"
     f"  --preset NAME     one of {available_presets()} (train/NAME.json)\n"
     "  --out RUN_DIR     new run directory (refused if it exists and is not empty, unless --overwrite)\n"
-    "  --resume RUN_DIR  continue a run from RUN_DIR/checkpoints/latest.pt (only --total-steps may change)\n"
+    "  --resume RUN_DIR  continue a run from RUN_DIR/checkpoints/latest.pt (only --total-steps and\n"
+    "                    --time-limit-minutes may change; each resume gets its own time limit)\n"
     "  --overwrite       replace an existing --out directory\n"
     "  --no-progress     no progress line\n"
     "Every field below is a flag; the preset supplies the defaults shown.\n"
@@ -62,13 +63,18 @@ def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
     if run_args.resume:
         p = argparse.ArgumentParser(prog="robo-asym train --resume RUN_DIR")
         p.add_argument("--total-steps", type=int, default=None)
+        p.add_argument("--time-limit-minutes", type=float, default=None)
         try:
             extra = p.parse_args(rest)
         except SystemExit as exc:
-            raise ValueError(f"--resume accepts only --total-steps besides the run directory, got {rest}") from exc
+            raise ValueError("--resume accepts only --total-steps and --time-limit-minutes besides the run "
+                             f"directory, got {rest}") from exc
         if extra.total_steps is not None and extra.total_steps < 1:
             raise ValueError(f"--total-steps must be >= 1, got {extra.total_steps}")
+        if extra.time_limit_minutes is not None and not extra.time_limit_minutes >= 0:
+            raise ValueError(f"--time-limit-minutes must be >= 0 (0: none), got {extra.time_limit_minutes}")
         run_args.total_steps = extra.total_steps
+        run_args.time_limit_minutes = extra.time_limit_minutes
         return None, run_args
     if not run_args.out:
         raise ValueError("--out RUN_DIR is required (or --resume RUN_DIR)")
@@ -91,7 +97,7 @@ def train_main(argv: Sequence[str]) -> int:
         cfg, run = parse(argv)
         if run.resume:
             trainer = Trainer(None, Path(run.resume), resume=True, total_steps=run.total_steps,
-                              progress=not run.no_progress)
+                              time_limit_minutes=run.time_limit_minutes, progress=not run.no_progress)
         else:
             trainer = Trainer(cfg, Path(run.out), overwrite=run.overwrite, progress=not run.no_progress)
     except ValueError as exc:

@@ -100,14 +100,18 @@ class Trainer:
     """Builds everything for one run; :meth:`run` trains to ``cfg.total_steps``."""
 
     def __init__(self, cfg: TrainConfig | None, run_dir: str | Path, *, resume: bool = False,
-                 overwrite: bool = False, progress: bool = True, total_steps: int | None = None) -> None:
+                 overwrite: bool = False, progress: bool = True, total_steps: int | None = None,
+                 time_limit_minutes: float | None = None) -> None:
         self.run_dir = Path(run_dir)
         ckpt = None
         if resume:
             ckpt = load_checkpoint(self.run_dir / "checkpoints" / "latest.pt")
             saved = TrainConfig.from_dict(ckpt["config"])
-            # Only the length of the run may change on resume.
-            cfg = dataclasses.replace(saved, total_steps=total_steps or saved.total_steps)
+            # Only when the run stops may change on resume: neither setting changes what it computes.
+            cfg = dataclasses.replace(
+                saved, total_steps=total_steps or saved.total_steps,
+                time_limit_minutes=saved.time_limit_minutes if time_limit_minutes is None else time_limit_minutes,
+            )
         elif cfg is None:
             raise ValueError("a TrainConfig is required unless resuming")
         self.cfg = cfg
@@ -182,9 +186,9 @@ class Trainer:
             "has_replay": self.cfg.save_replay,
         }
 
-    def save(self, name: str = "latest.pt") -> Path:
+    def save(self, name: str = "latest.pt", *, with_replay: bool = True) -> Path:
         ckdir = self.run_dir / "checkpoints"
-        if self.cfg.save_replay:
+        if self.cfg.save_replay and with_replay:
             from robo_asym.io import atomic_write
 
             state = self.replay.state_dict()
@@ -268,6 +272,7 @@ class Trainer:
         K, T = cfg.num_envs, self.task.max_episode_steps
         buf = EpisodeBuffer(self.obs_spec, K, T)
         t_start, steps_start = time.perf_counter(), self.env_steps
+        updates_start = self.agent.num_updates  # update_seconds counts this process only, so must this
         next_log = (self.env_steps // cfg.log_every + 1) * cfg.log_every if cfg.log_every else math.inf
         next_eval = (self.env_steps // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else math.inf
         next_ckpt = (self.env_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every if cfg.checkpoint_every else math.inf
@@ -341,8 +346,8 @@ class Trainer:
         final_eval = self.evaluate()
         summary = self._log(t_start, steps_start, final_eval)
         self.save("latest.pt")
-        self.save("final.pt")
-        summary["throughput/updates_per_s"] = self.agent.num_updates / max(self.update_seconds, 1e-9)
+        self.save("final.pt", with_replay=False)  # latest.pt's replay.npz is the same replay
+        summary["throughput/updates_per_s"] = (self.agent.num_updates - updates_start) / max(self.update_seconds, 1e-9)
         summary["stopped_by"] = stopped_by
         atomic_write_json(self.run_dir / "summary.json", {"final": summary, "evals": self.evals})
         self._close()

@@ -227,3 +227,24 @@ def test_time_limit_ends_the_run_normally(tmp_path):
     assert saved["final"]["stopped_by"] == "time_limit"
     with pytest.raises(ValueError, match="time_limit_minutes"):
         tiny(time_limit_minutes=-1.0)
+
+
+def test_resume_takes_its_own_time_limit(tmp_path, capsys):
+    run = tmp_path / "run"
+    first = Trainer(tiny(total_steps=200, checkpoint_every=100, save_replay=True), run, progress=False).run()
+    assert train_main(["--resume", str(run), "--time-limit-minutes", "-1"]) == 2
+    assert "--time-limit-minutes must be >= 0" in capsys.readouterr().err
+    assert train_main(["--resume", str(run), "--critic", "history"]) == 2
+    assert "only --total-steps and --time-limit-minutes" in capsys.readouterr().err
+    args = ["--resume", str(run), "--total-steps", "300", "--no-progress", "--time-limit-minutes"]
+    assert train_main([*args, "1e-6"]) == 0  # this resume's limit stops it after an episode
+    second = json.loads((run / "summary.json").read_text())["final"]
+    assert second["stopped_by"] == "time_limit" and 200 <= second["env_steps"] < 300
+    assert train_main([*args, "0"]) == 0  # and 0 (none) lets the next one finish
+    ckpt = load_checkpoint(run)
+    assert ckpt["env_steps"] == 300 and ckpt["config"]["time_limit_minutes"] == 0.0
+    final = json.loads((run / "summary.json").read_text())["final"]
+    assert final["stopped_by"] == "total_steps" and final["updates"] > second["updates"] > first["updates"]
+    # Throughput counts this process's updates against this process's update time, not the run's total.
+    assert final["throughput/updates_per_s"] == pytest.approx(
+        (final["updates"] - second["updates"]) / final["charts/update_s"])
