@@ -2,7 +2,11 @@
 
     .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
         --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N] \
-        [--demo-fraction F] [--bc-weight W] [--no-bc-q-filter]
+        [--demo-fraction F] [--bc-weight W] [--no-bc-q-filter] [--time-limit-minutes M] [--save-replay]
+
+    # continue a time-limited run (exact with --save-replay), then evaluate again:
+    .venv/bin/python eval/learning_benchmark.py --preset push-pixels --resume runs/bench/NAME \
+        [--time-limit-minutes M]
 
 Not a test: it prints a table and writes RUN/benchmark.json and RUN/curve.png, and
 eval/results/<name>.json.
@@ -13,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import io
+import json
 import time
 from pathlib import Path
 
@@ -58,9 +63,21 @@ def main() -> None:
     p.add_argument("--bc-weight", type=float, default=None, help="override the preset's agent.bc_weight")
     p.add_argument("--no-bc-q-filter", action="store_true", help="clone demonstrations without Nair's Q-filter")
     p.add_argument("--time-limit-minutes", type=float, default=0.0, help="stop training after this long (0: none)")
+    p.add_argument("--save-replay", action="store_true",
+                   help="save the replay with every checkpoint so that --resume continues exactly")
     p.add_argument("--final-episodes", type=int, default=50)
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", help="a new run directory")
+    p.add_argument("--resume", help="continue this benchmark run (its own config; --preset names it)")
     args = p.parse_args()
+    if bool(args.out) == bool(args.resume):
+        p.error("give exactly one of --out (a new run) and --resume RUN_DIR")
+    if args.resume:
+        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "total_steps", "demo_episodes",
+                                                          "demo_fraction", "bc_weight") if getattr(args, k) is not None]
+        changed += [flag for flag, on in (("--no-bc-q-filter", args.no_bc_q_filter),
+                                          ("--save-replay", args.save_replay)) if on]
+        if changed:
+            p.error(f"--resume continues the run's own config; drop {' '.join(changed)}")
     cfg = load_preset(args.preset)
     agent = cfg.agent
     if args.critic:
@@ -73,17 +90,29 @@ def main() -> None:
         agent = dataclasses.replace(agent, actor=args.actor)
     cfg = dataclasses.replace(cfg, seed=args.seed, agent=agent, torch_threads=args.torch_threads,
                               total_steps=args.total_steps or cfg.total_steps)
-    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes)
+    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes, save_replay=args.save_replay)
     if args.demo_episodes is not None:
         cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
     if args.demo_fraction is not None:
         cfg = dataclasses.replace(cfg, demo_fraction=args.demo_fraction)
-    out = Path(args.out)
+    out = Path(args.out or args.resume)
     revision = git_revision()  # the code the run starts with, not whatever is checked out when it ends
+    segments = []
+    if args.resume:
+        previous = out / "benchmark.json"
+        if previous.is_file():
+            segments = json.loads(previous.read_text()).get("segments", [])
+        trainer = Trainer(None, out, resume=True, time_limit_minutes=args.time_limit_minutes, progress=False)
+        cfg, agent = trainer.cfg, trainer.cfg.agent
+    else:
+        trainer = Trainer(cfg, out, overwrite=True, progress=False)
+    start_steps = trainer.env_steps
     t0 = time.time()
-    trainer = Trainer(cfg, out, overwrite=True, progress=False)
     summary = trainer.run()
     train_s = time.time() - t0
+    segments.append({"from_env_steps": start_steps, "to_env_steps": trainer.env_steps, "train_wall_s": train_s,
+                     "updates": summary["updates"], "stopped_by": summary["stopped_by"], "revision": revision,
+                     "machine": machine_info()})
     final = {}
     for split in ("train", "heldout"):
         final[split] = evaluate(AgentPolicy(trainer.agent), task=cfg.task, split=split,
@@ -100,7 +129,8 @@ def main() -> None:
         "demo_episodes": cfg.demo_episodes, "demo_fraction": cfg.demo_fraction,
         "bc_weight": agent.bc_weight, "bc_q_filter": agent.bc_q_filter, "config": cfg.to_dict(),
         "env_steps": trainer.env_steps, "stopped_by": summary["stopped_by"],
-        "train_wall_s": train_s, "updates": summary["updates"],
+        "train_wall_s": sum(seg["train_wall_s"] for seg in segments), "segments": segments,
+        "updates": summary["updates"],
         "updates_per_s": summary.get("throughput/updates_per_s"),
         "final_eval": final, "curve": [{k: r[k] for k in r if k == "env_steps" or k.startswith("eval/")}
                                        for r in rows if any(k.startswith("eval/") for k in r)],
@@ -113,7 +143,8 @@ def main() -> None:
     finals = ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
                        for s, r in final.items())
     print(f"{name}: {trainer.env_steps} of {cfg.total_steps} steps ({summary['stopped_by']}) in "
-          f"{train_s / 60:.1f} min, {summary['updates']} updates; final {finals}")
+          f"{report['train_wall_s'] / 60:.1f} min over {len(segments)} segment(s), {summary['updates']} updates; "
+          f"final {finals}")
 
 
 if __name__ == "__main__":
