@@ -122,7 +122,14 @@ class DomainModder:
 
     # ------------------------------------------------------------------ sampling
     def sample(self, split: Split, strengths: Mapping[str, float], rng: np.random.Generator) -> DomainSample:
-        """Draw one sample. ``strengths`` maps group -> strength (missing groups: 0, i.e. canonical)."""
+        """Draw one sample. ``strengths`` maps group -> strength (missing groups: 0, i.e. canonical).
+
+        ``rng`` gives one draw, which seeds an independent stream per group: a group's values then do not
+        depend on what the other groups randomise, so changing one group's ranges (``swap_groups``,
+        per-group strengths) leaves the others' samples as they were for the same seed.
+        """
+        root = np.random.SeedSequence(int(rng.integers(2**63)))
+        streams = {g: np.random.default_rng(ss) for g, ss in zip(GROUPS, root.spawn(len(GROUPS)))}
         m, d = self.model, self.defaults
         s = DomainSample(split=split.name, strengths={g: float(strengths.get(g, 0.0)) for g in GROUPS})
         summ = s.summary
@@ -135,14 +142,15 @@ class DomainModder:
             return spec if spec is not None and s.strengths[group] > 0 else None
 
         if (spec := active("texture")) is not None:
+            grng = streams["texture"]
             mix = min(1.0, s.strengths["texture"])
             for slot in spec["slots"]:
                 t = self.texture_ids[slot]
                 h, w = int(m.tex_height[t]), int(m.tex_width[t])
-                family = str(spec["families"][int(rng.integers(len(spec["families"])))])
-                c1 = sample_colour(rng, spec["hues"], spec["saturation"], spec["value"])
-                c2 = sample_colour(rng, spec["hues"], spec["saturation"], spec["value"])
-                tex = make_texture(family, h, w, c1, c2, rng)
+                family = str(spec["families"][int(grng.integers(len(spec["families"])))])
+                c1 = sample_colour(grng, spec["hues"], spec["saturation"], spec["value"])
+                c2 = sample_colour(grng, spec["hues"], spec["saturation"], spec["value"])
+                tex = make_texture(family, h, w, c1, c2, grng)
                 if mix < 1.0:
                     canon = d["tex_data"][self._tex_slices[t]].reshape(h, w, 3).astype(np.float64)
                     tex = np.clip(np.rint((1 - mix) * canon + mix * tex), 0, 255).astype(np.uint8)
@@ -150,48 +158,51 @@ class DomainModder:
                 summ[f"texture/{slot}/family"] = family
                 summ[f"texture/{slot}/hue"] = float(_hue(c1))
         if (spec := active("colour")) is not None:
+            grng = streams["colour"]
             st = s.strengths["colour"]
             for name in spec["materials"]:
                 mid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, name)
                 if mid < 0:
                     raise ValueError(f"colour group names unknown material {name!r}")
-                amount = min(1.0, _mag(rng, spec["amount"], st))
-                colour = sample_colour(rng, spec["hues"], spec["saturation"], spec["value"])
+                amount = min(1.0, _mag(grng, spec["amount"], st))
+                colour = sample_colour(grng, spec["hues"], spec["saturation"], spec["value"])
                 rgba = d["mat_rgba"][mid].copy()
                 rgba[:3] = (1 - amount) * rgba[:3] + amount * colour
                 s.mat_rgba[mid] = rgba
                 summ[f"colour/{name}/amount"] = amount
         if (spec := active("lighting")) is not None:
+            grng = streams["lighting"]
             st = s.strengths["lighting"]
             n = m.nlight
             lo, hi = spec["active"]
-            k = int(rng.integers(min(lo, n), min(hi, n) + 1))
+            k = int(grng.integers(min(lo, n), min(hi, n) + 1))
             on = np.zeros(n, dtype=np.uint8)
-            on[rng.choice(n, size=k, replace=False)] = 1
+            on[grng.choice(n, size=k, replace=False)] = 1
             pos = d["light_pos"].copy()
             dirs = d["light_dir"].copy()
             for i in range(n):
-                pos[i] += _random_unit(rng) * _mag(rng, spec["position"], st)
-                q = _axis_angle_quat(_random_unit(rng), np.deg2rad(_mag(rng, spec["direction_deg"], st)))
+                pos[i] += _random_unit(grng) * _mag(grng, spec["position"], st)
+                q = _axis_angle_quat(_random_unit(grng), np.deg2rad(_mag(grng, spec["direction_deg"], st)))
                 v = np.empty(3)
                 mujoco.mju_rotVecQuat(v, dirs[i], q)
                 dirs[i] = v
             s.light = {"light_pos": pos, "light_dir": dirs, "light_active": on}
             for key in ("diffuse", "ambient", "specular"):
                 base = d[f"light_{key}"]
-                factors = np.exp(np.array([_signed(rng, spec[key], st) for _ in range(n)]))
+                factors = np.exp(np.array([_signed(grng, spec[key], st) for _ in range(n)]))
                 s.light[f"light_{key}"] = np.clip(base * factors[:, None], 0.0, 2.0)
                 summ[f"lighting/{key}_scale_mean"] = float(factors.mean())
             summ["lighting/active"] = float(k)
         if (spec := active("camera")) is not None:
+            grng = streams["camera"]
             st = s.strengths["camera"]
             c = self.camera_id
-            offset = _random_unit(rng) * _mag(rng, spec["position"], st)
-            angle = np.deg2rad(_mag(rng, spec["rotation_deg"], st))
-            qoff = _axis_angle_quat(_random_unit(rng), angle)
+            offset = _random_unit(grng) * _mag(grng, spec["position"], st)
+            angle = np.deg2rad(_mag(grng, spec["rotation_deg"], st))
+            qoff = _axis_angle_quat(_random_unit(grng), angle)
             quat = np.empty(4)
             mujoco.mju_mulQuat(quat, qoff, d["cam_quat"][c])
-            dfov = _signed(rng, spec["fovy_deg"], st)
+            dfov = _signed(grng, spec["fovy_deg"], st)
             s.camera = {
                 "cam_pos": d["cam_pos"][c] + offset,
                 "cam_quat": quat,
@@ -201,25 +212,27 @@ class DomainModder:
             summ["camera/rotation_deg"] = float(np.rad2deg(angle))
             summ["camera/fovy_delta_deg"] = float(dfov)
         if (spec := active("dynamics")) is not None:
+            grng = streams["dynamics"]
             st = s.strengths["dynamics"]
-            mass_f = float(np.exp(_signed(rng, spec["object_mass"], st)))
+            mass_f = float(np.exp(_signed(grng, spec["object_mass"], st)))
             if self.object_body >= 0:
                 b = self.object_body
                 s.body_mass[b] = (float(d["body_mass"][b] * mass_f), d["body_inertia"][b] * mass_f)
-            s.geom_friction_scale = float(np.exp(_signed(rng, spec["friction"], st)))
-            s.damping_scale = float(np.exp(_signed(rng, spec["damping"], st)))
-            s.action_gain = float(np.exp(_signed(rng, spec["action_gain"], st)))
+            s.geom_friction_scale = float(np.exp(_signed(grng, spec["friction"], st)))
+            s.damping_scale = float(np.exp(_signed(grng, spec["damping"], st)))
+            s.action_gain = float(np.exp(_signed(grng, spec["action_gain"], st)))
             summ["dynamics/object_mass_scale"] = mass_f
             summ["dynamics/friction_scale"] = s.geom_friction_scale
             summ["dynamics/damping_scale"] = s.damping_scale
             summ["dynamics/action_gain"] = s.action_gain
         if (spec := active("noise")) is not None:
+            grng = streams["noise"]
             st = s.strengths["noise"]
             s.noise = {
-                "std": _mag(rng, spec["gaussian_std"], st),
-                "brightness": _signed(rng, spec["brightness"], st),
-                "contrast": float(np.exp(_signed(rng, spec["contrast"], st))),
-                "gains": np.exp(np.array([_signed(rng, spec["colour"], st) for _ in range(3)])),
+                "std": _mag(grng, spec["gaussian_std"], st),
+                "brightness": _signed(grng, spec["brightness"], st),
+                "contrast": float(np.exp(_signed(grng, spec["contrast"], st))),
+                "gains": np.exp(np.array([_signed(grng, spec["colour"], st) for _ in range(3)])),
             }
             summ["noise/std"] = s.noise["std"]
             summ["noise/brightness"] = s.noise["brightness"]
