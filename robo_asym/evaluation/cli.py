@@ -1,5 +1,10 @@
 """``robo-asym eval``: success per randomisation split (with 95% Wilson intervals), transfer sweeps,
-several runs side by side, the scripted expert as a reference row, rerun recordings.
+attribution of a transfer gap to randomisation groups, several runs side by side, the scripted
+expert as a reference row, rerun recordings.
+
+``--attribute heldout`` answers "which of heldout's changes breaks the policy?": for every group
+(texture, colour, lighting, camera, ...) that heldout randomises differently from the run's training
+split, it evaluates the training split with only that group taken from heldout.
 
 Every input is checked before any checkpoint is loaded or episode run; outputs are written atomically.
 """
@@ -38,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun-episodes", type=int, default=2, help="episodes recorded per split")
     p.add_argument("--sweep", default=None, choices=sorted(SWEEP_FACTORS), help="transfer sweep factor")
     p.add_argument("--levels", default="0,0.5,1,1.5,2", help="sweep strengths")
+    p.add_argument("--attribute", default=None, metavar="SPLIT",
+                   help="evaluate the run's training split with one group at a time taken from SPLIT")
     p.add_argument("--num-envs", type=int, default=1, help="parallel worker processes")
     return p
 
@@ -125,6 +132,8 @@ def _eval(args: argparse.Namespace) -> int:
             raise ValueError(f"--levels must be comma-separated numbers, got {args.levels!r}") from exc
         if not levels or any(v < 0 for v in levels):
             raise ValueError(f"--levels must be non-negative numbers, got {args.levels!r}")
+    if args.attribute is not None and args.attribute not in valid:
+        raise ValueError(f"unknown --attribute split {args.attribute!r}; valid: {valid}")
     if args.rerun and not args.rerun.endswith(".rrd"):
         raise ValueError(f"--rerun must name a .rrd file, got {args.rerun!r}")
     entries: list[tuple[str, str | None, str | None, dict]] = []  # (name, target, expert, train config)
@@ -193,12 +202,47 @@ def _eval(args: argparse.Namespace) -> int:
                 "runs": {n: [{"level": lv, **r} for lv, r in pts] for n, pts in curves.items()},
             })
             sweep_chart(args.sweep, curves, out / f"sweep_{args.sweep}.png")
+        if args.attribute:
+            _attribute(entries, args, out)
     finally:
         if recorder is not None:
             recorder.close()
     print(f"wrote {out / 'eval.json'}, {out / 'eval.md'}, {out / 'eval.png'}"
           + (f", {args.rerun}" if args.rerun else ""))
     return 0
+
+
+def _attribute(entries: list, args: argparse.Namespace, out: Path) -> None:
+    """Per run: its training split with each differing group swapped in from ``args.attribute``."""
+    from robo_asym.evaluation.report import write_markdown
+    from robo_asym.randomisation import differing_groups, swap_groups
+
+    donor = args.attribute
+    runs: dict[str, dict[str, Any]] = {}
+    for name, target, expert, cfg in entries:
+        base_split = cfg.get("randomization", "train")
+        base_split = base_split if isinstance(base_split, str) else "train"
+        groups = differing_groups(base_split, donor)
+        if not groups:
+            raise ValueError(f"split {donor!r} randomises every group as {base_split!r} does: nothing to attribute")
+        base = _env_kwargs(cfg, target, args)
+        rows = {}
+        for label, swap in [(base_split, None), *((f"{g} from {donor}", [g]) for g in groups), (donor, groups)]:
+            split = base_split if swap is None else swap_groups(base_split, donor, swap)
+            rows[label] = _run_one(target, expert, {**base, "split": split}, args.num_envs)
+            r = rows[label]
+            print(f"{name:>24} {label:>22}: success {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]")
+        runs[name] = {"base": base_split, "groups": groups, "rows": rows}
+    atomic_write_json(out / f"attribute_{donor}.json", {"donor": donor, "seed": args.seed,
+                                                        "episodes": args.episodes, "runs": runs})
+    text = (f"# Transfer attribution to {donor} (seed {args.seed}, {args.episodes} episodes per row)\n\n"
+            "Each row but the first and last is the run's training split with one group from "
+            f"{donor}; the last takes all of them from {donor}.\n")
+    for name, r in runs.items():
+        text += f"\n## {name}\n\n| split | success (95% CI) | final dist (m) |\n|---|---|---|\n"
+        text += "".join(f"| {label} | {v['success_rate']:.2f} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}] "
+                        f"(n={v['episodes']}) | {v['mean_final_distance']:.3f} |\n" for label, v in r["rows"].items())
+    write_markdown(out / f"attribute_{donor}.md", text)
 
 
 def _env_kwargs(cfg: dict, target: str | None, args: argparse.Namespace) -> dict[str, Any]:

@@ -8,9 +8,11 @@ from robo_asym.randomisation.splits import (
     TEXTURE_SLOTS,
     Split,
     available_splits,
+    differing_groups,
     get_split,
     load_splits,
     register_split,
+    swap_groups,
 )
 
 __all__ = [
@@ -23,7 +25,9 @@ __all__ = [
     "ImageNoise",
     "Split",
     "available_splits",
+    "differing_groups",
     "get_split",
     "load_splits",
     "register_split",
+    "swap_groups",
 ]

@@ -193,3 +193,26 @@ def get_split(split: str | Split | Mapping[str, Any]) -> Split:
     if split not in _REGISTRY:
         raise ValueError(f"unknown randomisation split {split!r}; valid: {names}")
     return _REGISTRY[split]
+
+
+def differing_groups(base: str | Split, donor: str | Split) -> list[str]:
+    """The groups (in :data:`GROUPS` order) that ``donor`` randomises differently from ``base``."""
+    b, d = get_split(base), get_split(donor)
+    return [g for g in GROUPS if b.groups.get(g) != d.groups.get(g)]
+
+
+def swap_groups(base: str | Split, donor: str | Split, groups: list[str] | tuple[str, ...]) -> Split:
+    """``base`` with the named groups taken from ``donor`` (a group ``donor`` leaves alone is dropped).
+
+    The attribution question "which of heldout's changes breaks transfer?" is answered by
+    evaluating ``swap_groups("train", "heldout", [g])`` for each of ``differing_groups``.
+    """
+    b, d = get_split(base), get_split(donor)
+    bad = [g for g in groups if g not in GROUPS]
+    if bad or not groups:
+        raise ValueError(f"unknown randomisation group(s) {bad or list(groups)}; valid: {list(GROUPS)}")
+    swapped = {g: p for g, p in b.groups.items() if g not in groups}
+    swapped.update({g: d.groups[g] for g in groups if g in d.groups})
+    name = f"{b.name}+{d.name}:{'+'.join(groups)}"
+    return Split(name=name, groups={g: swapped[g] for g in GROUPS if g in swapped},
+                 description=f"{b.name} with {', '.join(groups)} from {d.name}", source="swap_groups")

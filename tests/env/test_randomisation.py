@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 
 import robo_asym
-from robo_asym.randomisation import GROUPS, DomainSample, available_splits, get_split, register_split
+from robo_asym.randomisation import (
+    GROUPS,
+    DomainSample,
+    available_splits,
+    differing_groups,
+    get_split,
+    register_split,
+    swap_groups,
+)
 from robo_asym.scenes import build_model
 
 
@@ -44,6 +52,30 @@ def test_user_defined_split():
     _, info = env.reset(seed=0)
     assert info["domain"]["camera/offset_m"] == pytest.approx(0.1)
     assert "texture/table/family" not in info["domain"]
+
+
+def test_swap_groups_takes_exactly_the_named_group_from_the_donor():
+    assert differing_groups("train", "heldout") == ["texture", "colour", "lighting", "camera"]
+    assert differing_groups("train", "train") == []
+    mixed = swap_groups("train", "heldout", ["camera"])
+    train, held = get_split("train").groups, get_split("heldout").groups
+    assert mixed.groups["camera"] == held["camera"]
+    assert {g: p for g, p in mixed.groups.items() if g != "camera"} == {g: p for g, p in train.items() if g != "camera"}
+    assert "texture" not in swap_groups("train", "none", ["texture"]).groups  # a group the donor leaves alone
+    with pytest.raises(ValueError, match="valid: \\['texture'"):
+        swap_groups("train", "heldout", ["gravity"])
+    # What the env samples under it: heldout's camera offsets, and for the same seed exactly the values
+    # the train split gives every other group (each group draws from its own stream), so attribution
+    # rows are paired.
+    env, ref = (robo_asym.make("push", randomization=r, obs_mode="state") for r in (mixed, "train"))
+    lo, hi = held["camera"]["position"]
+    for seed in range(5):
+        dom, want = env.reset(seed=seed)[1]["domain"], ref.reset(seed=seed)[1]["domain"]
+        assert lo - 1e-9 <= dom["camera/offset_m"] <= hi + 1e-9
+        assert {k: v for k, v in dom.items() if not k.startswith(("camera/", "split"))} == {
+            k: v for k, v in want.items() if not k.startswith(("camera/", "split"))}
+    env.close()
+    ref.close()
 
 
 def test_restore_is_exact_after_many_resets():

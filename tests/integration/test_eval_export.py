@@ -57,6 +57,16 @@ def test_sweep_writes_curve(tmp_path):
     assert (tmp_path / "sweep_camera.png").is_file()
 
 
+def test_attribution_swaps_one_group_at_a_time(tmp_path):
+    assert eval_main(["--expert", "push", "--attribute", "heldout", "--episodes", "1", "--splits", "train",
+                      "--out", str(tmp_path)]) == 0
+    att = json.loads((tmp_path / "attribute_heldout.json").read_text())["runs"]["expert:push"]
+    assert att["base"] == "train" and att["groups"] == ["texture", "colour", "lighting", "camera"]
+    assert list(att["rows"]) == ["train", *(f"{g} from heldout" for g in att["groups"]), "heldout"]
+    assert all(r["episodes"] == 1 for r in att["rows"].values())
+    assert "| camera from heldout |" in (tmp_path / "attribute_heldout.md").read_text()
+
+
 def test_eval_bad_input_writes_nothing(run_dir, tmp_path, capsys):
     out = tmp_path / "out"
     assert eval_main([str(run_dir), "--splits", "train,mars", "--out", str(out)]) == 2
@@ -69,6 +79,8 @@ def test_eval_bad_input_writes_nothing(run_dir, tmp_path, capsys):
     with pytest.raises(SystemExit):
         eval_main([str(run_dir), "--sweep", "gravity", "--out", str(out)])
     assert eval_main([str(run_dir), "--expert", "push", "--out", str(out)]) == 2  # different tasks
+    assert eval_main([str(run_dir), "--attribute", "mars", "--out", str(out)]) == 2
+    assert "unknown --attribute split 'mars'" in capsys.readouterr().err
     assert not out.exists()
 
 
