@@ -2,7 +2,7 @@
 
     .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
         --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N] \
-        [--demo-fraction F] [--bc-weight W] [--no-bc-q-filter] [--time-limit-minutes M] [--save-replay]
+        [--demo-fraction F] [--bc-weight W] [--[no-]bc-q-filter] [--time-limit-minutes M] [--save-replay]
 
     # continue a time-limited run (exact with --save-replay), then evaluate again:
     .venv/bin/python eval/learning_benchmark.py --preset push-pixels --resume runs/bench/NAME \
@@ -55,27 +55,30 @@ def main() -> None:
     p.add_argument("--preset", required=True)
     p.add_argument("--critic", default=None)
     p.add_argument("--actor", default=None)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=None, help="default 0; on --resume, the run's own")
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--torch-threads", type=int, default=0)
     p.add_argument("--demo-episodes", type=int, default=None, help="override the preset's demo_episodes")
     p.add_argument("--demo-fraction", type=float, default=None, help="override the preset's demo_fraction")
     p.add_argument("--bc-weight", type=float, default=None, help="override the preset's agent.bc_weight")
-    p.add_argument("--no-bc-q-filter", action="store_true", help="clone demonstrations without Nair's Q-filter")
-    p.add_argument("--time-limit-minutes", type=float, default=0.0, help="stop training after this long (0: none)")
+    p.add_argument("--bc-q-filter", action=argparse.BooleanOptionalAction, default=None,
+                   help="override the preset's agent.bc_q_filter (Nair's Q-filter on the BC loss)")
+    p.add_argument("--time-limit-minutes", type=float, default=None,
+                   help="stop training after this long (0: none); on --resume the clock restarts, and "
+                        "without this flag the run's own limit applies again")
     p.add_argument("--save-replay", action="store_true",
                    help="save the replay with every checkpoint so that --resume continues exactly")
     p.add_argument("--final-episodes", type=int, default=50)
     p.add_argument("--out", help="a new run directory")
-    p.add_argument("--resume", help="continue this benchmark run (its own config; --preset names it)")
+    p.add_argument("--resume", help="continue this benchmark run with its own config and seed (--preset names it)")
     args = p.parse_args()
     if bool(args.out) == bool(args.resume):
         p.error("give exactly one of --out (a new run) and --resume RUN_DIR")
     if args.resume:
-        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "total_steps", "demo_episodes",
-                                                          "demo_fraction", "bc_weight") if getattr(args, k) is not None]
-        changed += [flag for flag, on in (("--no-bc-q-filter", args.no_bc_q_filter),
-                                          ("--save-replay", args.save_replay)) if on]
+        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "seed", "total_steps", "demo_episodes",
+                                                          "demo_fraction", "bc_weight", "bc_q_filter")
+                   if getattr(args, k) is not None]
+        changed += ["--save-replay"] if args.save_replay else []
         if changed:
             p.error(f"--resume continues the run's own config; drop {' '.join(changed)}")
     cfg = load_preset(args.preset)
@@ -84,13 +87,13 @@ def main() -> None:
         agent = dataclasses.replace(agent, critic=args.critic)
     if args.bc_weight is not None:
         agent = dataclasses.replace(agent, bc_weight=args.bc_weight)
-    if args.no_bc_q_filter:
-        agent = dataclasses.replace(agent, bc_q_filter=False)
+    if args.bc_q_filter is not None:
+        agent = dataclasses.replace(agent, bc_q_filter=args.bc_q_filter)
     if args.actor:
         agent = dataclasses.replace(agent, actor=args.actor)
-    cfg = dataclasses.replace(cfg, seed=args.seed, agent=agent, torch_threads=args.torch_threads,
+    cfg = dataclasses.replace(cfg, seed=args.seed or 0, agent=agent, torch_threads=args.torch_threads,
                               total_steps=args.total_steps or cfg.total_steps)
-    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes, save_replay=args.save_replay)
+    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes or 0.0, save_replay=args.save_replay)
     if args.demo_episodes is not None:
         cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
     if args.demo_fraction is not None:
@@ -116,15 +119,15 @@ def main() -> None:
     final = {}
     for split in ("train", "heldout"):
         final[split] = evaluate(AgentPolicy(trainer.agent), task=cfg.task, split=split,
-                                episodes=args.final_episodes, seed=50_000_000 + args.seed,
+                                episodes=args.final_episodes, seed=50_000_000 + cfg.seed,
                                 image_size=cfg.image_size, camera=cfg.camera, obs_mode=cfg.obs_mode)
     rows = read_metrics(out)
     demos = f"-demos{cfg.demo_episodes}" if cfg.demo_episodes else ""
     demos += f"-bc{agent.bc_weight:g}" if agent.bc_weight else ""
     demos += "-nofilter" if agent.bc_weight and not agent.bc_q_filter else ""
-    name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{args.seed}"
+    name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"
     report = {
-        "benchmark": "learning", "name": name, "preset": args.preset, "seed": args.seed,
+        "benchmark": "learning", "name": name, "preset": args.preset, "seed": cfg.seed,
         "critic": agent.critic, "actor": agent.actor, "total_steps": cfg.total_steps,
         "demo_episodes": cfg.demo_episodes, "demo_fraction": cfg.demo_fraction,
         "bc_weight": agent.bc_weight, "bc_q_filter": agent.bc_q_filter, "config": cfg.to_dict(),

@@ -78,7 +78,8 @@ class TrainConfig:
     """Write a metrics line every N environment steps."""
     time_limit_minutes: float = 0.0
     """Stop at the first episode boundary after this much wall-clock time (0: no limit). The run then
-    ends as if total_steps were reached (final evaluation, final.pt) and summary.json says so."""
+    ends as if total_steps were reached (final evaluation, final.pt) and summary.json says so. The
+    clock restarts with each --resume, which may also set a new limit."""
     checkpoint_every: int = 10_000
     """Write checkpoints/latest.pt every N environment steps (at episode boundaries)."""
     save_replay: bool = False
