@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 import robo_asym  # noqa: F401
-from robo_asym.config import load_preset
+from robo_asym.config import TrainConfig, load_preset
 from robo_asym.evaluation import AgentPolicy, evaluate
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.train.loop import Trainer, read_metrics
@@ -48,6 +48,28 @@ def curve_png(rows: list[dict], path: Path, title: str) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     atomic_write(path, lambda f: f.write(buf.getvalue()))
+
+
+def new_run_config(args: argparse.Namespace) -> TrainConfig:
+    """The preset with this command line's overrides (for a new run; a resumed one keeps its own)."""
+    cfg = load_preset(args.preset)
+    agent = cfg.agent
+    if args.critic:
+        agent = dataclasses.replace(agent, critic=args.critic)
+    if args.bc_weight is not None:
+        agent = dataclasses.replace(agent, bc_weight=args.bc_weight)
+    if args.bc_q_filter is not None:
+        agent = dataclasses.replace(agent, bc_q_filter=args.bc_q_filter)
+    if args.actor:
+        agent = dataclasses.replace(agent, actor=args.actor)
+    cfg = dataclasses.replace(cfg, seed=args.seed or 0, agent=agent, torch_threads=args.torch_threads,
+                              total_steps=args.total_steps or cfg.total_steps)
+    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes or 0.0, save_replay=args.save_replay)
+    if args.demo_episodes is not None:
+        cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
+    if args.demo_fraction is not None:
+        cfg = dataclasses.replace(cfg, demo_fraction=args.demo_fraction)
+    return cfg
 
 
 def main() -> None:
@@ -81,23 +103,6 @@ def main() -> None:
         changed += ["--save-replay"] if args.save_replay else []
         if changed:
             p.error(f"--resume continues the run's own config; drop {' '.join(changed)}")
-    cfg = load_preset(args.preset)
-    agent = cfg.agent
-    if args.critic:
-        agent = dataclasses.replace(agent, critic=args.critic)
-    if args.bc_weight is not None:
-        agent = dataclasses.replace(agent, bc_weight=args.bc_weight)
-    if args.bc_q_filter is not None:
-        agent = dataclasses.replace(agent, bc_q_filter=args.bc_q_filter)
-    if args.actor:
-        agent = dataclasses.replace(agent, actor=args.actor)
-    cfg = dataclasses.replace(cfg, seed=args.seed or 0, agent=agent, torch_threads=args.torch_threads,
-                              total_steps=args.total_steps or cfg.total_steps)
-    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes or 0.0, save_replay=args.save_replay)
-    if args.demo_episodes is not None:
-        cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
-    if args.demo_fraction is not None:
-        cfg = dataclasses.replace(cfg, demo_fraction=args.demo_fraction)
     out = Path(args.out or args.resume)
     revision = git_revision()  # the code the run starts with, not whatever is checked out when it ends
     segments = []
@@ -105,10 +110,11 @@ def main() -> None:
         previous = out / "benchmark.json"
         if previous.is_file():
             segments = json.loads(previous.read_text()).get("segments", [])
+        load_preset(args.preset)  # only names the result here, but a typo should fail before training
         trainer = Trainer(None, out, resume=True, time_limit_minutes=args.time_limit_minutes, progress=False)
-        cfg, agent = trainer.cfg, trainer.cfg.agent
     else:
-        trainer = Trainer(cfg, out, overwrite=True, progress=False)
+        trainer = Trainer(new_run_config(args), out, overwrite=True, progress=False)
+    cfg, agent = trainer.cfg, trainer.cfg.agent
     start_steps = trainer.env_steps
     t0 = time.time()
     summary = trainer.run()

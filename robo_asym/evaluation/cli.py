@@ -152,6 +152,7 @@ def _eval(args: argparse.Namespace) -> int:
         tasks.add(args.expert)
     if len(tasks) > 1:
         raise ValueError(f"runs are from different tasks {sorted(tasks)}; compare runs of one task")
+    plan = _attribution_plan(entries, args.attribute) if args.attribute else {}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -203,7 +204,7 @@ def _eval(args: argparse.Namespace) -> int:
             })
             sweep_chart(args.sweep, curves, out / f"sweep_{args.sweep}.png")
         if args.attribute:
-            _attribute(entries, args, out)
+            _attribute(entries, plan, args, out)
     finally:
         if recorder is not None:
             recorder.close()
@@ -212,19 +213,30 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _attribute(entries: list, args: argparse.Namespace, out: Path) -> None:
-    """Per run: its training split with each differing group swapped in from ``args.attribute``."""
-    from robo_asym.evaluation.report import write_markdown
-    from robo_asym.randomisation import differing_groups, swap_groups
+def _attribution_plan(entries: list, donor: str) -> dict[str, tuple[str, list[str]]]:
+    """Run name -> (its training split, the groups ``donor`` randomises differently); checked up front."""
+    from robo_asym.randomisation import differing_groups
 
-    donor = args.attribute
-    runs: dict[str, dict[str, Any]] = {}
-    for name, target, expert, cfg in entries:
+    plan = {}
+    for name, _, _, cfg in entries:
         base_split = cfg.get("randomization", "train")
         base_split = base_split if isinstance(base_split, str) else "train"
         groups = differing_groups(base_split, donor)
         if not groups:
             raise ValueError(f"split {donor!r} randomises every group as {base_split!r} does: nothing to attribute")
+        plan[name] = (base_split, groups)
+    return plan
+
+
+def _attribute(entries: list, plan: dict[str, tuple[str, list[str]]], args: argparse.Namespace, out: Path) -> None:
+    """Per run: its training split with each differing group swapped in from ``args.attribute``."""
+    from robo_asym.evaluation.report import write_markdown
+    from robo_asym.randomisation import swap_groups
+
+    donor = args.attribute
+    runs: dict[str, dict[str, Any]] = {}
+    for name, target, expert, cfg in entries:
+        base_split, groups = plan[name]
         base = _env_kwargs(cfg, target, args)
         rows = {}
         for label, swap in [(base_split, None), *((f"{g} from {donor}", [g]) for g in groups), (donor, groups)]:

@@ -81,6 +81,8 @@ def test_eval_bad_input_writes_nothing(run_dir, tmp_path, capsys):
     assert eval_main([str(run_dir), "--expert", "push", "--out", str(out)]) == 2  # different tasks
     assert eval_main([str(run_dir), "--attribute", "mars", "--out", str(out)]) == 2
     assert "unknown --attribute split 'mars'" in capsys.readouterr().err
+    assert eval_main([str(run_dir), "--attribute", "train", "--out", str(out)]) == 2  # the run trained on train
+    assert "nothing to attribute" in capsys.readouterr().err
     assert not out.exists()
 
 
