@@ -84,7 +84,8 @@ def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0
         "seed": seed,
         "revision": git_revision(),
         "machine": machine_info(),
-        "targets": {"ours_image_steps_per_s": ">= 190", "speedup_vs_gymnasium_robotics": ">= 4", "reset_ms_mean": "<= 25"},
+        "targets": {"ours_image_steps_per_s": ">= 190", "speedup_vs_gymnasium_robotics": ">= 4",
+                    "reset_ms_mean": "<= 25"},
         "results": results,
     }
 
@@ -109,17 +110,20 @@ def print_table(report: dict[str, Any]) -> str:
     r = report["results"]
     rows = [
         ("ours, train randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}", ">= 190"),
-        ("gymnasium-robotics step+render (own process), steps/s", f"{r['gymnasium_robotics_image_steps_per_s']:.1f}", ""),
+        ("gymnasium-robotics step+render (own process), steps/s",
+         f"{r['gymnasium_robotics_image_steps_per_s']:.1f}", ""),
         ("speed-up", f"{r['speedup_vs_gymnasium_robotics']:.2f}x", ">= 4x"),
         ("gymnasium-robotics, same process (LP_NUM_THREADS=0)",
          f"{r['gymnasium_robotics_same_process_steps_per_s']:.1f}", ""),
         ("speed-up vs same process", f"{r['speedup_vs_gymnasium_robotics_same_process']:.2f}x", ""),
         ("physics only (state obs), steps/s", f"{r['physics_only_steps_per_s']:.1f}", "limit"),
         ("render only, frames/s", f"{r['render_only_frames_per_s']:.1f}", "limit"),
-        ("reset with full randomisation, ms (mean / p95)", f"{r['reset_ms_mean']:.1f} / {r['reset_ms_p95']:.1f}", "<= 25"),
+        ("reset with full randomisation, ms (mean / p95)",
+         f"{r['reset_ms_mean']:.1f} / {r['reset_ms_p95']:.1f}", "<= 25"),
     ]
     w = max(len(a) for a, _, _ in rows)
-    lines = [f"env benchmark: task={report['task']} {report['image_size']}x{report['image_size']} rev={report['revision']}"]
+    size = report["image_size"]
+    lines = [f"env benchmark: task={report['task']} {size}x{size} rev={report['revision']}"]
     lines += [f"{a:<{w}}  {b:>14}  {c}" for a, b, c in rows]
     return "\n".join(lines)
 

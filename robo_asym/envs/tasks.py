@@ -85,5 +85,6 @@ def mat2euler(mat: np.ndarray) -> np.ndarray:
     Fetch observation): R = Rz(c) Ry(b) Rx(a) -> (a, b, c)."""
     cy = np.hypot(mat[0, 0], mat[1, 0])
     if cy > 1e-9:
-        return np.array([np.arctan2(mat[2, 1], mat[2, 2]), np.arctan2(-mat[2, 0], cy), np.arctan2(mat[1, 0], mat[0, 0])])
+        return np.array([np.arctan2(mat[2, 1], mat[2, 2]), np.arctan2(-mat[2, 0], cy),
+                         np.arctan2(mat[1, 0], mat[0, 0])])
     return np.array([np.arctan2(-mat[1, 2], mat[1, 1]), np.arctan2(-mat[2, 0], cy), 0.0])

@@ -484,7 +484,8 @@ class EpisodeReplay:
                 )
         demo = np.asarray(d["demo"]) if "demo" in d else np.zeros((n,), dtype=bool)
         if demo.shape != (n,) or demo.dtype != np.bool_:
-            raise ValueError(f"replay state_dict['demo'] has shape {demo.shape} dtype {demo.dtype}, expected {(n,)} bool")
+            raise ValueError(f"replay state_dict['demo'] has shape {demo.shape} dtype {demo.dtype}, "
+                             f"expected {(n,)} bool")
         lengths = np.asarray(d["length"])
         if n and (lengths.min() < 1 or lengths.max() > self._max_steps):
             raise ValueError(

@@ -123,7 +123,8 @@ class EpisodeBuffer:
         self.t = 0
         self.max_steps = max_steps
         self.obs = {
-            k: np.zeros((num_envs, max_steps + 1, *shape), dtype=dtype) for k, (shape, dtype) in obs_spec.shapes().items()
+            k: np.zeros((num_envs, max_steps + 1, *shape), dtype=dtype)
+            for k, (shape, dtype) in obs_spec.shapes().items()
         }
         self.action = np.zeros((num_envs, max_steps, obs_spec.action_dim), dtype=np.float32)
         self.reward = np.zeros((num_envs, max_steps), dtype=np.float32)

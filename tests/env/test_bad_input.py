@@ -53,4 +53,5 @@ def test_bad_split_definition():
                                     "saturation": [0, 1], "value": [0, 1]}}},
         )
     with pytest.raises(ValueError, match="lo <= hi"):
-        register_split("z", {"groups": {"camera": {"position": [0.2, 0.1], "rotation_deg": [0, 1], "fovy_deg": [0, 1]}}})
+        camera = {"position": [0.2, 0.1], "rotation_deg": [0, 1], "fovy_deg": [0, 1]}
+        register_split("z", {"groups": {"camera": camera}})
