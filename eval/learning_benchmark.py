@@ -122,11 +122,13 @@ def main() -> None:
     segments.append({"from_env_steps": start_steps, "to_env_steps": trainer.env_steps, "train_wall_s": train_s,
                      "updates": summary["updates"], "stopped_by": summary["stopped_by"], "revision": revision,
                      "machine": machine_info()})
-    final = {}
-    for split in ("train", "heldout"):
-        final[split] = evaluate(AgentPolicy(trainer.agent), task=cfg.task, split=split,
-                                episodes=args.final_episodes, seed=50_000_000 + cfg.seed,
-                                image_size=cfg.image_size, camera=cfg.camera, obs_mode=cfg.obs_mode)
+    # Both actor weights on the same episodes; "final_eval" is the run's own eval_weights.
+    by_weights = {w: {split: evaluate(AgentPolicy(trainer.agent, w), task=cfg.task, split=split,
+                                      episodes=args.final_episodes, seed=50_000_000 + cfg.seed,
+                                      image_size=cfg.image_size, camera=cfg.camera, obs_mode=cfg.obs_mode)
+                      for split in ("train", "heldout")}
+                  for w in ("online", "target")}
+    final = by_weights[cfg.eval_weights]
     rows = read_metrics(out)
     demos = f"-demos{cfg.demo_episodes}" if cfg.demo_episodes else ""
     demos += f"-bc{agent.bc_weight:g}" if agent.bc_weight else ""
@@ -141,16 +143,17 @@ def main() -> None:
         "train_wall_s": sum(seg["train_wall_s"] for seg in segments), "segments": segments,
         "updates": summary["updates"],
         "updates_per_s": summary.get("throughput/updates_per_s"),
-        "final_eval": final, "curve": [{k: r[k] for k in r if k == "env_steps" or k.startswith("eval/")}
-                                       for r in rows if any(k.startswith("eval/") for k in r)],
+        "eval_weights": cfg.eval_weights, "final_eval": final, "final_eval_by_weights": by_weights,
+        "curve": [{k: r[k] for k in r if k == "env_steps" or k.startswith("eval/")}
+                  for r in rows if any(k.startswith("eval/") for k in r)],
         "revision": revision, "machine": machine_info(),
     }
     atomic_write_json(out / "benchmark.json", report)
     atomic_write_json(Path("eval/results") / f"{name}.json", report)
     curve_png(rows, out / "curve.png", name)
     curve_png(rows, Path("eval/results") / f"{name}.png", name)
-    finals = ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
-                       for s, r in final.items())
+    finals = "; ".join(f"{w}: " + ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
+                                            for s, r in res.items()) for w, res in by_weights.items())
     print(f"{name}: {trainer.env_steps} of {cfg.total_steps} steps ({summary['stopped_by']}) in "
           f"{report['train_wall_s'] / 60:.1f} min over {len(segments)} segment(s), {summary['updates']} updates; "
           f"final {finals}")

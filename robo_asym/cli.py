@@ -27,7 +27,7 @@ def _export(args: argparse.Namespace) -> int:
     from robo_asym.deploy.export import export_policy
 
     try:
-        path = export_policy(args.target, args.out, fmt=args.format)
+        path = export_policy(args.target, args.out, fmt=args.format, weights=args.weights)
     except ValueError as exc:
         print(f"robo-asym export: error: {exc}", file=sys.stderr)
         return 2
@@ -95,6 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("target", help="run directory or checkpoint")
     x.add_argument("--out", required=True, help="policy file to write (e.g. policy.pt)")
     x.add_argument("--format", default="torchscript", choices=["torchscript", "onnx"])
+    x.add_argument("--weights", default=None, choices=["online", "target"],
+                   help="actor weights: the trained ones or their Polyak average (default: the run's eval_weights)")
     x.set_defaults(func=_export)
 
     v = sub.add_parser("view", help="open a rerun recording")

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robo_asym.algorithms.config import AgentConfig
+from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
 
 PRESET_DIR = Path(__file__).resolve().parents[1] / "train"
 HER_STRATEGIES = ("future", "final", "episode", "none")
@@ -74,6 +74,10 @@ class TrainConfig:
     """Episodes per split and evaluation."""
     eval_splits: tuple[str, ...] = ("train", "heldout")
     """Randomisation splits to evaluate on."""
+    eval_weights: str = "online"
+    """Actor weights that evaluation, recordings and (by default) `eval` and `export` use: online (the
+    trained actor) or target (its Polyak average with rate agent.tau, smoother than the last update;
+    the pixel presets use it)."""
     log_every: int = 1_000
     """Write a metrics line every N environment steps."""
     time_limit_minutes: float = 0.0
@@ -122,6 +126,8 @@ class TrainConfig:
             raise ValueError(f"updates_per_step must be > 0, got {self.updates_per_step}")
         if self.her_strategy not in HER_STRATEGIES:
             raise ValueError(f"unknown her_strategy {self.her_strategy!r}; valid: {list(HER_STRATEGIES)}")
+        if self.eval_weights not in ACTOR_WEIGHTS:
+            raise ValueError(f"unknown eval_weights {self.eval_weights!r}; valid: {list(ACTOR_WEIGHTS)}")
         if self.device not in DEVICES:
             raise ValueError(f"unknown device {self.device!r}; valid: {list(DEVICES)}")
         if not (math.isfinite(self.time_limit_minutes) and self.time_limit_minutes >= 0):

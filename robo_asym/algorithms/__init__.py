@@ -3,7 +3,14 @@
 Imports only ``torch``/``numpy`` and :mod:`robo_asym.specs` / :mod:`robo_asym.networks`.
 """
 
-from robo_asym.algorithms.config import ACTOR_KINDS, ALGO_KINDS, CORE_KINDS, CRITIC_KINDS, AgentConfig
+from robo_asym.algorithms.config import (
+    ACTOR_KINDS,
+    ACTOR_WEIGHTS,
+    ALGO_KINDS,
+    CORE_KINDS,
+    CRITIC_KINDS,
+    AgentConfig,
+)
 from robo_asym.algorithms.td3 import (
     AgentHidden,
     AsymmetricAgent,
@@ -14,6 +21,7 @@ from robo_asym.algorithms.td3 import (
 
 __all__ = [
     "ACTOR_KINDS",
+    "ACTOR_WEIGHTS",
     "ALGO_KINDS",
     "CORE_KINDS",
     "CRITIC_KINDS",

@@ -17,6 +17,9 @@ ACTOR_KINDS: tuple[str, ...] = ("recurrent", "frame-stack", "state")
 CRITIC_KINDS: tuple[str, ...] = ("state", "history-state", "history")
 ALGO_KINDS: tuple[str, ...] = ("td3", "ddpg")
 CORE_KINDS: tuple[str, ...] = ("gru", "lstm")
+#: Which actor weights act at evaluation and export: the trained ones, or their Polyak average (the
+#: TD3/DDPG target actor, rate ``tau``), which is smoother than the latest update.
+ACTOR_WEIGHTS: tuple[str, ...] = ("online", "target")
 
 
 @dataclass(frozen=True)
@@ -132,7 +135,8 @@ class AgentConfig:
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"AgentConfig.{name} must be an integer >= 1, got {v!r}")
         if len(self.encoder_strides) == 0 or any(s not in (1, 2) for s in self.encoder_strides):
-            raise ValueError(f"AgentConfig.encoder_strides must be a non-empty tuple of 1s and 2s, got {self.encoder_strides}")
+            raise ValueError("AgentConfig.encoder_strides must be a non-empty tuple of 1s and 2s, "
+                             f"got {self.encoder_strides}")
         if any(h < 1 for h in self.mlp_hidden):
             raise ValueError(f"AgentConfig.mlp_hidden sizes must be >= 1, got {self.mlp_hidden}")
         if not 0.0 < self.gamma < 1.0:

@@ -72,7 +72,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from robo_asym.algorithms.config import AgentConfig
+from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
 from robo_asym.networks import (
     ActorOutput,
     Critic,
@@ -358,6 +358,7 @@ class AsymmetricAgent:
         hidden: AgentHidden,
         first: np.ndarray,
         explore: bool,
+        weights: str = "online",
     ) -> tuple[np.ndarray, AgentHidden]:
         """One step for ``B`` parallel episodes.
 
@@ -369,11 +370,14 @@ class AsymmetricAgent:
             first: bool ``(B,)``, True at an episode's step 0 (memory is reset there).
             explore: add ``N(0, explore_noise^2)`` (and ``random_eps`` uniform actions),
                 clipped to [-1, 1].
+            weights: ``"online"`` (the trained actor) or ``"target"`` (its Polyak average);
+                see :data:`~robo_asym.algorithms.config.ACTOR_WEIGHTS`.
 
         Returns:
             actions float32 ``(B, A)`` in [-1, 1] and the new hidden (which remembers the
             returned, possibly noisy, action as the next step's previous action).
         """
+        actor = self._actor_weights(weights)
         first_t = torch.as_tensor(np.asarray(first, dtype=bool), device=self.device).reshape(-1)
         b = first_t.shape[0]
         if hidden.prev_action.shape[0] != b:
@@ -381,9 +385,7 @@ class AsymmetricAgent:
         if self.cfg.actor == "state":
             state = torch.as_tensor(np.asarray(obs[STATE]), dtype=torch.float32, device=self.device)
             goal = torch.as_tensor(np.asarray(obs[DESIRED_GOAL]), dtype=torch.float32, device=self.device)
-            action, new_actor_hidden = self.actor.act(
-                self.state_norm(state), self.goal_norm(goal), hidden.actor, first_t
-            )
+            action, new_actor_hidden = actor.act(self.state_norm(state), self.goal_norm(goal), hidden.actor, first_t)
         else:
             view = actor_view(obs)
             if view.image is None:
@@ -397,7 +399,7 @@ class AsymmetricAgent:
                     torch.as_tensor(np.asarray(view.desired_goal), dtype=torch.float32, device=self.device)
                 ),
             )
-            action, new_actor_hidden = self.actor.act(inputs, hidden.prev_action, hidden.actor, first_t)
+            action, new_actor_hidden = actor.act(inputs, hidden.prev_action, hidden.actor, first_t)
         if explore:
             action = (action + self.cfg.explore_noise * self._randn(tuple(action.shape))).clamp(-1.0, 1.0)
             if self.cfg.random_eps > 0:
@@ -405,6 +407,11 @@ class AsymmetricAgent:
                 pick = self._rand((b, 1)) < self.cfg.random_eps
                 action = torch.where(pick, uniform, action)
         return action.cpu().numpy().astype(np.float32), AgentHidden(action.clone(), new_actor_hidden)
+
+    def _actor_weights(self, weights: str) -> nn.Module:
+        if weights not in ACTOR_WEIGHTS:
+            raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
+        return self.actor if weights == "online" else self.actor_target
 
     # ------------------------------------------------------------------ sequence helpers
     def _prepare(self, obs: Mapping[str, Tensor], action: Tensor, is_first: Tensor, augment: bool) -> _Seq:
@@ -416,7 +423,8 @@ class AsymmetricAgent:
         state = None
         if self.needs_state:
             if STATE not in obs:
-                raise ValueError(f"this agent (actor {self.cfg.actor!r}, critic {self.cfg.critic!r}) needs obs['state']")
+                raise ValueError(f"this agent (actor {self.cfg.actor!r}, critic {self.cfg.critic!r}) "
+                                 "needs obs['state']")
             state = self.state_norm(obs[STATE])
         b = action.shape[0]
         prev = torch.cat([action.new_zeros(b, 1, action.shape[-1]), action], dim=1)
@@ -768,21 +776,23 @@ class AsymmetricAgent:
         self.num_updates = int(d["num_updates"])
         self.num_actor_updates = int(d["num_actor_updates"])
 
-    def actor_for_export(self) -> ExportedPixelActor:
-        """A standalone copy of the pixel actor with its normalisers, in eval mode.
+    def actor_for_export(self, weights: str = "online") -> ExportedPixelActor:
+        """A standalone copy of the pixel actor (``weights``: online or target) with its normalisers,
+        in eval mode.
 
         ``forward(image uint8 (B, H, W, 3), proprio (B, P), desired_goal (B, G),
         prev_action (B, A), hidden, first bool (B,)) -> (action (B, A), hidden)``; start
         from ``agent.initial_hidden(B).actor``.  Traceable with ``torch.jit.trace``.
         Raises ``ValueError`` for actor ``"state"`` (privileged, not deployable).
         """
+        actor = self._actor_weights(weights)
         if not self.cfg.uses_pixel_actor:
             raise ValueError(
                 f"actor {self.cfg.actor!r} reads privileged state and cannot be exported; "
                 "exportable actors: ('recurrent', 'frame-stack')"
             )
         exported = ExportedPixelActor(
-            copy.deepcopy(self.actor),  # type: ignore[arg-type]
+            copy.deepcopy(actor),  # type: ignore[arg-type]
             copy.deepcopy(self.proprio_norm),
             copy.deepcopy(self.goal_norm),
         )

@@ -36,11 +36,18 @@ def load_agent(run_or_checkpoint: str | Path, device: str = "cpu") -> tuple[Any,
     return agent, cfg, ckpt
 
 
-def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "torchscript") -> Path:
+def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "torchscript",
+                  weights: str | None = None) -> Path:
+    """Write the run's actor; ``weights`` (online or target) defaults to the run's ``eval_weights``."""
+    from robo_asym.algorithms.config import ACTOR_WEIGHTS
+
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; valid: {list(EXPORT_FORMATS)}")
+    if weights is not None and weights not in ACTOR_WEIGHTS:
+        raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
     agent, cfg, ckpt = load_agent(run_or_checkpoint)
-    module = agent.actor_for_export()  # raises for the privileged state actor
+    weights = weights or cfg.eval_weights
+    module = agent.actor_for_export(weights)  # raises for the privileged state actor
     spec = agent.obs_spec
     s = spec.image_shape[0]
     hidden = agent.initial_hidden(1).actor
@@ -58,7 +65,7 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
         format=FORMAT, task=cfg.task, actor=cfg.agent.actor, image_size=s, proprio_dim=spec.proprio_dim,
         goal_dim=spec.goal_dim, action_dim=spec.action_dim,
         hidden=[[list(h.shape[1:]), str(h.dtype).replace("torch.", "")] for h in hidden],
-        version=robo_asym.__version__, source_checkpoint=str(ckpt["path"]),
+        version=robo_asym.__version__, source_checkpoint=str(ckpt["path"]), weights=weights,
     )
     out = Path(out)
     if fmt == "onnx":

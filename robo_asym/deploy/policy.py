@@ -41,6 +41,7 @@ class PolicyMetadata:
     source_checkpoint: str
     color_order: str = "rgb"
     resize_interpolation: str = "area"
+    weights: str = "online"  # which actor weights were exported: online or target (Polyak average)
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__)

@@ -6,6 +6,9 @@ expert as a reference row, rerun recordings.
 (texture, colour, lighting, camera, ...) that heldout randomises differently from the run's training
 split, it evaluates the training split with only that group taken from heldout.
 
+``--weights online,target`` evaluates each run with its trained actor and with the Polyak-averaged
+target actor side by side (default: the weights the run names in ``eval_weights``).
+
 Every input is checked before any checkpoint is loaded or episode run; outputs are written atomically.
 """
 
@@ -16,9 +19,16 @@ import concurrent.futures as cf
 import multiprocessing as mp
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from robo_asym.io import atomic_write_json, git_revision
+
+
+class _Target(NamedTuple):
+    """A checkpoint to evaluate and the actor weights to act with."""
+
+    path: str
+    weights: str
 
 #: sweep factor -> randomisation groups scaled by the level (others stay as in ``train``).
 SWEEP_FACTORS: dict[str, tuple[str, ...]] = {
@@ -46,10 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--attribute", default=None, metavar="SPLIT",
                    help="evaluate the run's training split with one group at a time taken from SPLIT")
     p.add_argument("--num-envs", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--weights", default=None,
+                   help="actor weights: online, target or online,target (one row each); "
+                        "default: the run's eval_weights")
     return p
 
 
-def _worker(target: str | None, expert: str | None, kwargs: dict[str, Any], start: int, count: int) -> list[dict]:
+def _worker(target: _Target | None, expert: str | None, kwargs: dict[str, Any], start: int,
+            count: int) -> list[dict]:
     policy, _, _ = _policy_for(target, expert)
     import robo_asym  # noqa: F401  (GL backend before mujoco)
     from robo_asym.evaluation.core import evaluate
@@ -58,15 +72,15 @@ def _worker(target: str | None, expert: str | None, kwargs: dict[str, Any], star
     return res["per_episode"]
 
 
-def _policy_for(target: str | None, expert: str | None):
+def _policy_for(target: _Target | None, expert: str | None):
     from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy
 
     if target is None:
         return ExpertPolicy(expert), None, None
     from robo_asym.deploy.export import load_agent
 
-    agent, cfg, ckpt = load_agent(target)
-    return AgentPolicy(agent), agent, (cfg, ckpt)
+    agent, cfg, ckpt = load_agent(target.path)
+    return AgentPolicy(agent, target.weights), agent, (cfg, ckpt)
 
 
 def _run_one(target, expert, kwargs, num_envs, recorder=None, record_episodes=0, agent=None) -> dict[str, Any]:
@@ -136,7 +150,13 @@ def _eval(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown --attribute split {args.attribute!r}; valid: {valid}")
     if args.rerun and not args.rerun.endswith(".rrd"):
         raise ValueError(f"--rerun must name a .rrd file, got {args.rerun!r}")
-    entries: list[tuple[str, str | None, str | None, dict]] = []  # (name, target, expert, train config)
+    weights = None if args.weights is None else [w.strip() for w in args.weights.split(",") if w.strip()]
+    if weights is not None:
+        from robo_asym.algorithms.config import ACTOR_WEIGHTS
+
+        if not weights or set(weights) - set(ACTOR_WEIGHTS) or len(set(weights)) < len(weights):
+            raise ValueError(f"--weights must be distinct names from {list(ACTOR_WEIGHTS)}, got {args.weights!r}")
+    entries: list[tuple[str, _Target | None, str | None, dict]] = []  # (name, target, expert, train config)
     tasks = set()
     for t in args.targets:
         ck = load_checkpoint(t)  # missing / corrupt / foreign checkpoints fail here, before any episode
@@ -144,7 +164,10 @@ def _eval(args: argparse.Namespace) -> int:
 
         if ck.get("version") != robo_asym.__version__:
             raise ValueError(f"{t}: checkpoint from robo_asym {ck.get('version')}, this is {robo_asym.__version__}")
-        entries.append((Path(t).name or t, ck["path"], None, ck["config"]))
+        run_weights = weights or [ck["config"].get("eval_weights", "online")]
+        for w in run_weights:
+            name = (Path(t).name or t) + (f":{w}" if len(run_weights) > 1 else "")
+            entries.append((name, _Target(str(ck["path"]), w), None, ck["config"]))
         tasks.add(ck["config"]["task"])
     if args.expert:
         entries.append((f"expert:{args.expert}", None, args.expert, {"task": args.expert, "image_size": 84,
@@ -172,11 +195,12 @@ def _eval(args: argparse.Namespace) -> int:
                 r = res_splits[split]
                 print(f"{name:>24} {split:>8}: success {r['success_rate']:.2f} "
                       f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m")
-            report["runs"][name] = {"checkpoint": target, "config": cfg, "splits": res_splits}
+            report["runs"][name] = {"checkpoint": target and target.path, "weights": target and target.weights,
+                                    "config": cfg, "splits": res_splits}
         if len(entries) == 1:
-            report["splits"] = report["runs"][entries[0][0]]["splits"]
-            report["checkpoint"] = entries[0][1]
-            report["config"] = entries[0][3]
+            only = report["runs"][entries[0][0]]
+            report.update(splits=only["splits"], checkpoint=only["checkpoint"], weights=only["weights"],
+                          config=only["config"])
         table = {n: r["splits"] for n, r in report["runs"].items()}
         atomic_write_json(out / "eval.json", report)
         write_markdown(out / "eval.md", f"# Evaluation (seed {args.seed}, {args.episodes} episodes per split)\n\n"
@@ -257,7 +281,7 @@ def _attribute(entries: list, plan: dict[str, tuple[str, list[str]]], args: argp
     write_markdown(out / f"attribute_{donor}.md", text)
 
 
-def _env_kwargs(cfg: dict, target: str | None, args: argparse.Namespace) -> dict[str, Any]:
+def _env_kwargs(cfg: dict, target: _Target | None, args: argparse.Namespace) -> dict[str, Any]:
     agent = cfg.get("agent", {})
     pixels = target is not None and (agent.get("actor") != "state" or agent.get("critic") != "state")
     return {

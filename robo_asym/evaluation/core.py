@@ -28,17 +28,24 @@ class RolloutPolicy(Protocol):
 
 
 class AgentPolicy:
-    """A trained agent's actor, hidden state carried through each episode, no exploration noise."""
+    """A trained agent's actor, hidden state carried through each episode, no exploration noise.
 
-    def __init__(self, agent: Any) -> None:
+    ``weights``: ``"online"`` (the trained actor) or ``"target"`` (its Polyak average)."""
+
+    def __init__(self, agent: Any, weights: str = "online") -> None:
+        from robo_asym.algorithms.config import ACTOR_WEIGHTS
+
+        if weights not in ACTOR_WEIGHTS:
+            raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
         self.agent = agent
+        self.weights = weights
         self.hidden = None
 
     def reset(self, batch_size: int) -> None:
         self.hidden = self.agent.initial_hidden(batch_size)
 
     def act(self, obs: Mapping[str, np.ndarray], first: np.ndarray) -> np.ndarray:
-        action, self.hidden = self.agent.act(obs, self.hidden, first, explore=False)
+        action, self.hidden = self.agent.act(obs, self.hidden, first, explore=False, weights=self.weights)
         return action
 
 

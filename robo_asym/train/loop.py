@@ -96,6 +96,11 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
 
 
+def _next_multiple(steps: int, every: int) -> float:
+    """The first multiple of ``every`` after ``steps`` (infinity when ``every`` is 0: never)."""
+    return (steps // every + 1) * every if every else math.inf
+
+
 class Trainer:
     """Builds everything for one run; :meth:`run` trains to ``cfg.total_steps``."""
 
@@ -231,7 +236,7 @@ class Trainer:
     def evaluate(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for split in self.cfg.eval_splits:
-            res = evaluate(AgentPolicy(self.agent), task=self.cfg.task, split=split,
+            res = evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), task=self.cfg.task, split=split,
                            episodes=self.cfg.eval_episodes, seed=10_000_000 + self.cfg.seed,
                            image_size=self.cfg.image_size, camera=self.cfg.camera, obs_mode=self.cfg.obs_mode)
             out[f"eval/{split}/success_rate"] = res["success_rate"]
@@ -245,7 +250,8 @@ class Trainer:
 
         path = self.run_dir / "recordings" / f"episode_{self.episodes:07d}.rrd"
         with RolloutRecorder(path, application_id="robo_asym_train") as rec:
-            evaluate(AgentPolicy(self.agent), task=self.cfg.task, split=self.cfg.randomization, episodes=1,
+            evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), task=self.cfg.task,
+                     split=self.cfg.randomization, episodes=1,
                      seed=20_000_000 + self.episodes, image_size=self.cfg.image_size, camera=self.cfg.camera,
                      obs_mode="pixels", recorder=rec, record_episodes=1, q_fn=self.agent.critic_value)
         return path
@@ -273,9 +279,9 @@ class Trainer:
         buf = EpisodeBuffer(self.obs_spec, K, T)
         t_start, steps_start = time.perf_counter(), self.env_steps
         updates_start = self.agent.num_updates  # update_seconds counts this process only, so must this
-        next_log = (self.env_steps // cfg.log_every + 1) * cfg.log_every if cfg.log_every else math.inf
-        next_eval = (self.env_steps // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else math.inf
-        next_ckpt = (self.env_steps // cfg.checkpoint_every + 1) * cfg.checkpoint_every if cfg.checkpoint_every else math.inf
+        next_log = _next_multiple(self.env_steps, cfg.log_every)
+        next_eval = _next_multiple(self.env_steps, cfg.eval_every)
+        next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)
         min_episodes = max(1, math.ceil(cfg.batch_size / 8))
         deadline = t_start + 60.0 * cfg.time_limit_minutes if cfg.time_limit_minutes else math.inf
         stopped_by = "total_steps"
@@ -321,7 +327,8 @@ class Trainer:
                 extra: dict[str, Any] = {}
                 if self.env_steps >= next_eval:
                     extra.update(self.evaluate())
-                    next_eval += cfg.eval_every * max(1, math.ceil((self.env_steps - next_eval) / cfg.eval_every + 1e-9))
+                    behind = (self.env_steps - next_eval) / cfg.eval_every
+                    next_eval += cfg.eval_every * max(1, math.ceil(behind + 1e-9))
                 if self.env_steps >= next_log or extra:
                     self._log(t_start, steps_start, extra)
                     while next_log <= self.env_steps:

@@ -147,6 +147,45 @@ def test_export_matches_in_process_actor(run_dir, tmp_path):
     env.close()
 
 
+def test_eval_and_export_with_the_target_actor(run_dir, tmp_path, capsys):
+    out = tmp_path / "both"
+    assert eval_main([str(run_dir), "--weights", "online,target", "--splits", "train", "--episodes", "2",
+                      "--out", str(out)]) == 0
+    runs = json.loads((out / "eval.json").read_text())["runs"]
+    assert [runs[n]["weights"] for n in ("debug:online", "debug:target")] == ["online", "target"]
+    agent, cfg, _ = load_agent(run_dir)
+    for w in ("online", "target"):  # each row is that actor's own rollout, seed for seed
+        ref = evaluate(AgentPolicy(agent, w), task=cfg.task, split="train", episodes=2, seed=0,
+                       image_size=cfg.image_size)
+        assert runs[f"debug:{w}"]["splits"]["train"] == ref
+    # without --weights: the run's own eval_weights, one row named after the run
+    assert eval_main([str(run_dir), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "own")]) == 0
+    own = json.loads((tmp_path / "own" / "eval.json").read_text())
+    assert list(own["runs"]) == ["debug"] and own["weights"] == cfg.eval_weights
+
+    policy = Policy.load(export_policy(run_dir, tmp_path / "target.pt", weights="target"))
+    assert policy.meta.weights == "target"
+    env = robo_asym.make(cfg.task, image_size=cfg.image_size)
+    obs, _ = env.reset(seed=4)
+    hidden, first = agent.initial_hidden(1), np.ones(1, dtype=bool)
+    for _ in range(5):
+        a_ref, hidden = agent.act({k: v[None] for k, v in obs.items()}, hidden, first, False, weights="target")
+        a = policy.act(obs["image"], obs["proprio"], obs["desired_goal"])
+        np.testing.assert_allclose(a, a_ref[0], rtol=1e-5, atol=1e-6)
+        obs, *_ = env.step(a)
+        first[:] = False
+    env.close()
+
+    bad = tmp_path / "bad"
+    assert eval_main([str(run_dir), "--weights", "ema", "--out", str(bad)]) == 2
+    assert "--weights must be distinct names from ['online', 'target'], got 'ema'" in capsys.readouterr().err
+    assert eval_main([str(run_dir), "--weights", "target,target", "--out", str(bad)]) == 2
+    assert not bad.exists()
+    with pytest.raises(ValueError, match="unknown actor weights 'ema'"):
+        export_policy(run_dir, tmp_path / "x.pt", weights="ema")
+    assert not (tmp_path / "x.pt").exists()
+
+
 def test_policy_bad_input_and_resizing(run_dir, tmp_path):
     policy = Policy.load(export_policy(run_dir, tmp_path / "p.pt"))
     with pytest.raises(ValueError, match="3 colour channels"):

@@ -158,6 +158,23 @@ def test_replay_that_does_not_fit_is_refused_before_training(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_in_run_evaluation_acts_with_the_configured_weights(tmp_path, monkeypatch):
+    import robo_asym.train.loop as loop
+
+    used = []
+
+    class Spy(loop.AgentPolicy):
+        def __init__(self, agent, weights="online"):
+            used.append(weights)
+            super().__init__(agent, weights)
+
+    monkeypatch.setattr(loop, "AgentPolicy", Spy)
+    Trainer(tiny(total_steps=100, eval_weights="target"), tmp_path / "run", progress=False).run()
+    assert used and set(used) == {"target"}
+    with pytest.raises(ValueError, match=r"unknown eval_weights 'ema'; valid: \['online', 'target'\]"):
+        tiny(eval_weights="ema")
+
+
 def test_rerun_recordings_during_training(tmp_path):
     Trainer(tiny(total_steps=200, rerun_every=2), tmp_path / "run", progress=False).run()
     recs = sorted((tmp_path / "run" / "recordings").glob("*.rrd"))

@@ -155,7 +155,8 @@ def test_targets_follow_polyak_averaging() -> None:
     batch = make_batch()
     old_actor_t, old_critic_t = params(agent.actor_target), params(agent.critic_target)
     agent.update(batch, update_actor=True)
-    for net, tgt, old in ((agent.actor, agent.actor_target, old_actor_t), (agent.critic, agent.critic_target, old_critic_t)):
+    pairs = ((agent.actor, agent.actor_target, old_actor_t), (agent.critic, agent.critic_target, old_critic_t))
+    for net, tgt, old in pairs:
         for p, pt, po in zip(net.parameters(), tgt.parameters(), old):
             torch.testing.assert_close(pt, 0.9 * po + 0.1 * p.detach(), rtol=1e-5, atol=1e-6)
             assert not pt.requires_grad
@@ -244,7 +245,8 @@ def test_encoder_image_counts_match_what_runs() -> None:
 
         def hook(module: nn.Module, args: tuple, out: torch.Tensor) -> None:
             n = int(np.prod(args[0].shape[:-3]))
-            counts["bwd" if torch.is_grad_enabled() and any(p.requires_grad for p in module.parameters()) else "fwd"] += n
+            trains = torch.is_grad_enabled() and any(p.requires_grad for p in module.parameters())
+            counts["bwd" if trains else "fwd"] += n
 
         for net in (agent.actor, agent.actor_target, agent.critic, agent.critic_target):
             for mod in net.modules():
@@ -367,7 +369,8 @@ def test_act_exploration_noise_and_state_actor() -> None:
     r, _ = rand.act(obs, rand.initial_hidden(3), first, explore=True)
     assert np.abs(r).max() <= 1.0
     oracle = make_agent(actor="state", spec=STATE_SPEC)
-    a, h = oracle.act({"state": obs["state"], "desired_goal": obs["desired_goal"]}, oracle.initial_hidden(3), first, False)
+    oracle_obs = {"state": obs["state"], "desired_goal": obs["desired_goal"]}
+    a, h = oracle.act(oracle_obs, oracle.initial_hidden(3), first, False)
     assert a.shape == (3, 4) and h.actor == ()
     with pytest.raises(ValueError):
         agent.act(obs, agent.initial_hidden(2), first, explore=False)
@@ -387,7 +390,9 @@ def test_update_normalizers_routes_keys() -> None:
 
 
 def test_critic_value_along_an_episode() -> None:
-    for kw in (dict(critic="state"), dict(critic="history-state"), dict(critic="history", critic_share_actor_encoder=True)):
+    variants = (dict(critic="state"), dict(critic="history-state"),
+                dict(critic="history", critic_share_actor_encoder=True))
+    for kw in variants:
         agent = make_agent(**kw)
         batch = make_batch(b=1, burn_in=0, seq_len=6)
         obs = {k: v[:, 2:] for k, v in batch.obs.items()}  # the episode from its first frame
@@ -542,6 +547,38 @@ def test_traced_export_matches_act(actor: str, core: str) -> None:
     assert torch.equal(exported.proprio_norm.mean_f32, agent.proprio_norm.mean_f32)
     with pytest.raises(ValueError, match="cannot be exported"):
         make_agent(actor="state").actor_for_export()
+
+
+@pytest.mark.parametrize("actor", ["recurrent", "state"])
+def test_target_weights_act_with_the_polyak_averaged_actor(actor: str) -> None:
+    agent = make_agent(actor=actor)
+    batch = make_batch(seed=4, b=2)
+    agent.update_normalizers(batch.obs)
+    for _ in range(3):
+        agent.update(batch, update_actor=True)
+
+    def rollout(a: AsymmetricAgent, weights: str) -> np.ndarray:
+        hidden, out = a.initial_hidden(2), []
+        for t in range(4):
+            act, hidden = a.act(step_obs(batch, t), hidden, np.array([t == 0, t == 0]), False, weights=weights)
+            out.append(act)
+        return np.stack(out)
+
+    online, target = rollout(agent, "online"), rollout(agent, "target")
+    assert not np.allclose(online, target)  # tau < 1: the average lags the trained weights
+    averaged = make_agent(seed=7, actor=actor)
+    averaged.load_state_dict(agent.state_dict())
+    averaged.actor.load_state_dict(agent.actor_target.state_dict())
+    np.testing.assert_array_equal(target, rollout(averaged, "online"))
+    if actor == "recurrent":
+        exported = agent.actor_for_export("target")
+        o, h = step_obs(batch, 0), agent.initial_hidden(2)
+        with torch.no_grad():
+            a_ex, _ = exported(torch.from_numpy(o["image"]), torch.from_numpy(o["proprio"]),
+                               torch.from_numpy(o["desired_goal"]), h.prev_action, h.actor, torch.ones(2, dtype=bool))
+        np.testing.assert_allclose(a_ex.numpy(), target[0], atol=1e-6)
+    with pytest.raises(ValueError, match=r"unknown actor weights 'ema'; valid: \['online', 'target'\]"):
+        agent.act(step_obs(batch, 0), agent.initial_hidden(2), np.ones(2, bool), False, weights="ema")
 
 
 # ----------------------------------------------------------------------------- config
