@@ -1,6 +1,7 @@
 """Learner throughput per critic variant, actor inference time, and exported Policy.act latency (CPU).
 
     .venv/bin/python eval/bench_learner.py [--batch 32 --seq-len 8 --image-size 84] [--json eval/results/learner.json]
+        [--precisions float32,bfloat16] [--critics state,history-state,history]
 
 Updates run on synthetic replay data of the real shapes (throughput does not depend on the values);
 the update mix follows TD3's policy delay (one actor update per two critic updates).
@@ -42,16 +43,25 @@ def main() -> None:
     p.add_argument("--image-size", type=int, default=84)
     p.add_argument("--updates", type=int, default=20)
     p.add_argument("--json", default="eval/results/learner.json")
+    p.add_argument("--precisions", default="float32", help="encoder precisions, comma-separated (float32, bfloat16)")
+    p.add_argument("--critics", default="state,history-state,history")
     args = p.parse_args()
+    precisions = [x.strip() for x in args.precisions.split(",") if x.strip()]
+    critics = [x.strip() for x in args.critics.split(",") if x.strip()]
+    for prec in precisions:  # bad names fail here, before any update
+        AgentConfig(encoder_precision=prec)
+    for critic in critics:
+        AgentConfig(critic=critic)
     rng = np.random.default_rng(0)
     s = args.image_size
     spec = ObsSpec(image_shape=(s, s, 3), proprio_dim=10, state_dim=25)
     rep = fake_replay(spec, rng)
     results = {}
     print(f"torch threads: {torch.get_num_threads()}; batch {args.batch} x seq {args.seq_len}, {s}x{s}")
-    print(f"{'critic':>16} {'updates/s':>10} {'ms/update':>10} {'act ms':>8}")
-    for critic in ("state", "history-state", "history"):
-        agent = AsymmetricAgent(AgentConfig(critic=critic), spec, torch.device("cpu"), torch.Generator().manual_seed(0))
+    print(f"{'critic':>16} {'precision':>9} {'updates/s':>10} {'ms/update':>10} {'act ms':>8}")
+    for prec, critic in [(p_, c) for p_ in precisions for c in critics]:
+        cfg = AgentConfig(critic=critic, encoder_precision=prec)
+        agent = AsymmetricAgent(cfg, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
 
         def one() -> None:
             b = relabel(rep.sample(args.batch, args.seq_len, rng), "future", 4, rng, sparse_goal_reward)
@@ -72,9 +82,11 @@ def main() -> None:
         for _ in range(200):
             _, h = agent.act(obs, h, first, explore=False)
         act_ms = (time.perf_counter() - t0) / 200 * 1e3
-        results[critic] = {"updates_per_s": 1 / dt, "ms_per_update": dt * 1e3, "act_ms": act_ms}
-        print(f"{critic:>16} {1 / dt:>10.2f} {dt * 1e3:>10.0f} {act_ms:>8.2f}")
-        if critic == "state":
+        key = critic if prec == "float32" else f"{critic}/{prec}"
+        results[key] = {"updates_per_s": 1 / dt, "ms_per_update": dt * 1e3, "act_ms": act_ms,
+                        "encoder_precision": prec}
+        print(f"{critic:>16} {prec:>9} {1 / dt:>10.2f} {dt * 1e3:>10.0f} {act_ms:>8.2f}")
+        if critic == "state" and prec == precisions[0]:
             from robo_asym.deploy import Policy
             from robo_asym.deploy.export import export_policy
             from robo_asym.train.checkpoint import save_checkpoint

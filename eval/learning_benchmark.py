@@ -62,6 +62,8 @@ def new_run_config(args: argparse.Namespace) -> TrainConfig:
         agent = dataclasses.replace(agent, bc_q_filter=args.bc_q_filter)
     if args.actor:
         agent = dataclasses.replace(agent, actor=args.actor)
+    if args.encoder_precision:
+        agent = dataclasses.replace(agent, encoder_precision=args.encoder_precision)
     cfg = dataclasses.replace(cfg, seed=args.seed or 0, agent=agent, torch_threads=args.torch_threads,
                               total_steps=args.total_steps or cfg.total_steps)
     cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes or 0.0, save_replay=args.save_replay)
@@ -77,6 +79,7 @@ def main() -> None:
     p.add_argument("--preset", required=True)
     p.add_argument("--critic", default=None)
     p.add_argument("--actor", default=None)
+    p.add_argument("--encoder-precision", default=None, help="float32 (default) or bfloat16 conv stacks")
     p.add_argument("--seed", type=int, default=None, help="default 0; on --resume, the run's own")
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--torch-threads", type=int, default=0)
@@ -97,8 +100,8 @@ def main() -> None:
     if bool(args.out) == bool(args.resume):
         p.error("give exactly one of --out (a new run) and --resume RUN_DIR")
     if args.resume:
-        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "seed", "total_steps", "demo_episodes",
-                                                          "demo_fraction", "bc_weight", "bc_q_filter")
+        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "encoder_precision", "seed", "total_steps",
+                                                          "demo_episodes", "demo_fraction", "bc_weight", "bc_q_filter")
                    if getattr(args, k) is not None]
         changed += ["--save-replay"] if args.save_replay else []
         if changed:
@@ -133,6 +136,7 @@ def main() -> None:
     demos = f"-demos{cfg.demo_episodes}" if cfg.demo_episodes else ""
     demos += f"-bc{agent.bc_weight:g}" if agent.bc_weight else ""
     demos += "-nofilter" if agent.bc_weight and not agent.bc_q_filter else ""
+    demos += "-bf16" if agent.encoder_precision == "bfloat16" else ""
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"
     report = {
         "benchmark": "learning", "name": name, "preset": args.preset, "seed": cfg.seed,

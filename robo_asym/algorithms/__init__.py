@@ -9,6 +9,7 @@ from robo_asym.algorithms.config import (
     ALGO_KINDS,
     CORE_KINDS,
     CRITIC_KINDS,
+    ENCODER_PRECISIONS,
     AgentConfig,
 )
 from robo_asym.algorithms.td3 import (
@@ -25,6 +26,7 @@ __all__ = [
     "ALGO_KINDS",
     "CORE_KINDS",
     "CRITIC_KINDS",
+    "ENCODER_PRECISIONS",
     "AgentConfig",
     "AgentHidden",
     "AsymmetricAgent",

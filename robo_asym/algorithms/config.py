@@ -20,6 +20,7 @@ CORE_KINDS: tuple[str, ...] = ("gru", "lstm")
 #: Which actor weights act at evaluation and export: the trained ones, or their Polyak average (the
 #: TD3/DDPG target actor, rate ``tau``), which is smoother than the latest update.
 ACTOR_WEIGHTS: tuple[str, ...] = ("online", "target")
+ENCODER_PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,9 @@ class AgentConfig:
     """Conv strides, one per layer (DrQ-v2 uses (2,1,1,1); (2,2,1,1) is ~3x cheaper on CPU)."""
     feature_dim: int = 64
     """Width of the CNN trunk output (Linear -> LayerNorm -> tanh)."""
+    encoder_precision: str = "float32"
+    """Compute precision of every CNN's conv stack: "float32", or "bfloat16" under torch.autocast
+    (weights, trunk, recurrent cores, heads and losses stay float32). Exported actors run float32."""
     rnn_hidden_dim: int = 128
     """Hidden size of every GRU/LSTM core."""
     mlp_hidden: tuple[int, ...] = (256, 256)
@@ -121,6 +125,7 @@ class AgentConfig:
         choice("critic", self.critic, CRITIC_KINDS)
         choice("algo", self.algo, ALGO_KINDS)
         choice("core", self.core, CORE_KINDS)
+        choice("encoder_precision", self.encoder_precision, ENCODER_PRECISIONS)
         # Accept lists (e.g. from YAML/JSON) but store tuples so the dataclass stays hashable.
         object.__setattr__(self, "encoder_strides", tuple(int(s) for s in self.encoder_strides))
         object.__setattr__(self, "mlp_hidden", tuple(int(h) for h in self.mlp_hidden))

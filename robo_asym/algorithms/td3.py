@@ -84,6 +84,7 @@ from robo_asym.networks import (
     StateActor,
     init_weights_,
     random_shift,
+    set_encoder_precision,
 )
 from robo_asym.specs import (
     ACHIEVED_GOAL,
@@ -291,6 +292,8 @@ class AsymmetricAgent:
         self.critic.to(self.device)
         if self.aux_head is not None:
             self.aux_head.to(self.device)
+        set_encoder_precision(self.actor, cfg.encoder_precision)
+        set_encoder_precision(self.critic, cfg.encoder_precision)
 
     @staticmethod
     def _frozen_copy(module: nn.Module) -> nn.Module:
@@ -749,8 +752,9 @@ class AsymmetricAgent:
         """Restore :meth:`state_dict` output.
 
         With ``strict_config`` (default) every config field must match, otherwise
-        ``ValueError`` lists the differing fields; with ``strict_config=False`` only the
-        tensors have to fit (e.g. to resume with a different learning rate).
+        ``ValueError`` lists the differing fields (a field the checkpoint predates counts as its
+        default); with ``strict_config=False`` only the tensors have to fit (e.g. to resume with a
+        different learning rate).
         """
         if d.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"checkpoint format {d.get('format')!r} is not {CHECKPOINT_FORMAT}")
@@ -758,7 +762,7 @@ class AsymmetricAgent:
             raise ValueError(f"checkpoint obs_spec {d['obs_spec']} != agent's {self.obs_spec.to_dict()}")
         if strict_config:
             mine = self.cfg.to_dict()
-            theirs = dict(d["config"])
+            theirs = AgentConfig.from_dict(d["config"]).to_dict()
             diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
             if diff:
                 raise ValueError(f"checkpoint config differs in fields {diff}; pass strict_config=False to ignore")
@@ -792,7 +796,7 @@ class AsymmetricAgent:
                 "exportable actors: ('recurrent', 'frame-stack')"
             )
         exported = ExportedPixelActor(
-            copy.deepcopy(actor),  # type: ignore[arg-type]
+            set_encoder_precision(copy.deepcopy(actor), "float32"),  # type: ignore[arg-type]
             copy.deepcopy(self.proprio_norm),
             copy.deepcopy(self.goal_norm),
         )

@@ -25,7 +25,14 @@ from robo_asym.networks.actors import (
     StateActor,
 )
 from robo_asym.networks.critics import CRITIC_KINDS, Critic, HistoryEncoder
-from robo_asym.networks.encoders import ConvEncoder, conv_output_hw, mlp, random_shift
+from robo_asym.networks.encoders import (
+    ENCODER_PRECISIONS,
+    ConvEncoder,
+    conv_output_hw,
+    mlp,
+    random_shift,
+    set_encoder_precision,
+)
 from robo_asym.networks.normalizer import RunningNormalizer
 from robo_asym.networks.recurrent import CORE_KINDS, RecurrentCore, RecurrentState
 
@@ -35,6 +42,7 @@ __all__ = [
     "CORE_KINDS",
     "CRITIC_KINDS",
     "ConvEncoder",
+    "ENCODER_PRECISIONS",
     "Critic",
     "ExportedPixelActor",
     "FrameStackPixelActor",
@@ -49,6 +57,7 @@ __all__ = [
     "init_weights_",
     "mlp",
     "random_shift",
+    "set_encoder_precision",
 ]
 
 # Modules without parameters of their own, or whose parameters have a deterministic reset.

@@ -14,6 +14,10 @@ Pixel encoder
     The input stays HWC in memory and is viewed as NCHW with ``channels_last`` strides, which
     is what oneDNN's CPU convolutions are fastest on (measured ~1.8x over contiguous NCHW).
 
+    ``precision = "bfloat16"`` (:func:`set_encoder_precision`) runs the conv stack under
+    ``torch.autocast`` in bfloat16 (AMX / AVX512-BF16 on recent x86 CPUs, tensor cores on GPUs);
+    the weights stay float32 and so do the trunk, the LayerNorm and everything after the encoder.
+
 Random shift (DrQ)
     Kostrikov et al. 2020, "Image Augmentation Is All You Need" (DrQ) and DrQ-v2: pad the
     image by ``p = 4`` pixels replicating the border, then crop back to ``H x W`` at a random
@@ -33,6 +37,9 @@ from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn
+
+#: Compute precision of the conv stack: float32, or bfloat16 under autocast (weights stay float32).
+ENCODER_PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")
 
 
 def mlp(
@@ -106,6 +113,7 @@ class ConvEncoder(nn.Module):
             nn.Linear(self.conv_out_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
         )
         self.convs.to(memory_format=torch.channels_last)
+        self.precision = "float32"
 
     def forward(self, image: Tensor) -> Tensor:
         """``uint8 (..., H, W, 3) -> (..., feature_dim)``."""
@@ -117,9 +125,24 @@ class ConvEncoder(nn.Module):
         x = image.reshape(-1, *self.image_shape)
         # (N, H, W, 3) viewed as (N, 3, H, W) with channels_last strides; scale to [0, 1].
         x = x.permute(0, 3, 1, 2).float().mul_(1.0 / 255.0)
-        x = self.convs(x)
+        if self.precision == "bfloat16":
+            with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
+                x = self.convs(x)
+            x = x.float()
+        else:
+            x = self.convs(x)
         x = self.trunk(x.flatten(1))
         return x.reshape(*lead, self.feature_dim)
+
+
+def set_encoder_precision(module: nn.Module, precision: str) -> nn.Module:
+    """Set the conv-stack precision of every :class:`ConvEncoder` inside ``module``; returns it."""
+    if precision not in ENCODER_PRECISIONS:
+        raise ValueError(f"unknown encoder precision {precision!r}; valid: {list(ENCODER_PRECISIONS)}")
+    for m in module.modules():
+        if isinstance(m, ConvEncoder):
+            m.precision = precision
+    return module
 
 
 def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor:

@@ -18,6 +18,7 @@ from robo_asym.algorithms import (
     ALGO_KINDS,
     CORE_KINDS,
     CRITIC_KINDS,
+    ENCODER_PRECISIONS,
     AgentConfig,
     AsymmetricAgent,
     NonFiniteLossError,
@@ -25,6 +26,7 @@ from robo_asym.algorithms import (
 )
 from robo_asym.networks import CORE_KINDS as NET_CORE_KINDS
 from robo_asym.networks import CRITIC_KINDS as NET_CRITIC_KINDS
+from robo_asym.networks import ENCODER_PRECISIONS as NET_ENCODER_PRECISIONS
 from robo_asym.networks import ConvEncoder
 from robo_asym.replay import HerBatch
 from robo_asym.specs import ObsSpec
@@ -581,11 +583,42 @@ def test_target_weights_act_with_the_polyak_averaged_actor(actor: str) -> None:
         agent.act(step_obs(batch, 0), agent.initial_hidden(2), np.ones(2, bool), False, weights="ema")
 
 
+@pytest.mark.parametrize("critic", ["state", "history"])
+def test_bfloat16_encoders_follow_float32_and_export_in_float32(critic: str) -> None:
+    kw = dict(critic=critic, aux_weight=0.5)
+    f32, b16 = make_agent(**kw), make_agent(**kw, encoder_precision="bfloat16")
+    encoders = [m for m in itertools.chain(b16.actor.modules(), b16.critic.modules(),
+                                           b16.actor_target.modules(), b16.critic_target.modules())
+                if isinstance(m, ConvEncoder)]
+    assert len(encoders) == (2 if critic == "state" else 4) and {m.precision for m in encoders} == {"bfloat16"}
+    batch = make_batch(seed=6, b=3)
+    for agent in (f32, b16):
+        agent.update_normalizers(batch.obs)
+    obs, hidden = step_obs(batch, 0), f32.initial_hidden(3)
+    a32, _ = f32.act(obs, hidden, np.ones(3, bool), False)
+    a16, _ = b16.act(obs, hidden, np.ones(3, bool), False)
+    assert not np.array_equal(a32, a16)  # the convs really ran in bfloat16 ...
+    np.testing.assert_allclose(a16, a32, atol=0.05)  # ... close to float32 (same initial weights)
+    feats = b16.actor.encoder(torch.from_numpy(obs["image"]))
+    assert feats.dtype == torch.float32
+    m16, m32 = b16.update(batch, update_actor=True), f32.update(batch, update_actor=True)
+    for k in ("losses/critic", "losses/actor", "losses/aux"):
+        assert math.isfinite(m16[k]) and m16[k] == pytest.approx(m32[k], rel=0.1, abs=1e-3), k
+    grads = [p.grad for p in b16.actor.encoder.parameters()]
+    assert all(g is not None and g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads)
+    exported = b16.actor_for_export()
+    assert {m.precision for m in exported.modules() if isinstance(m, ConvEncoder)} == {"float32"}
+    assert b16.actor.encoder.precision == "bfloat16"  # the agent's own actor is untouched
+    with pytest.raises(ValueError, match="encoder_precision='float16' is unknown"):
+        AgentConfig(encoder_precision="float16")
+
+
 # ----------------------------------------------------------------------------- config
 
 
 def test_kind_tuples_agree_between_config_and_networks() -> None:
     assert CRITIC_KINDS == NET_CRITIC_KINDS and CORE_KINDS == NET_CORE_KINDS
+    assert ENCODER_PRECISIONS == NET_ENCODER_PRECISIONS
 
 
 def test_config_roundtrip_and_every_field_documented() -> None:
@@ -647,6 +680,11 @@ def test_load_state_dict_rejects_mismatched_config() -> None:
     with pytest.raises(ValueError, match=r"\['tau'\]"):
         b.load_state_dict(a.state_dict())
     b.load_state_dict(a.state_dict(), strict_config=False)
+    old = a.state_dict()  # a checkpoint written before a config field existed loads with its default
+    old["config"] = {k: v for k, v in old["config"].items() if k != "encoder_precision"}
+    make_agent(tau=0.01).load_state_dict(old)
+    with pytest.raises(ValueError, match=r"\['encoder_precision'\]"):
+        make_agent(tau=0.01, encoder_precision="bfloat16").load_state_dict(old)
     with pytest.raises(ValueError, match="obs_spec"):
         make_agent(spec=ObsSpec((H, H, 3), 10, 10)).load_state_dict(a.state_dict())
 
