@@ -30,6 +30,7 @@ class _Target(NamedTuple):
     path: str
     weights: str
 
+
 #: sweep factor -> randomisation groups scaled by the level (others stay as in ``train``).
 SWEEP_FACTORS: dict[str, tuple[str, ...]] = {
     "camera": ("camera",),
