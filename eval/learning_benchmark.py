@@ -2,7 +2,8 @@
 
     .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
         --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N] \
-        [--demo-fraction F] [--bc-weight W] [--[no-]bc-q-filter] [--time-limit-minutes M] [--save-replay]
+        [--demo-fraction F] [--bc-weight W] [--[no-]bc-q-filter] [--time-limit-minutes M] [--save-replay] \
+        [--encoder-precision bfloat16] [--random-conv P]
 
     # continue a time-limited run (exact with --save-replay), then evaluate again:
     .venv/bin/python eval/learning_benchmark.py --preset push-pixels --resume runs/bench/NAME \
@@ -64,6 +65,8 @@ def new_run_config(args: argparse.Namespace) -> TrainConfig:
         agent = dataclasses.replace(agent, actor=args.actor)
     if args.encoder_precision:
         agent = dataclasses.replace(agent, encoder_precision=args.encoder_precision)
+    if args.random_conv is not None:
+        agent = dataclasses.replace(agent, random_conv=args.random_conv)
     cfg = dataclasses.replace(cfg, seed=args.seed or 0, agent=agent, torch_threads=args.torch_threads,
                               total_steps=args.total_steps or cfg.total_steps)
     cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes or 0.0, save_replay=args.save_replay)
@@ -80,6 +83,8 @@ def main() -> None:
     p.add_argument("--critic", default=None)
     p.add_argument("--actor", default=None)
     p.add_argument("--encoder-precision", default=None, help="float32 (default) or bfloat16 conv stacks")
+    p.add_argument("--random-conv", type=float, default=None,
+                   help="probability of the random-convolution augmentation per sequence (Lee et al. 2020)")
     p.add_argument("--seed", type=int, default=None, help="default 0; on --resume, the run's own")
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--torch-threads", type=int, default=0)
@@ -100,8 +105,9 @@ def main() -> None:
     if bool(args.out) == bool(args.resume):
         p.error("give exactly one of --out (a new run) and --resume RUN_DIR")
     if args.resume:
-        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "encoder_precision", "seed", "total_steps",
-                                                          "demo_episodes", "demo_fraction", "bc_weight", "bc_q_filter")
+        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "encoder_precision", "random_conv", "seed",
+                                                          "total_steps", "demo_episodes", "demo_fraction", "bc_weight",
+                                                          "bc_q_filter")
                    if getattr(args, k) is not None]
         changed += ["--save-replay"] if args.save_replay else []
         if changed:
@@ -137,6 +143,7 @@ def main() -> None:
     demos += f"-bc{agent.bc_weight:g}" if agent.bc_weight else ""
     demos += "-nofilter" if agent.bc_weight and not agent.bc_q_filter else ""
     demos += "-bf16" if agent.encoder_precision == "bfloat16" else ""
+    demos += f"-rconv{agent.random_conv:g}" if agent.random_conv else ""
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"
     report = {
         "benchmark": "learning", "name": name, "preset": args.preset, "seed": cfg.seed,

@@ -110,6 +110,10 @@ class AgentConfig:
     """DrQ random-shift augmentation of training images (never applied in act())."""
     aug_pad: int = 4
     """Random-shift padding in pixels (DrQ: 4 at 84x84)."""
+    random_conv: float = 0.0
+    """Probability per sampled sequence of passing its training images through a random 3x3 colour
+    convolution (Lee et al. 2020; after the shift; never in act()). Aimed at unseen textures and
+    hues (0: off)."""
 
     norm_clip: float = 5.0
     """Normalised proprio/goal/state are clipped to [-norm_clip, norm_clip] (HER: 5)."""
@@ -158,6 +162,8 @@ class AgentConfig:
             raise ValueError(f"AgentConfig.random_eps must be in [0, 1], got {self.random_eps}")
         if self.grad_clip_norm is not None and not self.grad_clip_norm > 0:
             raise ValueError(f"AgentConfig.grad_clip_norm must be None or > 0, got {self.grad_clip_norm}")
+        if not 0.0 <= self.random_conv <= 1.0:
+            raise ValueError(f"AgentConfig.random_conv must be a probability in [0, 1], got {self.random_conv}")
         if not isinstance(self.aug_pad, int) or self.aug_pad < 0:
             raise ValueError(f"AgentConfig.aug_pad must be an integer >= 0, got {self.aug_pad!r}")
         if self.critic_share_actor_encoder and self.critic == "state":

@@ -83,6 +83,7 @@ from robo_asym.networks import (
     RunningNormalizer,
     StateActor,
     init_weights_,
+    random_conv,
     random_shift,
     set_encoder_precision,
 )
@@ -423,6 +424,8 @@ class AsymmetricAgent:
             raise ValueError("this agent's networks need obs['image'] (B, S+1, H, W, 3)")
         if image is not None and augment and self.cfg.augment:
             image = random_shift(image, self.cfg.aug_pad, self.generator)
+        if image is not None and augment and self.cfg.random_conv > 0:
+            image = random_conv(image, self.cfg.random_conv, self.generator)
         state = None
         if self.needs_state:
             if STATE not in obs:

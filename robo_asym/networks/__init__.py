@@ -30,6 +30,7 @@ from robo_asym.networks.encoders import (
     ConvEncoder,
     conv_output_hw,
     mlp,
+    random_conv,
     random_shift,
     set_encoder_precision,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "conv_output_hw",
     "init_weights_",
     "mlp",
+    "random_conv",
     "random_shift",
     "set_encoder_precision",
 ]

@@ -29,6 +29,14 @@ Random shift (DrQ)
     padding buffer and no bilinear ``grid_sample``.  One offset is drawn per leading-batch
     element and shared by every frame along the other leading dims, so a whole history
     ``(B, T, H, W, 3)`` moves together (as the stacked frames of a DrQ frame-stack do).
+
+Random convolution
+    Lee et al. 2020, "Network Randomization: A Simple Technique for Generalization in Deep
+    Reinforcement Learning": pass the input through a randomly initialised convolution so that
+    the encoder cannot rely on particular colours and textures.  Here each chosen sequence gets its
+    own 3x3, 3 -> 3 channel kernel ``W ~ N(0, 2 / (fan_in + fan_out))`` (Glorot normal), shared by
+    its frames (borders replicate-padded); the output is rescaled to the mean and standard deviation of the sequence's own
+    pixels (so brightness and contrast stay in range), clipped to [0, 1] and stored as uint8.
 """
 
 from __future__ import annotations
@@ -143,6 +151,36 @@ def set_encoder_precision(module: nn.Module, precision: str) -> nn.Module:
         if isinstance(m, ConvEncoder):
             m.precision = precision
     return module
+
+
+def random_conv(images: Tensor, prob: float, generator: torch.Generator) -> Tensor:
+    """Random convolution (Lee et al. 2020) of uint8 ``(B, ..., H, W, 3)`` images.
+
+    Each leading-batch element is transformed with probability ``prob`` by its own random 3x3
+    kernel (shared along the other leading dims, e.g. a sequence's frames) and left bit-exact
+    otherwise.  Same shape and dtype; all randomness from ``generator``.
+    """
+    if not 0.0 <= prob <= 1.0:
+        raise ValueError(f"prob must be in [0, 1], got {prob}")
+    if images.dim() < 4 or images.shape[-1] != 3 or images.dtype != torch.uint8:
+        raise ValueError(f"expected uint8 (B, ..., H, W, 3) images, got {tuple(images.shape)} {images.dtype}")
+    b, h, w = images.shape[0], images.shape[-3], images.shape[-2]
+    dev = generator.device
+    chosen = (torch.rand(b, generator=generator, device=dev) < prob).to(images.device)
+    std = (2.0 / (27 + 27)) ** 0.5
+    weight = (torch.randn(b * 3, 3, 3, 3, generator=generator, device=dev) * std).to(images.device)
+    if prob == 0.0 or not bool(chosen.any()):
+        return images
+    # (B, N, H, W, 3) -> (N, B*3, H, W): one grouped convolution applies every sequence's own kernel.
+    x = images.reshape(b, -1, h, w, 3).permute(1, 0, 4, 2, 3).reshape(-1, b * 3, h, w).float().div_(255.0)
+    y = torch.nn.functional.conv2d(torch.nn.functional.pad(x, (1, 1, 1, 1), mode="replicate"), weight, groups=b)
+    x5, y5 = x.reshape(-1, b, 3, h, w), y.reshape(-1, b, 3, h, w)
+    dims = (0, 2, 3, 4)
+    y5 = (y5 - y5.mean(dims, keepdim=True)) / (y5.std(dims, keepdim=True) + 1e-6)
+    y5 = (y5 * x5.std(dims, keepdim=True) + x5.mean(dims, keepdim=True)).clamp_(0.0, 1.0)
+    out = y5.mul_(255.0).round_().to(torch.uint8).permute(1, 0, 3, 4, 2).reshape(images.shape)
+    keep = ~chosen.reshape(b, *([1] * (images.dim() - 1)))
+    return torch.where(keep, images, out)
 
 
 def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor:

@@ -264,6 +264,31 @@ def test_encoder_image_counts_match_what_runs() -> None:
     assert cheap == {"forward_only": 32 * 9, "forward_backward": 0}
 
 
+def test_random_conv_recolours_the_training_images_only() -> None:
+    seen: list[torch.Tensor] = []
+
+    def spy(agent: AsymmetricAgent) -> None:
+        agent.actor.encoder.register_forward_hook(lambda m, args, out: seen.append(args[0].clone()))
+
+    batch = make_batch(b=3, seq_len=4)
+    raw = torch.from_numpy(batch.obs["image"])
+    for prob, recoloured in ((0.0, False), (1.0, True)):
+        agent = make_agent(augment=False, random_conv=prob)
+        spy(agent)
+        seen.clear()
+        agent.update(batch, update_actor=True)
+        frames = {f.numpy().tobytes() for f in raw.reshape(-1, *raw.shape[-3:])}
+        trained = [f.numpy().tobytes() for x in seen for f in x.reshape(-1, *x.shape[-3:])]
+        assert trained, "the actor's encoder saw no training image"
+        in_batch = [f in frames for f in trained]
+        assert (not any(in_batch)) if recoloured else all(in_batch)
+        seen.clear()
+        agent.act(step_obs(batch, 0), agent.initial_hidden(3), np.ones(3, bool), explore=False)
+        assert torch.equal(seen[0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
+    with pytest.raises(ValueError, match="random_conv must be a probability"):
+        AgentConfig(random_conv=2.0)
+
+
 # ----------------------------------------------------------------------------- information flow
 
 

@@ -23,6 +23,7 @@ from robo_asym.networks import (
     conv_output_hw,
     init_weights_,
     mlp,
+    random_conv,
     random_shift,
 )
 
@@ -150,6 +151,31 @@ def test_random_shift_is_an_integer_replicate_pad_crop_shared_over_time() -> Non
     assert random_shift(x, 0, gen(3)) is x
     with pytest.raises(ValueError):
         random_shift(x, -1, gen())
+
+
+def test_random_conv_recolours_whole_sequences_and_keeps_the_rest_exact() -> None:
+    x = images((6, 4, 12, 10, 3))
+    x[:, 1] = x[:, 0]  # two identical frames in every sequence
+    out = random_conv(x, 0.5, gen(1))
+    assert out.shape == x.shape and out.dtype == torch.uint8
+    changed = [not torch.equal(out[b], x[b]) for b in range(6)]
+    assert any(changed) and not all(changed)  # about half the sequences, the others bit-exact
+    for b in range(6):
+        assert torch.equal(out[b, 0], out[b, 1])  # one kernel per sequence, shared by its frames
+    for b in (b for b in range(6) if changed[b]):  # brightness stays about the sequence's own
+        assert abs(out[b].float().mean() - x[b].float().mean()) < 20
+    # a constant-colour scene stays one colour (no dark borders), but a random one
+    flat = torch.full((2, 1, 8, 8, 3), 100, dtype=torch.uint8)
+    flat[:, :, :, :, 0] = 200
+    recol = random_conv(flat, 1.0, gen(2))
+    assert (recol.reshape(2, -1, 3) == recol.reshape(2, -1, 3)[:, :1]).all()
+    assert torch.equal(random_conv(x, 0.5, gen(1)), out)  # generator-determined
+    assert not torch.equal(random_conv(x, 1.0, gen(3)), random_conv(x, 1.0, gen(4)))
+    assert torch.equal(random_conv(x, 0.0, gen(1)), x)
+    with pytest.raises(ValueError, match="prob"):
+        random_conv(x, 1.5, gen())
+    with pytest.raises(ValueError, match="uint8"):
+        random_conv(x.float(), 0.5, gen())
 
 
 def test_mlp_and_init_weights_are_deterministic_and_complete() -> None:
