@@ -36,7 +36,10 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
             if k.startswith("eval/") and k.endswith("/success_rate"):
                 evals.setdefault(k.split("/")[1], {})[int(r["env_steps"])] = v
     bench = run_dir / "benchmark.json"
-    final = json.loads(bench.read_text()).get("final_eval_by_weights") if bench.is_file() else None
+    final = None
+    if bench.is_file():  # benchmarks before final_eval_by_weights evaluated the online actor only
+        report = json.loads(bench.read_text())
+        final = report.get("final_eval_by_weights") or {"online": report["final_eval"]}
     last = rows[-1] if rows else {}
     return {"run": str(run_dir), "critic": agent.get("critic"), "actor": agent.get("actor"), "seed": cfg.get("seed"),
             "env_steps": last.get("env_steps", 0), "updates": last.get("updates", 0), "evals": evals,
@@ -74,8 +77,10 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
+    styles = ("-", "--", ":", "-.")
     for i, (n, s) in enumerate(zip(names, summaries)):
-        for split, style in zip(splits, ("-", "--", ":")):
+        for j, split in enumerate(splits):
+            style = styles[j % len(styles)]
             pts = sorted(s["evals"].get(split, {}).items())
             ax.plot([a for a, _ in pts], [b for _, b in pts], style, marker="o", ms=3, color=f"C{i}",
                     label=f"{n} {split}")

@@ -157,6 +157,8 @@ def _eval(args: argparse.Namespace) -> int:
 
         if not weights or set(weights) - set(ACTOR_WEIGHTS) or len(set(weights)) < len(weights):
             raise ValueError(f"--weights must be distinct names from {list(ACTOR_WEIGHTS)}, got {args.weights!r}")
+        if not args.targets:
+            raise ValueError("--weights applies to trained runs; the scripted expert has none")
     entries: list[tuple[str, _Target | None, str | None, dict]] = []  # (name, target, expert, train config)
     tasks = set()
     for t in args.targets:

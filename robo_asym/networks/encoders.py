@@ -35,8 +35,9 @@ Random convolution
     Reinforcement Learning": pass the input through a randomly initialised convolution so that
     the encoder cannot rely on particular colours and textures.  Here each chosen sequence gets its
     own 3x3, 3 -> 3 channel kernel ``W ~ N(0, 2 / (fan_in + fan_out))`` (Glorot normal), shared by
-    its frames (borders replicate-padded); the output is rescaled to the mean and standard deviation of the sequence's own
-    pixels (so brightness and contrast stay in range), clipped to [0, 1] and stored as uint8.
+    its frames (borders replicate-padded); the output is rescaled to the mean and standard
+    deviation of the sequence's own pixels (so brightness and contrast stay in range), clipped to
+    [0, 1] and stored as uint8.  Only the chosen sequences are convolved.
 """
 
 from __future__ import annotations
@@ -169,18 +170,21 @@ def random_conv(images: Tensor, prob: float, generator: torch.Generator) -> Tens
     chosen = (torch.rand(b, generator=generator, device=dev) < prob).to(images.device)
     std = (2.0 / (27 + 27)) ** 0.5
     weight = (torch.randn(b * 3, 3, 3, 3, generator=generator, device=dev) * std).to(images.device)
-    if prob == 0.0 or not bool(chosen.any()):
+    idx = chosen.nonzero().flatten()
+    n = int(idx.numel())
+    if n == 0:
         return images
-    # (B, N, H, W, 3) -> (N, B*3, H, W): one grouped convolution applies every sequence's own kernel.
-    x = images.reshape(b, -1, h, w, 3).permute(1, 0, 4, 2, 3).reshape(-1, b * 3, h, w).float().div_(255.0)
-    y = torch.nn.functional.conv2d(torch.nn.functional.pad(x, (1, 1, 1, 1), mode="replicate"), weight, groups=b)
-    x5, y5 = x.reshape(-1, b, 3, h, w), y.reshape(-1, b, 3, h, w)
+    # (n, T, H, W, 3) -> (T, n*3, H, W): one grouped convolution applies every chosen sequence's own kernel.
+    x = images[idx].reshape(n, -1, h, w, 3).permute(1, 0, 4, 2, 3).reshape(-1, n * 3, h, w).float().div_(255.0)
+    kernels = weight.reshape(b, 3, 3, 3, 3)[idx].reshape(n * 3, 3, 3, 3)
+    y = torch.nn.functional.conv2d(torch.nn.functional.pad(x, (1, 1, 1, 1), mode="replicate"), kernels, groups=n)
+    x5, y5 = x.reshape(-1, n, 3, h, w), y.reshape(-1, n, 3, h, w)
     dims = (0, 2, 3, 4)
     y5 = (y5 - y5.mean(dims, keepdim=True)) / (y5.std(dims, keepdim=True) + 1e-6)
     y5 = (y5 * x5.std(dims, keepdim=True) + x5.mean(dims, keepdim=True)).clamp_(0.0, 1.0)
-    out = y5.mul_(255.0).round_().to(torch.uint8).permute(1, 0, 3, 4, 2).reshape(images.shape)
-    keep = ~chosen.reshape(b, *([1] * (images.dim() - 1)))
-    return torch.where(keep, images, out)
+    out = images.clone()
+    out[idx] = y5.mul_(255.0).round_().to(torch.uint8).permute(1, 0, 3, 4, 2).reshape(n, *images.shape[1:])
+    return out
 
 
 def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor:

@@ -153,18 +153,27 @@ def test_eval_and_export_with_the_target_actor(run_dir, tmp_path, capsys):
                       "--out", str(out)]) == 0
     runs = json.loads((out / "eval.json").read_text())["runs"]
     assert [runs[n]["weights"] for n in ("debug:online", "debug:target")] == ["online", "target"]
+    assert runs["debug:online"]["splits"] != runs["debug:target"]["splits"]  # two different actors
     agent, cfg, _ = load_agent(run_dir)
     for w in ("online", "target"):  # each row is that actor's own rollout, seed for seed
         ref = evaluate(AgentPolicy(agent, w), task=cfg.task, split="train", episodes=2, seed=0,
                        image_size=cfg.image_size)
         assert runs[f"debug:{w}"]["splits"]["train"] == ref
-    # without --weights: the run's own eval_weights, one row named after the run
-    assert eval_main([str(run_dir), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "own")]) == 0
-    own = json.loads((tmp_path / "own" / "eval.json").read_text())
-    assert list(own["runs"]) == ["debug"] and own["weights"] == cfg.eval_weights
+    # without --weights: the run's own eval_weights (here a copy of the run that names "target")
+    from robo_asym.train.checkpoint import load_checkpoint, save_checkpoint
 
-    policy = Policy.load(export_policy(run_dir, tmp_path / "target.pt", weights="target"))
+    ck = load_checkpoint(run_dir)
+    ck["config"] = {**ck["config"], "eval_weights": "target"}
+    payload = {k: v for k, v in ck.items() if k not in ("path", "format")}
+    own_ck = save_checkpoint(tmp_path / "own" / "final.pt", payload)
+    assert eval_main([str(own_ck), "--splits", "train", "--episodes", "2", "--out", str(tmp_path / "own")]) == 0
+    own = json.loads((tmp_path / "own" / "eval.json").read_text())
+    assert list(own["runs"]) == ["final.pt"] and own["weights"] == "target"
+    assert own["splits"] == runs["debug:target"]["splits"]
+
+    policy = Policy.load(export_policy(own_ck, tmp_path / "target.pt"))  # the run's own weights again
     assert policy.meta.weights == "target"
+    assert Policy.load(export_policy(run_dir, tmp_path / "online.pt")).meta.weights == "online"
     env = robo_asym.make(cfg.task, image_size=cfg.image_size)
     obs, _ = env.reset(seed=4)
     hidden, first = agent.initial_hidden(1), np.ones(1, dtype=bool)
@@ -180,6 +189,8 @@ def test_eval_and_export_with_the_target_actor(run_dir, tmp_path, capsys):
     assert eval_main([str(run_dir), "--weights", "ema", "--out", str(bad)]) == 2
     assert "--weights must be distinct names from ['online', 'target'], got 'ema'" in capsys.readouterr().err
     assert eval_main([str(run_dir), "--weights", "target,target", "--out", str(bad)]) == 2
+    assert eval_main(["--expert", "reach", "--weights", "target", "--out", str(bad)]) == 2
+    assert "--weights applies to trained runs" in capsys.readouterr().err
     assert not bad.exists()
     with pytest.raises(ValueError, match="unknown actor weights 'ema'"):
         export_policy(run_dir, tmp_path / "x.pt", weights="ema")

@@ -169,8 +169,9 @@ def test_in_run_evaluation_acts_with_the_configured_weights(tmp_path, monkeypatc
             super().__init__(agent, weights)
 
     monkeypatch.setattr(loop, "AgentPolicy", Spy)
-    Trainer(tiny(total_steps=100, eval_weights="target"), tmp_path / "run", progress=False).run()
-    assert used and set(used) == {"target"}
+    Trainer(tiny(total_steps=100, eval_weights="target", rerun_every=1), tmp_path / "run", progress=False).run()
+    assert len(used) >= 3 and set(used) == {"target"}  # two recorded episodes and the evaluation
+    assert len(list((tmp_path / "run" / "recordings").glob("*.rrd"))) == 2
     with pytest.raises(ValueError, match=r"unknown eval_weights 'ema'; valid: \['online', 'target'\]"):
         tiny(eval_weights="ema")
 
