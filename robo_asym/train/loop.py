@@ -327,18 +327,15 @@ class Trainer:
                 extra: dict[str, Any] = {}
                 if self.env_steps >= next_eval:
                     extra.update(self.evaluate())
-                    behind = (self.env_steps - next_eval) / cfg.eval_every
-                    next_eval += cfg.eval_every * max(1, math.ceil(behind + 1e-9))
+                    next_eval = _next_multiple(self.env_steps, cfg.eval_every)
                 if self.env_steps >= next_log or extra:
                     self._log(t_start, steps_start, extra)
-                    while next_log <= self.env_steps:
-                        next_log += cfg.log_every
+                    next_log = _next_multiple(self.env_steps, cfg.log_every)
                 if cfg.rerun_every and (self.episodes // K) % max(1, cfg.rerun_every // K) == 0:
                     self.record_rollout()
                 if self.env_steps >= next_ckpt:
                     self.save("latest.pt")
-                    while next_ckpt <= self.env_steps:
-                        next_ckpt += cfg.checkpoint_every
+                    next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)
         except NonFiniteLossError as exc:
             self._close()
             raise TrainingStopped(
