@@ -20,6 +20,15 @@ CORE_KINDS: tuple[str, ...] = ("gru", "lstm")
 #: Which actor weights act at evaluation and export: the trained ones, or their Polyak average (the
 #: TD3/DDPG target actor, rate ``tau``), which is smoother than the latest update.
 ACTOR_WEIGHTS: tuple[str, ...] = ("online", "target")
+
+
+def check_actor_weights(weights: str) -> str:
+    """``weights`` if it names one of :data:`ACTOR_WEIGHTS`, else ``ValueError`` listing them."""
+    if weights not in ACTOR_WEIGHTS:
+        raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
+    return weights
+
+
 ENCODER_PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")
 
 

@@ -72,7 +72,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
+from robo_asym.algorithms.config import AgentConfig, check_actor_weights
 from robo_asym.networks import (
     ActorOutput,
     Critic,
@@ -413,9 +413,7 @@ class AsymmetricAgent:
         return action.cpu().numpy().astype(np.float32), AgentHidden(action.clone(), new_actor_hidden)
 
     def _actor_weights(self, weights: str) -> nn.Module:
-        if weights not in ACTOR_WEIGHTS:
-            raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
-        return self.actor if weights == "online" else self.actor_target
+        return self.actor if check_actor_weights(weights) == "online" else self.actor_target
 
     # ------------------------------------------------------------------ sequence helpers
     def _prepare(self, obs: Mapping[str, Tensor], action: Tensor, is_first: Tensor, augment: bool) -> _Seq:

@@ -39,12 +39,12 @@ def load_agent(run_or_checkpoint: str | Path, device: str = "cpu") -> tuple[Any,
 def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "torchscript",
                   weights: str | None = None) -> Path:
     """Write the run's actor; ``weights`` (online or target) defaults to the run's ``eval_weights``."""
-    from robo_asym.algorithms.config import ACTOR_WEIGHTS
+    from robo_asym.algorithms.config import check_actor_weights
 
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; valid: {list(EXPORT_FORMATS)}")
-    if weights is not None and weights not in ACTOR_WEIGHTS:
-        raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
+    if weights is not None:
+        check_actor_weights(weights)
     agent, cfg, ckpt = load_agent(run_or_checkpoint)
     weights = weights or cfg.eval_weights
     module = agent.actor_for_export(weights)  # raises for the privileged state actor

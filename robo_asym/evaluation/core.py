@@ -33,12 +33,10 @@ class AgentPolicy:
     ``weights``: ``"online"`` (the trained actor) or ``"target"`` (its Polyak average)."""
 
     def __init__(self, agent: Any, weights: str = "online") -> None:
-        from robo_asym.algorithms.config import ACTOR_WEIGHTS
+        from robo_asym.algorithms.config import check_actor_weights
 
-        if weights not in ACTOR_WEIGHTS:
-            raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
         self.agent = agent
-        self.weights = weights
+        self.weights = check_actor_weights(weights)
         self.hidden = None
 
     def reset(self, batch_size: int) -> None:
