@@ -51,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="episode i uses env seed seed+i (same layouts on every split)")
     p.add_argument("--out", required=True, help="output folder: eval.json, eval.md, eval.png, sweep_*.png/json")
     p.add_argument("--rerun", default=None, help="write a rollout recording here (.rrd)")
-    p.add_argument("--rerun-episodes", type=int, default=2, help="episodes recorded per split")
+    p.add_argument("--rerun-episodes", type=int, default=2,
+                   help="episodes recorded per run row and split (each labelled in episodes/<i>/source)")
     p.add_argument("--sweep", default=None, choices=sorted(SWEEP_FACTORS), help="transfer sweep factor")
     p.add_argument("--levels", default="0,0.5,1,1.5,2", help="sweep strengths")
     p.add_argument("--attribute", default=None, metavar="SPLIT",
@@ -193,8 +194,10 @@ def _eval(args: argparse.Namespace) -> int:
             base = _env_kwargs(cfg, target, args)
             res_splits = {}
             for split in splits:
+                if recorder is not None:
+                    recorder.set_source(run=name, weights=target.weights if target else "expert", split=split)
                 res_splits[split] = _run_one(target, expert, {**base, "split": split}, args.num_envs,
-                                             recorder, args.rerun_episodes if name == entries[0][0] else 0)
+                                             recorder, args.rerun_episodes)
                 r = res_splits[split]
                 print(f"{name:>24} {split:>8}: success {r['success_rate']:.2f} "
                       f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m")

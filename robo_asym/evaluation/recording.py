@@ -11,6 +11,8 @@ Entity layout (timelines ``step``: global step index across the file, ``sim_time
     reward, success, critic/q     scalars per step (critic/q: the privileged critic's Q of the taken action)
     episode                       episode index per step
     episodes/<i>/domain           the episode's DomainSample summary (static AnyValues)
+    episodes/<i>/source           what produced the episode, from :meth:`RolloutRecorder.set_source`
+                                  (``robo-asym eval`` names the run row, its actor weights and the split)
 
 One file per process: pass a distinct path per worker.
 """
@@ -66,6 +68,12 @@ class RolloutRecorder:
         self.episodes = 0
         self._scene_logged = False
         self._ep: dict[str, Any] | None = None
+        self._source: dict[str, str] = {}
+
+    def set_source(self, **labels: str) -> None:
+        """Label the episodes recorded from now on (e.g. ``run=..., weights=..., split=...``), so that
+        one file can hold several rows of an evaluation and each episode says which it belongs to."""
+        self._source = {_safe(k): str(v) for k, v in labels.items()}
 
     # ------------------------------------------------------------------ scene
     def _log_scene(self, env: Any) -> None:
@@ -112,6 +120,8 @@ class RolloutRecorder:
         dom = {k: (v if isinstance(v, str) else float(v)) for k, v in info.get("domain", {}).items()}
         self.rec.log(f"episodes/{self.episodes}/domain", self.rr.AnyValues(**{_safe(k): v for k, v in dom.items()}),
                      static=True)
+        if self._source:
+            self.rec.log(f"episodes/{self.episodes}/source", self.rr.AnyValues(**self._source), static=True)
         self._frame(env, obs)
 
     def _frame(self, env: Any, obs: Mapping[str, np.ndarray]) -> None:

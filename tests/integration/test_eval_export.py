@@ -149,9 +149,23 @@ def test_export_matches_in_process_actor(run_dir, tmp_path):
 
 def test_eval_and_export_with_the_target_actor(run_dir, tmp_path, capsys):
     out = tmp_path / "both"
+    rrd = tmp_path / "both.rrd"
     assert eval_main([str(run_dir), "--weights", "online,target", "--splits", "train", "--episodes", "2",
-                      "--out", str(out)]) == 0
+                      "--rerun", str(rrd), "--rerun-episodes", "1", "--out", str(out)]) == 0
     runs = json.loads((out / "eval.json").read_text())["runs"]
+    from rerun.chunk import RrdReader
+
+    sources = {}  # the recording holds one episode of each row, each labelled with its row
+    for chunk in RrdReader(str(rrd)).stream().to_chunks():
+        if chunk.entity_path.endswith("/source"):
+            batch = chunk.to_record_batch()
+            sources[chunk.entity_path] = {c: batch.column(c).to_pylist()[0] for c in batch.schema.names
+                                          if c.split(":")[-1] in ("run", "weights", "split")}
+    assert sorted(sources) == ["/episodes/0/source", "/episodes/1/source"]
+    labels = [{k.split(":")[-1]: (v[0] if isinstance(v, list) else v) for k, v in sources[e].items()}
+              for e in sorted(sources)]
+    assert labels == [{"run": "debug:online", "weights": "online", "split": "train"},
+                      {"run": "debug:target", "weights": "target", "split": "train"}]
     assert [runs[n]["weights"] for n in ("debug:online", "debug:target")] == ["online", "target"]
     assert runs["debug:online"]["splits"] != runs["debug:target"]["splits"]  # two different actors
     agent, cfg, _ = load_agent(run_dir)
