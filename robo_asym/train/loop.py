@@ -79,6 +79,32 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def native_bfloat16(device: torch.device) -> bool | None:
+    """Whether ``device`` computes bfloat16 convolutions natively (None: torch cannot tell).
+
+    On a CPU that needs AVX512-BF16 or AMX (oneDNN's own check); without them oneDNN emulates
+    bfloat16 and a push-pixels update is about 10x slower than in float32 (eval/RESULTS.md)."""
+    try:
+        if device.type == "cuda":
+            return bool(torch.cuda.is_bf16_supported())
+        if device.type == "cpu":
+            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return None
+    return None
+
+
+def check_encoder_precision(precision: str, device: torch.device) -> None:
+    """Refuse bfloat16 conv stacks on a device that would only emulate them (before any work)."""
+    if precision == "bfloat16" and native_bfloat16(device) is False:
+        cap = f" (CPU capability {torch.backends.cpu.get_cpu_capability()})" if device.type == "cpu" else ""
+        raise ValueError(
+            f"encoder_precision 'bfloat16' needs native bfloat16 on {device.type}{cap}: this one has no "
+            "AVX512-BF16/AMX and would emulate it, about 10x slower than float32; use --encoder-precision "
+            "float32 (valid: float32, bfloat16)"
+        )
+
+
 def _derive_seeds(seed: int) -> dict[str, int]:
     children = np.random.SeedSequence(seed).spawn(4)
     names = ("envs", "replay", "torch", "warmup")
@@ -133,11 +159,12 @@ class Trainer:
                 f"the replay would take {need / 2**30:.1f} GiB but only {avail / 2**30:.1f} GiB is available; "
                 f"lower --replay-capacity (each 84x84 step costs ~{max(1, need // cfg.replay_capacity) // 1024} KiB)"
             )
+        self.device = resolve_device(cfg.device)
+        check_encoder_precision(cfg.agent.encoder_precision, self.device)
         if not resume:
             prepare_run_dir(self.run_dir, overwrite)
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
-        self.device = resolve_device(cfg.device)
         self.seeds = _derive_seeds(cfg.seed)
         self.generator = torch.Generator(device="cpu").manual_seed(self.seeds["torch"])
         self.rng = np.random.default_rng(self.seeds["replay"])

@@ -158,6 +158,23 @@ def test_replay_that_does_not_fit_is_refused_before_training(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_emulated_bfloat16_is_refused_before_anything_is_written(tmp_path, monkeypatch, capsys):
+    import robo_asym.train.loop as loop
+
+    cfg = tiny()
+    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, encoder_precision="bfloat16"))
+    assert loop.native_bfloat16(torch.device("cpu")) in (True, False)  # this torch can tell
+    monkeypatch.setattr(loop, "native_bfloat16", lambda device: False)  # an AVX2-only CPU
+    with pytest.raises(ValueError, match="needs native bfloat16 on cpu .*use --encoder-precision float32"):
+        Trainer(cfg, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+    # float32 is never refused, and bfloat16 goes ahead where it is native (or torch cannot tell)
+    loop.check_encoder_precision("float32", torch.device("cpu"))
+    for answer in (True, None):
+        monkeypatch.setattr(loop, "native_bfloat16", lambda device, a=answer: a)
+        loop.check_encoder_precision("bfloat16", torch.device("cpu"))
+
+
 def test_in_run_evaluation_acts_with_the_configured_weights(tmp_path, monkeypatch):
     import robo_asym.train.loop as loop
 
