@@ -74,6 +74,8 @@ def new_run_config(args: argparse.Namespace) -> TrainConfig:
         cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
     if args.demo_fraction is not None:
         cfg = dataclasses.replace(cfg, demo_fraction=args.demo_fraction)
+    if args.eval_weights is not None:
+        cfg = dataclasses.replace(cfg, eval_weights=args.eval_weights)
     return cfg
 
 
@@ -85,6 +87,8 @@ def main() -> None:
     p.add_argument("--encoder-precision", default=None, help="float32 (default) or bfloat16 conv stacks")
     p.add_argument("--random-conv", type=float, default=None,
                    help="probability of the random-convolution augmentation per sequence (Lee et al. 2020)")
+    p.add_argument("--eval-weights", default=None,
+                   help="actor weights of the in-run evaluations (online or target; default: the preset's)")
     p.add_argument("--seed", type=int, default=None, help="default 0; on --resume, the run's own")
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--torch-threads", type=int, default=0)
@@ -107,7 +111,7 @@ def main() -> None:
     if args.resume:
         changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "encoder_precision", "random_conv", "seed",
                                                           "total_steps", "demo_episodes", "demo_fraction", "bc_weight",
-                                                          "bc_q_filter")
+                                                          "bc_q_filter", "eval_weights")
                    if getattr(args, k) is not None]
         changed += ["--save-replay"] if args.save_replay else []
         if changed:
