@@ -23,6 +23,7 @@ from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
 from robo_asym.specs import ObsSpec
+from robo_asym.train.loop import native_bfloat16
 
 
 def fake_replay(spec: ObsSpec, rng: np.random.Generator, episodes: int = 20) -> EpisodeReplay:
@@ -57,7 +58,11 @@ def main() -> None:
     spec = ObsSpec(image_shape=(s, s, 3), proprio_dim=10, state_dim=25)
     rep = fake_replay(spec, rng)
     results = {}
-    print(f"torch threads: {torch.get_num_threads()}; batch {args.batch} x seq {args.seq_len}, {s}x{s}")
+    native = native_bfloat16(torch.device("cpu"))
+    print(f"torch threads: {torch.get_num_threads()}; batch {args.batch} x seq {args.seq_len}, {s}x{s}; "
+          f"CPU {torch.backends.cpu.get_cpu_capability()}, native bfloat16: {native}")
+    if "bfloat16" in precisions and native is False:
+        print("  (bfloat16 is emulated on this CPU: its rows measure the emulation; `train` refuses it here)")
     print(f"{'critic':>16} {'precision':>9} {'updates/s':>10} {'ms/update':>10} {'act ms':>8}")
     for prec, critic in [(p_, c) for p_ in precisions for c in critics]:
         cfg = AgentConfig(critic=critic, encoder_precision=prec)
@@ -114,6 +119,7 @@ def main() -> None:
                       f"p95 {np.percentile(lat_ms, 95):.2f} ms")
     atomic_write_json(args.json, {"benchmark": "learner", "batch": args.batch, "seq_len": args.seq_len,
                                   "image_size": s, "torch_threads": torch.get_num_threads(),
+                                  "native_bfloat16": native,
                                   "revision": git_revision(), "machine": machine_info(), "results": results})
     print(f"wrote {args.json}")
 

@@ -63,10 +63,33 @@ def git_revision(cwd: str | Path | None = None) -> str:
         return "unknown"
 
 
+def cpu_features(text: str | None = None) -> dict[str, Any]:
+    """The CPU's model name and whether it has native bfloat16 (AVX512-BF16 or AMX), parsed from
+    ``text`` in Linux's /proc/cpuinfo format (default: that file; empty where there is none).
+    Timings differ a lot between, say, an AVX2 EPYC and an AMX Xeon."""
+    if text is None:
+        try:
+            with open("/proc/cpuinfo") as f:
+                text = f.read()
+        except OSError:
+            return {}
+    info: dict[str, Any] = {}
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key == "model name" and "cpu_model" not in info:
+            info["cpu_model"] = value.strip()
+        elif key == "flags" and "cpu_bf16" not in info:
+            flags = set(value.split())
+            info["cpu_bf16"] = bool(flags & {"avx512_bf16", "amx_bf16"})
+    return info
+
+
 def machine_info() -> dict[str, Any]:
     return {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
+        **cpu_features(),
     }
