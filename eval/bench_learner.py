@@ -20,10 +20,10 @@ import torch
 import robo_asym  # noqa: F401
 from robo_asym.algorithms import AgentConfig, AsymmetricAgent
 from robo_asym.io import atomic_write_json, git_revision, machine_info
+from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
 from robo_asym.specs import ObsSpec
-from robo_asym.train.loop import native_bfloat16
 
 
 def fake_replay(spec: ObsSpec, rng: np.random.Generator, episodes: int = 20) -> EpisodeReplay:

@@ -65,6 +65,7 @@ frames; ``act`` never augments.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Mapping
 from typing import Any, NamedTuple, TypeVar
 
@@ -295,6 +296,13 @@ class AsymmetricAgent:
             self.aux_head.to(self.device)
         set_encoder_precision(self.actor, cfg.encoder_precision)
         set_encoder_precision(self.critic, cfg.encoder_precision)
+
+    def use_encoder_precision(self, precision: str) -> None:
+        """Run every conv stack (online and target) in ``precision`` from now on, e.g. float32 to
+        evaluate a bfloat16-trained agent on a CPU without native bfloat16. Weights are unchanged."""
+        for module in (self.actor, self.critic, self.actor_target, self.critic_target):
+            set_encoder_precision(module, precision)
+        self.cfg = dataclasses.replace(self.cfg, encoder_precision=precision)
 
     @staticmethod
     def _frozen_copy(module: nn.Module) -> nn.Module:
@@ -802,4 +810,4 @@ class AsymmetricAgent:
             copy.deepcopy(self.goal_norm),
         )
         exported.requires_grad_(False)
-        return exported.eval()
+        return exported.cpu().eval()  # a robot computer runs it on its CPU, whatever trained it

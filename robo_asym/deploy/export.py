@@ -4,6 +4,7 @@ image settings; no critic, replay or simulator."""
 from __future__ import annotations
 
 import io
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ def load_agent(run_or_checkpoint: str | Path, device: str = "cpu") -> tuple[Any,
     import robo_asym
     from robo_asym.algorithms.td3 import AsymmetricAgent
     from robo_asym.config import TrainConfig
+    from robo_asym.networks import native_bfloat16
     from robo_asym.specs import ObsSpec
     from robo_asym.train.checkpoint import load_checkpoint
 
@@ -33,6 +35,11 @@ def load_agent(run_or_checkpoint: str | Path, device: str = "cpu") -> tuple[Any,
     spec = ObsSpec.from_dict(ckpt["obs_spec"])
     agent = AsymmetricAgent(cfg.agent, spec, torch.device(device), torch.Generator().manual_seed(0))
     agent.load_state_dict(ckpt["agent"])
+    if cfg.agent.encoder_precision == "bfloat16" and native_bfloat16(agent.device) is False:
+        # Emulated bfloat16 is ~10x slower; float32 is also what an export runs.
+        print(f"note: {ckpt['path']} trained its conv stacks in bfloat16, which this {agent.device.type} "
+              "only emulates; evaluating them in float32 (as the exported policy runs)", file=sys.stderr)
+        agent.use_encoder_precision("float32")
     return agent, cfg, ckpt
 
 

@@ -144,6 +144,22 @@ class ConvEncoder(nn.Module):
         return x.reshape(*lead, self.feature_dim)
 
 
+def native_bfloat16(device: torch.device) -> bool | None:
+    """Whether ``device`` computes bfloat16 convolutions natively (None: torch cannot tell).
+
+    A CPU needs AVX512-BF16 or AMX (oneDNN's own check): without them oneDNN emulates bfloat16,
+    and a push-pixels update is about 10x slower than in float32 (eval/RESULTS.md). A GPU needs
+    compute capability 8.0 (Ampere) or newer; older cards emulate it too."""
+    try:
+        if device.type == "cuda":
+            return torch.cuda.get_device_capability(device) >= (8, 0)
+        if device.type == "cpu":
+            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError, AssertionError):
+        return None
+    return None
+
+
 def set_encoder_precision(module: nn.Module, precision: str) -> nn.Module:
     """Set the conv-stack precision of every :class:`ConvEncoder` inside ``module``; returns it."""
     if precision not in ENCODER_PRECISIONS:

@@ -272,3 +272,33 @@ def test_cli_help_for_each_subcommand(capsys):
     with pytest.raises(SystemExit):
         cli_main(["train", "--help"])
     assert "--critic" in capsys.readouterr().out
+
+
+def test_a_bfloat16_run_is_evaluated_in_float32_where_bfloat16_is_emulated(run_dir, tmp_path, monkeypatch, capsys):
+    import robo_asym.networks as networks
+    from robo_asym.networks import ConvEncoder
+    from robo_asym.train.checkpoint import load_checkpoint, save_checkpoint
+
+    ck = load_checkpoint(run_dir)
+    ck["config"] = {**ck["config"], "agent": {**ck["config"]["agent"], "encoder_precision": "bfloat16"}}
+    ck["agent"] = {**ck["agent"], "config": {**ck["agent"]["config"], "encoder_precision": "bfloat16"}}
+    path = save_checkpoint(tmp_path / "bf16" / "final.pt", {k: v for k, v in ck.items() if k not in ("path", "format")})
+
+    def precisions(agent):
+        return {m.precision for net in (agent.actor, agent.critic, agent.actor_target, agent.critic_target)
+                for m in net.modules() if isinstance(m, ConvEncoder)}
+
+    monkeypatch.setattr(networks, "native_bfloat16", lambda device: True)
+    agent, _, _ = load_agent(path)
+    assert precisions(agent) == {"bfloat16"} and "note:" not in capsys.readouterr().err
+    monkeypatch.setattr(networks, "native_bfloat16", lambda device: False)  # an AVX2-only CPU
+    agent, cfg, _ = load_agent(path)
+    assert precisions(agent) == {"float32"} and agent.cfg.encoder_precision == "float32"
+    assert "trained its conv stacks in bfloat16" in capsys.readouterr().err
+    assert cfg.agent.encoder_precision == "bfloat16"  # the run's own config still says how it trained
+    ref, _, _ = load_agent(run_dir)  # same weights, float32 from the start: the same actions
+    obs = {k: v[None] for k, v in robo_asym.make(cfg.task, image_size=cfg.image_size).reset(seed=1)[0].items()}
+    first = np.ones(1, dtype=bool)
+    a, _ = agent.act(obs, agent.initial_hidden(1), first, explore=False)
+    b, _ = ref.act(obs, ref.initial_hidden(1), first, explore=False)
+    np.testing.assert_array_equal(a, b)
