@@ -44,9 +44,9 @@ HEADER = (
     "robo-asym train --preset NAME --out RUN_DIR [flags]   |   robo-asym train --resume RUN_DIR\n"
     f"  --preset NAME     one of {available_presets()} (train/NAME.json)\n"
     "  --out RUN_DIR     new run directory (refused if it exists and is not empty, unless --overwrite)\n"
-    "  --resume RUN_DIR  continue a run from RUN_DIR/checkpoints/latest.pt (only --total-steps and\n"
-    "                    --time-limit-minutes may change; the limit counts from this resume's start,\n"
-    "                    and without the flag the run's last limit applies)\n"
+    "  --resume RUN_DIR  continue a run from RUN_DIR/checkpoints/latest.pt (only --total-steps,\n"
+    "                    --time-limit-minutes and --device may change; the limit counts from this\n"
+    "                    resume's start, and without the flag the run's last limit applies)\n"
     "  --overwrite       replace an existing --out directory\n"
     "  --no-progress     no progress line\n"
     "Every field below is a flag; the preset supplies the defaults shown.\n"
@@ -65,17 +65,19 @@ def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
         p = argparse.ArgumentParser(prog="robo-asym train --resume RUN_DIR")
         p.add_argument("--total-steps", type=int, default=None)
         p.add_argument("--time-limit-minutes", type=float, default=None)
+        p.add_argument("--device", default=None)
         try:
             extra = p.parse_args(rest)
         except SystemExit as exc:
-            raise ValueError("--resume accepts only --total-steps and --time-limit-minutes besides the run "
-                             f"directory, got {rest}") from exc
+            raise ValueError("--resume accepts only --total-steps, --time-limit-minutes and --device besides "
+                             f"the run directory, got {rest}") from exc
         if extra.total_steps is not None and extra.total_steps < 1:
             raise ValueError(f"--total-steps must be >= 1, got {extra.total_steps}")
         if extra.time_limit_minutes is not None and not extra.time_limit_minutes >= 0:
             raise ValueError(f"--time-limit-minutes must be >= 0 (0: none), got {extra.time_limit_minutes}")
         run_args.total_steps = extra.total_steps
         run_args.time_limit_minutes = extra.time_limit_minutes
+        run_args.device = extra.device
         return None, run_args
     if not run_args.out:
         raise ValueError("--out RUN_DIR is required (or --resume RUN_DIR)")
@@ -98,7 +100,8 @@ def train_main(argv: Sequence[str]) -> int:
         cfg, run = parse(argv)
         if run.resume:
             trainer = Trainer(None, Path(run.resume), resume=True, total_steps=run.total_steps,
-                              time_limit_minutes=run.time_limit_minutes, progress=not run.no_progress)
+                              time_limit_minutes=run.time_limit_minutes, device=run.device,
+                              progress=not run.no_progress)
         else:
             trainer = Trainer(cfg, Path(run.out), overwrite=run.overwrite, progress=not run.no_progress)
     except ValueError as exc:

@@ -21,6 +21,10 @@ replay sampling, the agent's torch generator); with ``save_replay`` the replay i
 resumed run reproduces the uninterrupted one. Without it the replay restarts empty (learning
 pauses until ``batch_size`` episodes are back). A checkpoint written on Ctrl-C drops the episode
 in flight, so a run resumed from it is not bit-identical.
+
+Devices: on CUDA, cuDNN picks its convolution algorithms (and runs float32 convolutions in TF32
+on Ampere and newer) without deterministic settings, so a CUDA run, or one resumed on another
+device (``--resume RUN --device cpu``), is reproducible only up to rounding, not bit for bit.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ from robo_asym.envs.tasks import get_task
 from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
+from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
 from robo_asym.specs import obs_spec_for
@@ -77,21 +82,6 @@ def resolve_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' requested but CUDA is not available; use --device cpu or auto")
     return torch.device(name)
-
-
-def native_bfloat16(device: torch.device) -> bool | None:
-    """Whether ``device`` computes bfloat16 convolutions natively (None: torch cannot tell).
-
-    On a CPU that needs AVX512-BF16 or AMX (oneDNN's own check); without them oneDNN emulates
-    bfloat16 and a push-pixels update is about 10x slower than in float32 (eval/RESULTS.md)."""
-    try:
-        if device.type == "cuda":
-            return bool(torch.cuda.is_bf16_supported())
-        if device.type == "cpu":
-            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        return None
-    return None
 
 
 def check_encoder_precision(precision: str, device: torch.device) -> None:
@@ -132,16 +122,18 @@ class Trainer:
 
     def __init__(self, cfg: TrainConfig | None, run_dir: str | Path, *, resume: bool = False,
                  overwrite: bool = False, progress: bool = True, total_steps: int | None = None,
-                 time_limit_minutes: float | None = None) -> None:
+                 time_limit_minutes: float | None = None, device: str | None = None) -> None:
         self.run_dir = Path(run_dir)
         ckpt = None
         if resume:
             ckpt = load_checkpoint(self.run_dir / "checkpoints" / "latest.pt")
             saved = TrainConfig.from_dict(ckpt["config"])
-            # Only when the run stops may change on resume: neither setting changes what it computes.
+            # On resume only when the run stops and where it computes may change (a run started on a
+            # GPU can go on on a CPU; the numbers then differ in rounding only, see the module notes).
             cfg = dataclasses.replace(
                 saved, total_steps=total_steps or saved.total_steps,
                 time_limit_minutes=saved.time_limit_minutes if time_limit_minutes is None else time_limit_minutes,
+                device=saved.device if device is None else device,
             )
         elif cfg is None:
             raise ValueError("a TrainConfig is required unless resuming")

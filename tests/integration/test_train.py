@@ -270,14 +270,26 @@ def test_resume_takes_its_own_time_limit(tmp_path, capsys):
     assert train_main(["--resume", str(run), "--time-limit-minutes", "-1"]) == 2
     assert "--time-limit-minutes must be >= 0" in capsys.readouterr().err
     assert train_main(["--resume", str(run), "--critic", "history"]) == 2
-    assert "only --total-steps and --time-limit-minutes" in capsys.readouterr().err
-    args = ["--resume", str(run), "--total-steps", "300", "--no-progress", "--time-limit-minutes"]
+    assert "only --total-steps, --time-limit-minutes and --device" in capsys.readouterr().err
+    # A run started on a GPU ("cuda" in its config) goes on on this CPU with --device cpu.
+    from robo_asym.train.checkpoint import save_checkpoint
+
+    ck = load_checkpoint(run / "checkpoints" / "latest.pt")
+    ck["config"] = {**ck["config"], "device": "cuda"}
+    save_checkpoint(run / "checkpoints" / "latest.pt", {k: v for k, v in ck.items() if k not in ("path", "format")})
+    if not torch.cuda.is_available():
+        assert train_main(["--resume", str(run), "--no-progress"]) == 2
+        assert "CUDA is not available" in capsys.readouterr().err
+    assert train_main(["--resume", str(run), "--device", "tpu"]) == 2
+    assert "unknown device 'tpu'" in capsys.readouterr().err
+    args = ["--resume", str(run), "--device", "cpu", "--total-steps", "300", "--no-progress", "--time-limit-minutes"]
     assert train_main([*args, "1e-6"]) == 0  # this resume's limit stops it after an episode
     second = json.loads((run / "summary.json").read_text())["final"]
     assert second["stopped_by"] == "time_limit" and 200 <= second["env_steps"] < 300
     assert train_main([*args, "0"]) == 0  # and 0 (none) lets the next one finish
     ckpt = load_checkpoint(run)
     assert ckpt["env_steps"] == 300 and ckpt["config"]["time_limit_minutes"] == 0.0
+    assert ckpt["config"]["device"] == "cpu"
     final = json.loads((run / "summary.json").read_text())["final"]
     assert final["stopped_by"] == "total_steps" and final["updates"] > second["updates"] > first["updates"]
     # Throughput counts this process's updates against this process's update time, not the run's total.
