@@ -3,10 +3,11 @@
     .venv/bin/python eval/compare_runs.py runs/bench/pp-state-nofilter-s1 runs/bench/pp-history-s1 \
         --json eval/results/compare_push_critics.json [--png eval/results/compare_push_critics.png]
 
-Reads each RUN_DIR/metrics.jsonl (so a run that is still going, or stopped between sittings, can be
-compared at the steps it has reached) and, where present, RUN_DIR/benchmark.json's final evaluation.
-Prints the in-run evaluation success per split at every env-step count any run evaluated, and
-writes the same as JSON (and a PNG). Not a test.
+Reads each RUN_DIR/metrics.jsonl (so a run that is still going, or stopped between sittings, can
+be compared at the steps it has reached) and, where present, RUN_DIR/benchmark.json's final
+evaluation. A run may also be the JSON that learning_benchmark.py wrote (eval/results/*.json): its
+curve stays comparable after the run directory is gone. Prints the in-run evaluation success per
+split at every env-step count any run evaluated, and writes the same as JSON (and a PNG). Not a test.
 """
 
 from __future__ import annotations
@@ -22,33 +23,49 @@ from robo_asym.train.loop import read_metrics
 
 
 def run_summary(run_dir: Path) -> dict[str, Any]:
-    """Config kinds, in-run evaluations and (if any) the benchmark's final evaluation of one run."""
+    """Config kinds, in-run evaluations and (if any) the benchmark's final evaluation of one run:
+    a run directory, or the JSON that ``learning_benchmark.py`` wrote for it (``eval/results/``),
+    which outlives the run directory."""
+    if run_dir.is_file():
+        try:
+            report = json.loads(run_dir.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{run_dir} is not readable JSON: {exc}") from exc
+        if not isinstance(report, dict) or report.get("benchmark") != "learning" or "curve" not in report:
+            raise ValueError(f"{run_dir} is not a learning_benchmark.py result (no 'benchmark': 'learning' curve)")
+        cfg, rows = report["config"], report["curve"]
+        final = report.get("final_eval_by_weights") or {"online": report["final_eval"]}
+        return _summary(run_dir, cfg, rows, final, report.get("env_steps"), report.get("updates"))
     cfg_path = run_dir / "config.json"
     if not cfg_path.is_file():
-        raise ValueError(f"{run_dir} is not a run directory (no config.json)")
+        raise ValueError(f"{run_dir} is not a run directory (no config.json) nor a benchmark JSON")
     cfg = json.loads(cfg_path.read_text())
     cfg = cfg.get("config", cfg)
-    agent = cfg.get("agent", {})
     rows = read_metrics(run_dir)
-    evals = {}
-    for r in rows:
-        for k, v in r.items():
-            if k.startswith("eval/") and k.endswith("/success_rate"):
-                evals.setdefault(k.split("/")[1], {})[int(r["env_steps"])] = v
     bench = run_dir / "benchmark.json"
     final = None
     if bench.is_file():  # benchmarks before final_eval_by_weights evaluated the online actor only
         report = json.loads(bench.read_text())
         final = report.get("final_eval_by_weights") or {"online": report["final_eval"]}
     last = rows[-1] if rows else {}
-    return {"run": str(run_dir), "critic": agent.get("critic"), "actor": agent.get("actor"), "seed": cfg.get("seed"),
-            "env_steps": last.get("env_steps", 0), "updates": last.get("updates", 0), "evals": evals,
-            "final_eval_by_weights": final}
+    return _summary(run_dir, cfg, rows, final, last.get("env_steps", 0), last.get("updates", 0))
+
+
+def _summary(run: Path, cfg: dict[str, Any], rows: list[dict[str, Any]], final: dict[str, Any] | None,
+             env_steps: int | None, updates: int | None) -> dict[str, Any]:
+    evals: dict[str, dict[int, float]] = {}
+    for r in rows:
+        for k, v in r.items():
+            if k.startswith("eval/") and k.endswith("/success_rate"):
+                evals.setdefault(k.split("/")[1], {})[int(r["env_steps"])] = v
+    agent = cfg.get("agent", {})
+    return {"run": str(run), "critic": agent.get("critic"), "actor": agent.get("actor"), "seed": cfg.get("seed"),
+            "env_steps": env_steps or 0, "updates": updates or 0, "evals": evals, "final_eval_by_weights": final}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", help="run directories")
+    p.add_argument("runs", nargs="+", help="run directories or learning_benchmark.py JSON files")
     p.add_argument("--json", required=True, help="where to write the comparison")
     p.add_argument("--png", default=None, help="curve plot (default: the --json path with .png)")
     args = p.parse_args()
