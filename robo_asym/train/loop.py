@@ -87,10 +87,14 @@ def resolve_device(name: str) -> torch.device:
 def check_encoder_precision(precision: str, device: torch.device) -> None:
     """Refuse bfloat16 conv stacks on a device that would only emulate them (before any work)."""
     if precision == "bfloat16" and native_bfloat16(device) is False:
-        cap = f" (CPU capability {torch.backends.cpu.get_cpu_capability()})" if device.type == "cpu" else ""
+        if device.type == "cpu":
+            here = f" (CPU capability {torch.backends.cpu.get_cpu_capability()})"
+            lacks = "AVX512-BF16 or AMX"
+        else:
+            here, lacks = "", "compute capability 8.0 or newer"
         raise ValueError(
-            f"encoder_precision 'bfloat16' needs native bfloat16 on {device.type}{cap}: this one has no "
-            "AVX512-BF16/AMX and would emulate it, about 10x slower than float32; use --encoder-precision "
+            f"encoder_precision 'bfloat16' needs native bfloat16 on {device.type}{here}: this one lacks "
+            f"{lacks} and would emulate it, about 10x slower than float32; use --encoder-precision "
             "float32 (valid: float32, bfloat16)"
         )
 

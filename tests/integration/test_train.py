@@ -168,6 +168,8 @@ def test_emulated_bfloat16_is_refused_before_anything_is_written(tmp_path, monke
     with pytest.raises(ValueError, match="needs native bfloat16 on cpu .*use --encoder-precision float32"):
         Trainer(cfg, tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+    with pytest.raises(ValueError, match="on cuda: this one lacks compute capability 8.0"):  # e.g. a V100
+        loop.check_encoder_precision("bfloat16", torch.device("cuda"))
     # float32 is never refused, and bfloat16 goes ahead where it is native (or torch cannot tell)
     loop.check_encoder_precision("float32", torch.device("cpu"))
     for answer in (True, None):
