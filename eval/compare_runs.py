@@ -33,9 +33,8 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
             raise ValueError(f"{run_dir} is not readable JSON: {exc}") from exc
         if not isinstance(report, dict) or report.get("benchmark") != "learning" or "curve" not in report:
             raise ValueError(f"{run_dir} is not a learning_benchmark.py result (no 'benchmark': 'learning' curve)")
-        cfg, rows = report["config"], report["curve"]
-        final = report.get("final_eval_by_weights") or {"online": report["final_eval"]}
-        return _summary(run_dir, cfg, rows, final, report.get("env_steps"), report.get("updates"))
+        return _summary(run_dir, report["config"], report["curve"], _final_evals(report), report.get("env_steps"),
+                        report.get("updates"))
     cfg_path = run_dir / "config.json"
     if not cfg_path.is_file():
         raise ValueError(f"{run_dir} is not a run directory (no config.json) nor a benchmark JSON")
@@ -44,11 +43,16 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
     rows = read_metrics(run_dir)
     bench = run_dir / "benchmark.json"
     final = None
-    if bench.is_file():  # benchmarks before final_eval_by_weights evaluated the online actor only
-        report = json.loads(bench.read_text())
-        final = report.get("final_eval_by_weights") or {"online": report["final_eval"]}
+    if bench.is_file():
+        final = _final_evals(json.loads(bench.read_text()))
     last = rows[-1] if rows else {}
     return _summary(run_dir, cfg, rows, final, last.get("env_steps", 0), last.get("updates", 0))
+
+
+def _final_evals(report: dict[str, Any]) -> dict[str, Any]:
+    """A benchmark report's final evaluation per actor weights (reports written before
+    final_eval_by_weights evaluated the online actor only)."""
+    return report.get("final_eval_by_weights") or {"online": report["final_eval"]}
 
 
 def _summary(run: Path, cfg: dict[str, Any], rows: list[dict[str, Any]], final: dict[str, Any] | None,
