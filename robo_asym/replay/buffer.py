@@ -13,11 +13,14 @@ boundary or the ring's wrap point.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import zipfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from robo_asym.io import atomic_write
 from robo_asym.specs import ACHIEVED_GOAL, ObsSpec
 
 __all__ = ["EpisodeReplay", "SequenceSample"]
@@ -476,10 +479,10 @@ class EpisodeReplay:
         checks["action"] = (self._action.shape[1:], self._action.dtype)
         checks["length"] = ((), self._length.dtype)
         for key, (tail, dtype) in checks.items():
-            arr = np.asarray(d[key])
-            if arr.shape != (n, *tail) or arr.dtype != dtype:
+            arr = d[key]  # an ndarray or, from load(), a _StoredArray: only its shape and dtype are read here
+            if tuple(arr.shape) != (n, *tail) or arr.dtype != dtype:
                 raise ValueError(
-                    f"replay state_dict[{key!r}] has shape {arr.shape} dtype {arr.dtype}, "
+                    f"replay state_dict[{key!r}] has shape {tuple(arr.shape)} dtype {arr.dtype}, "
                     f"expected {(n, *tail)} {dtype}"
                 )
         demo = np.asarray(d["demo"]) if "demo" in d else np.zeros((n,), dtype=bool)
@@ -493,8 +496,8 @@ class EpisodeReplay:
                 f"[{lengths.min()}, {lengths.max()}]"
             )
         for k, v in self._obs.items():
-            v[:n] = d[f"obs.{k}"]
-        self._action[:n] = d["action"]
+            _copy_into(v[:n], d[f"obs.{k}"])
+        _copy_into(self._action[:n], d["action"])
         self._length[:] = 0
         self._length[:n] = lengths
         self._demo[:] = False
@@ -502,3 +505,97 @@ class EpisodeReplay:
         self._num_filled = n
         self._next_slot = next_slot
         self._total_added = total
+
+    def save(self, path: str | Path) -> Path:
+        """Write :meth:`state_dict` to an ``.npz`` file atomically (write, fsync, rename)."""
+        state = self.state_dict()
+        return atomic_write(path, lambda f: np.savez(f, **state))
+
+    def load(self, path: str | Path) -> None:
+        """Restore a file written by :meth:`save` (or ``np.savez(f, **state_dict())``).
+
+        The large arrays are streamed from the file into this buffer's own memory, so a resume
+        needs the buffer's RAM plus a few MiB, not twice the replay (``np.load(...)[key]`` would
+        first materialise each array). Validation (layout, shapes, dtypes, counters) reads only
+        the small arrays and the array headers, so a mismatched file changes nothing.
+        """
+        path = Path(path)
+        try:
+            zf = zipfile.ZipFile(path)
+        except (OSError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"replay file {path} is unreadable: {exc}") from exc
+        with zf:
+            self.load_state_dict(_NpzMembers(zf, path))
+
+
+# ---------------------------------------------------------------------------- streaming .npz reads
+_EAGER_BYTES = 16 * 2**20  # members up to this size are read whole; larger ones are streamed
+_CHUNK_BYTES = 64 * 2**20
+
+
+def _read_npy_header(f: Any) -> tuple[tuple[int, ...], bool, np.dtype]:
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(f)
+    if version in ((2, 0), (3, 0)):
+        return np.lib.format.read_array_header_2_0(f)
+    raise ValueError(f"unsupported .npy format version {version}")
+
+
+class _StoredArray:
+    """A large array still in the file: ``shape`` and ``dtype`` from its header, data on demand."""
+
+    def __init__(self, zf: zipfile.ZipFile, member: str, shape: tuple[int, ...], dtype: np.dtype) -> None:
+        self._zf, self._member, self.shape, self.dtype = zf, member, shape, dtype
+
+    def read_into(self, dest: np.ndarray) -> None:
+        if dest.shape != self.shape or dest.dtype != self.dtype or not dest.flags.c_contiguous:
+            raise ValueError(f"cannot stream {self._member} {self.shape} {self.dtype} into "
+                             f"{dest.shape} {dest.dtype} (contiguous: {dest.flags.c_contiguous})")
+        out = memoryview(dest.reshape(-1).view(np.uint8))
+        try:
+            with self._zf.open(self._member) as f:
+                _read_npy_header(f)
+                pos = 0
+                while pos < len(out):
+                    got = f.readinto(out[pos:pos + _CHUNK_BYTES])
+                    if not got:
+                        raise ValueError(f"it ends after {pos} of {len(out)} bytes")
+                    pos += got
+        except (OSError, zipfile.BadZipFile) as exc:  # a corrupt member fails its CRC check here
+            raise ValueError(f"cannot read {self._member}: {exc}") from exc
+
+
+class _NpzMembers(Mapping):
+    """``key -> ndarray | _StoredArray`` over an open ``.npz`` (see :meth:`EpisodeReplay.load`)."""
+
+    def __init__(self, zf: zipfile.ZipFile, path: Path) -> None:
+        self._zf, self._path = zf, path
+        self._members = {n[: -len(".npy")]: n for n in zf.namelist() if n.endswith(".npy")}
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._members)
+
+    def __len__(self) -> int:
+        return len(self._members)
+
+    def __getitem__(self, key: str) -> np.ndarray | _StoredArray:
+        member = self._members[key]
+        try:
+            with self._zf.open(member) as f:
+                shape, fortran, dtype = _read_npy_header(f)
+                if fortran:
+                    raise ValueError("Fortran-ordered arrays are not supported")
+                if int(np.prod(shape, dtype=np.int64)) * dtype.itemsize > _EAGER_BYTES:
+                    return _StoredArray(self._zf, member, tuple(shape), dtype)
+            with self._zf.open(member) as f:
+                return np.lib.format.read_array(f, allow_pickle=False)
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"replay file {self._path}: cannot read {key!r}: {exc}") from exc
+
+
+def _copy_into(dest: np.ndarray, src: np.ndarray | _StoredArray) -> None:
+    if isinstance(src, _StoredArray):
+        src.read_into(dest)
+    else:
+        dest[...] = src

@@ -10,6 +10,7 @@ creates its renderer lazily).
 from __future__ import annotations
 
 import functools
+import signal
 from collections.abc import Mapping
 from typing import Any
 
@@ -22,6 +23,13 @@ def _make_env(**kwargs):
     import robo_asym
 
     return robo_asym.make(**kwargs)
+
+
+def _make_worker_env(**kwargs):
+    """In an env worker process: ignore SIGINT, so that a Ctrl-C at the terminal (sent to the whole
+    process group) reaches only the trainer, which finishes the episode with the workers alive."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return _make_env(**kwargs)
 
 
 class EnvPool:
@@ -40,7 +48,7 @@ class EnvPool:
         else:
             import gymnasium as gym
 
-            fns = [functools.partial(_make_env, **make_kwargs) for _ in range(num_envs)]
+            fns = [functools.partial(_make_worker_env, **make_kwargs) for _ in range(num_envs)]
             self._vec = gym.vector.AsyncVectorEnv(
                 fns, shared_memory=True, context="forkserver", autoreset_mode=gym.vector.AutoresetMode.DISABLED
             )

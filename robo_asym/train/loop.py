@@ -19,8 +19,9 @@ demonstrations: it then samples uniformly (a warning says so).
 Resume: checkpoints are written at episode boundaries with every generator's state (envs,
 replay sampling, the agent's torch generator); with ``save_replay`` the replay is saved too and a
 resumed run reproduces the uninterrupted one. Without it the replay restarts empty (learning
-pauses until ``batch_size`` episodes are back). A checkpoint written on Ctrl-C drops the episode
-in flight, so a run resumed from it is not bit-identical.
+pauses until ``batch_size`` episodes are back). Ctrl-C finishes the episode in flight and
+checkpoints at its end, so a run resumed from it is exact too (with ``save_replay``); a second
+Ctrl-C stops at once and keeps the last checkpoint.
 
 Devices: on CUDA, cuDNN picks its convolution algorithms (and runs float32 convolutions in TF32
 on Ampere and newer) without deterministic settings, so a CUDA run, or one resumed on another
@@ -34,6 +35,9 @@ import functools
 import json
 import math
 import shutil
+import signal
+import sys
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -47,7 +51,7 @@ from robo_asym.algorithms.td3 import AsymmetricAgent, NonFiniteLossError
 from robo_asym.config import TrainConfig
 from robo_asym.envs.tasks import get_task
 from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
-from robo_asym.io import atomic_write_json, git_revision, machine_info
+from robo_asym.io import atomic_write_json, atomic_write_text, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
 from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
@@ -182,6 +186,7 @@ class Trainer:
         self.last_metrics: dict[str, float] = {}
         self.update_seconds = 0.0
         self.evals: list[dict[str, Any]] = []
+        self._replay_file: str | None = None  # the replay file of the last checkpoint (save_replay only)
         if ckpt is not None:
             self._restore(ckpt)
         else:
@@ -212,16 +217,27 @@ class Trainer:
             },
             "env_rng": self.pool.rng_states(),
             "has_replay": self.cfg.save_replay,
+            "replay_file": self._replay_file,
+            "evals": self.evals,
         }
 
     def save(self, name: str = "latest.pt", *, with_replay: bool = True) -> Path:
+        """Write ``checkpoints/<name>``; with ``save_replay`` (and ``with_replay``) first the replay.
+
+        The replay goes to a file named by the step count, which the checkpoint names; older
+        replay files are deleted only after the checkpoint is in place. A kill at any moment thus
+        leaves ``latest.pt`` paired with the replay it was written with.
+        """
         ckdir = self.run_dir / "checkpoints"
         if self.cfg.save_replay and with_replay:
-            from robo_asym.io import atomic_write
-
-            state = self.replay.state_dict()
-            atomic_write(ckdir / "replay.npz", lambda f: np.savez(f, **state))
-        return save_checkpoint(ckdir / name, self._payload())
+            self._replay_file = f"replay-{self.env_steps:010d}.npz"
+            self.replay.save(ckdir / self._replay_file)
+        path = save_checkpoint(ckdir / name, self._payload())
+        if self.cfg.save_replay and with_replay:
+            for old in [*ckdir.glob("replay-*.npz"), ckdir / "replay.npz"]:
+                if old.name != self._replay_file and old.is_file():
+                    old.unlink()
+        return path
 
     def _restore(self, ckpt: dict[str, Any]) -> None:
         if ckpt.get("version") != robo_asym.__version__:
@@ -235,10 +251,19 @@ class Trainer:
         self.warmup_rng.bit_generator.state = ckpt["rng"]["warmup"]
         self.generator.set_state(ckpt["rng"]["torch"])
         self.pool.set_rng_states(ckpt["env_rng"])
-        replay_file = self.run_dir / "checkpoints" / "replay.npz"
-        if ckpt.get("has_replay") and replay_file.is_file():
-            with np.load(replay_file) as z:
-                self.replay.load_state_dict({k: z[k] for k in z.files})
+        # older checkpoints lack the evaluations: summary.json then lists only this segment's
+        self.evals = list(ckpt.get("evals", []))
+        _drop_rows_after(self.run_dir / "metrics.jsonl", self.env_steps)
+        if ckpt.get("has_replay"):
+            # checkpoints written before replay files were named by step used one replay.npz
+            self._replay_file = ckpt.get("replay_file") or "replay.npz"
+            replay_file = self.run_dir / "checkpoints" / self._replay_file
+            if replay_file.is_file():
+                self.replay.load(replay_file)
+            else:
+                print(f"warning: {replay_file} (the replay this checkpoint was saved with) is missing; "
+                      "the replay restarts empty, so this resume is not exact")
+                self._replay_file = None
         print(f"resumed {self.run_dir} at {self.env_steps} env steps ({self.replay.num_episodes} episodes in replay)")
         if self.cfg.demo_episodes and self.episodes >= self.cfg.demo_episodes and not self.replay.num_demo_episodes:
             print("warning: the replay was not saved (--save-replay), so its demonstrations are gone; "
@@ -308,6 +333,7 @@ class Trainer:
         min_episodes = max(1, math.ceil(cfg.batch_size / 8))
         deadline = t_start + 60.0 * cfg.time_limit_minutes if cfg.time_limit_minutes else math.inf
         stopped_by = "total_steps"
+        stop = _StopRequest()
         try:
             while self.env_steps < cfg.total_steps:
                 if time.perf_counter() >= deadline:
@@ -325,7 +351,7 @@ class Trainer:
                     if demo:
                         action = self._demo_actions(obs, first)
                     elif self.env_steps < cfg.warmup_steps:
-                        action = self.warmup_rng.uniform(-1, 1, size=(K, 4)).astype(np.float32)
+                        action = self.warmup_rng.uniform(-1, 1, size=(K, self.obs_spec.action_dim)).astype(np.float32)
                     else:
                         action, hidden = self.agent.act(obs, hidden, first, explore=True)
                     obs, reward, done, info = self.pool.step(action)
@@ -356,9 +382,15 @@ class Trainer:
                     next_log = _next_multiple(self.env_steps, cfg.log_every)
                 if cfg.rerun_every and (self.episodes // K) % max(1, cfg.rerun_every // K) == 0:
                     self.record_rollout()
-                if self.env_steps >= next_ckpt:
+                saved = self.env_steps >= next_ckpt
+                if saved:
                     self.save("latest.pt")
                     next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)
+                if stop.requested:
+                    path = self.run_dir / "checkpoints" / "latest.pt" if saved else self.save("latest.pt")
+                    self._close()
+                    raise TrainingStopped(f"interrupted at {self.env_steps} env steps (an episode boundary); wrote "
+                                          f"{path} (resume with --resume {self.run_dir})", exit_code=130)
         except NonFiniteLossError as exc:
             self._close()
             raise TrainingStopped(
@@ -366,14 +398,19 @@ class Trainer:
                 f"is {self.run_dir / 'checkpoints' / 'latest.pt'} (not overwritten)", exit_code=3
             ) from exc
         except KeyboardInterrupt as exc:
-            path = self.save("latest.pt")
+            # A second Ctrl-C (or one the handler could not catch): stop now. The state mid-episode or
+            # mid-update is not a consistent checkpoint, so the last one written stays.
             self._close()
-            raise TrainingStopped(f"interrupted at {self.env_steps} env steps; wrote {path} "
-                                  f"(resume with --resume {self.run_dir})", exit_code=130) from exc
+            last = self.run_dir / "checkpoints" / "latest.pt"
+            kept = (f"the last checkpoint, {last}, is kept (resume with --resume {self.run_dir})"
+                    if last.is_file() else "no checkpoint had been written yet")
+            raise TrainingStopped(f"stopped at once at {self.env_steps} env steps; {kept}", exit_code=130) from exc
+        finally:
+            stop.restore()
         final_eval = self.evaluate()
         summary = self._log(t_start, steps_start, final_eval)
         self.save("latest.pt")
-        self.save("final.pt", with_replay=False)  # latest.pt's replay.npz is the same replay
+        self.save("final.pt", with_replay=False)  # it names latest.pt's replay file: the same replay
         summary["throughput/updates_per_s"] = (self.agent.num_updates - updates_start) / max(self.update_seconds, 1e-9)
         summary["stopped_by"] = stopped_by
         atomic_write_json(self.run_dir / "summary.json", {"final": summary, "evals": self.evals})
@@ -403,8 +440,46 @@ class Trainer:
         self.pool.close()
 
 
+class _StopRequest:
+    """Ctrl-C during :meth:`Trainer.run`: the first SIGINT asks the loop to finish the episode in
+    flight and write a checkpoint there (a consistent state, which resumes like any other); the
+    second raises ``KeyboardInterrupt`` at once. Installed only in the main thread (the only one
+    that receives signals); the env workers ignore SIGINT (``collect.py``)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nCtrl-C: finishing this episode, then writing a checkpoint (Ctrl-C again to stop at once)",
+              file=sys.stderr, flush=True)
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
 def train(cfg: TrainConfig, run_dir: str | Path, **kwargs: Any) -> dict[str, Any]:
     return Trainer(cfg, run_dir, **kwargs).run()
+
+
+def _drop_rows_after(path: Path, env_steps: int) -> None:
+    """Rewrite ``metrics.jsonl`` without the rows logged after the checkpoint being resumed (a crash
+    or kill after the last checkpoint leaves rows that the resumed run will log again)."""
+    if not path.is_file():
+        return
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    keep = [ln for ln in lines if json.loads(ln).get("env_steps", 0) <= env_steps]
+    if len(keep) < len(lines):
+        print(f"metrics.jsonl: dropped {len(lines) - len(keep)} row(s) logged after the checkpoint "
+              f"at {env_steps} steps")
+        atomic_write_text(path, "".join(ln + "\n" for ln in keep))
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:

@@ -2,6 +2,11 @@
 
 import dataclasses
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -66,22 +71,102 @@ def test_resume_continues_exactly_with_saved_replay(tmp_path):
     assert steps == sorted(steps) and steps[-1] == 400  # the resumed run appended, continuing the count
 
 
-def test_ctrl_c_writes_a_checkpoint(tmp_path, monkeypatch):
-    tr = Trainer(tiny(total_steps=300), tmp_path / "run", progress=False)
-    calls = {"n": 0}
+def _sigint_on_update(monkeypatch, tr, when, times=1):
+    """Send this process SIGINT ``times`` times from inside the first agent update for which
+    ``when()`` is true, as a Ctrl-C in the middle of an update would."""
     real = tr.agent.update
+    fired = {"done": False}
 
-    def interrupt(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise KeyboardInterrupt
+    def update(*a, **k):
+        if not fired["done"] and when():
+            fired["done"] = True
+            for _ in range(times):
+                os.kill(os.getpid(), signal.SIGINT)
         return real(*a, **k)
 
-    monkeypatch.setattr(tr.agent, "update", interrupt)
+    monkeypatch.setattr(tr.agent, "update", update)
+
+
+def test_ctrl_c_finishes_the_episode_and_checkpoints_there(tmp_path, monkeypatch):
+    tr = Trainer(tiny(total_steps=300), tmp_path / "run", progress=False)
+    _sigint_on_update(monkeypatch, tr, lambda: tr.env_steps > 130)
     with pytest.raises(TrainingStopped) as err:
         tr.run()
-    assert err.value.exit_code == 130
-    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["env_steps"] > 0
+    assert err.value.exit_code == 130 and "episode boundary" in str(err.value)
+    ck = load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")
+    episode_steps = tr.cfg.num_envs * tr.task.max_episode_steps
+    assert ck["env_steps"] % episode_steps == 0 and 130 < ck["env_steps"] < 300
+    assert ck["episodes"] * tr.task.max_episode_steps == ck["env_steps"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is gone again
+
+
+def test_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    tr = Trainer(tiny(total_steps=400, checkpoint_every=200), tmp_path / "run", progress=False)
+    _sigint_on_update(monkeypatch, tr, lambda: tr.env_steps > 250, times=2)
+    with pytest.raises(TrainingStopped) as err:
+        tr.run()
+    assert err.value.exit_code == 130 and "stopped at once" in str(err.value) and "is kept" in str(err.value)
+    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["env_steps"] == 200
+
+
+@pytest.mark.slow
+def test_resume_after_ctrl_c_continues_exactly(tmp_path, monkeypatch):
+    cfg = tiny(total_steps=400, checkpoint_every=200, save_replay=True, eval_every=100)
+    Trainer(cfg, tmp_path / "straight", progress=False).run()
+    tr = Trainer(cfg, tmp_path / "split", progress=False)
+    _sigint_on_update(monkeypatch, tr, lambda: tr.env_steps > 230)
+    with pytest.raises(TrainingStopped):
+        tr.run()
+    assert load_checkpoint(tmp_path / "split")["env_steps"] == 250  # the episode boundary after 230
+    Trainer(None, tmp_path / "split", resume=True, progress=False).run()
+    a, steps_a = _actor_params(tmp_path / "straight")
+    b, steps_b = _actor_params(tmp_path / "split")
+    assert steps_a == steps_b == 400
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    assert sorted((tmp_path / "split" / "checkpoints").glob("replay*.npz")) == [
+        tmp_path / "split" / "checkpoints" / "replay-0000000400.npz"]  # older replay files are cleaned up
+    summary = json.loads((tmp_path / "split" / "summary.json").read_text())
+    assert summary["evals"] == json.loads((tmp_path / "straight" / "summary.json").read_text())["evals"]
+
+
+@pytest.mark.slow
+def test_ctrl_c_at_the_terminal_with_env_workers(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group, env workers included: they must survive it,
+    so that the trainer can finish the episode and checkpoint."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robo_asym.cli", "train", "--preset", "debug", "--num-envs", "2",
+         "--total-steps", "1000000", "--no-progress", "--out", str(run)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while not (run / "metrics.jsonl").is_file() or not (run / "metrics.jsonl").read_text().strip():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no metrics row within 240 s"
+            time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "interrupted at" in err and "Traceback" not in err
+    ck = load_checkpoint(run / "checkpoints" / "latest.pt")
+    assert ck["env_steps"] > 0 and ck["env_steps"] % (2 * 50) == 0
+
+
+def test_resume_drops_metric_rows_logged_after_its_checkpoint(tmp_path):
+    cfg = tiny(total_steps=200, checkpoint_every=100)
+    Trainer(cfg, tmp_path / "run", progress=False).run()
+    path = tmp_path / "run" / "metrics.jsonl"
+    rows = read_metrics(tmp_path / "run")
+    stale = {**rows[-1], "env_steps": 10_000}  # as if a crash came after this row but before a checkpoint
+    path.write_text(path.read_text() + json.dumps(stale) + "\n")
+    Trainer(None, tmp_path / "run", resume=True, total_steps=300, progress=False).run()
+    steps = [r["env_steps"] for r in read_metrics(tmp_path / "run")]
+    assert 10_000 not in steps and steps == sorted(steps) and steps[-1] == 300
 
 
 def test_nonfinite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):

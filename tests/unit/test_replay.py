@@ -476,3 +476,62 @@ def test_demo_flags_survive_state_dict_and_old_states_load() -> None:
     old = EpisodeReplay(STATE_SPEC, capacity_steps=60, max_episode_steps=10)
     old.load_state_dict(state)
     assert old.num_demo_episodes == 0 and old.num_episodes == 5
+
+
+def _filled(spec: ObsSpec, n: int = 6) -> EpisodeReplay:
+    rng = np.random.default_rng(5)
+    buf = EpisodeReplay(spec, 4 * 10, 10)
+    for i in range(n):  # wraps the ring
+        buf.add_episode(make_episode(spec, i, int(rng.integers(2, 11))), demo=i == 0)
+    return buf
+
+
+@pytest.mark.parametrize("stream", [False, True])
+def test_save_load_round_trip_streams_large_arrays(tmp_path, monkeypatch, stream: bool) -> None:
+    import robo_asym.replay.buffer as buffer_module
+
+    if stream:  # every array over 64 bytes is then streamed into the buffer in 100-byte chunks
+        monkeypatch.setattr(buffer_module, "_EAGER_BYTES", 64)
+        monkeypatch.setattr(buffer_module, "_CHUNK_BYTES", 100)
+    buf = _filled(IMG_SPEC)
+    path = buf.save(tmp_path / "replay.npz")
+    restored = EpisodeReplay(IMG_SPEC, 4 * 10, 10)
+    restored.load(path)
+    ref, got = buf.state_dict(), restored.state_dict()
+    assert sorted(ref) == sorted(got)
+    for k in ref:
+        np.testing.assert_array_equal(got[k], ref[k], err_msg=k)
+    _assert_samples_equal(
+        buf.sample(32, 2, np.random.default_rng(9), demo_fraction=0.25),
+        restored.sample(32, 2, np.random.default_rng(9), demo_fraction=0.25),
+    )
+
+
+def test_load_rejects_a_mismatched_file_and_changes_nothing(tmp_path, monkeypatch) -> None:
+    import robo_asym.replay.buffer as buffer_module
+
+    monkeypatch.setattr(buffer_module, "_EAGER_BYTES", 64)
+    path = _filled(IMG_SPEC).save(tmp_path / "replay.npz")
+    other = ObsSpec(image_shape=(4, 6, 3), proprio_dim=2, state_dim=3)
+    target = EpisodeReplay(other, 4 * 10, 10)
+    target.add_episode(make_episode(other, 0, 3))
+    before = {k: np.array(v) for k, v in target.state_dict().items()}
+    with pytest.raises(ValueError, match="obs.image"):
+        target.load(path)
+    for k, v in target.state_dict().items():
+        np.testing.assert_array_equal(v, before[k], err_msg=k)
+
+
+def test_load_names_a_corrupt_or_missing_file(tmp_path, monkeypatch) -> None:
+    import robo_asym.replay.buffer as buffer_module
+
+    monkeypatch.setattr(buffer_module, "_EAGER_BYTES", 64)
+    path = _filled(IMG_SPEC).save(tmp_path / "replay.npz")
+    with pytest.raises(ValueError, match="unreadable"):
+        EpisodeReplay(IMG_SPEC, 4 * 10, 10).load(tmp_path / "missing.npz")
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF  # flip a byte inside the image data: the member's CRC check fails
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="replay|read"):
+        EpisodeReplay(IMG_SPEC, 4 * 10, 10).load(bad)
