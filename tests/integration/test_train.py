@@ -61,7 +61,15 @@ def test_resume_continues_exactly_with_saved_replay(tmp_path):
     Trainer(cfg, tmp_path / "straight", progress=False).run()
     Trainer(dataclasses.replace(cfg, total_steps=200), tmp_path / "split", progress=False).run()
     assert load_checkpoint(tmp_path / "split")["env_steps"] == 200
+    # Give the checkpoint the layout of runs made before replay files were named by step (one
+    # replay.npz, no replay_file or evals in latest.pt): those runs must resume exactly too.
+    ckdir = tmp_path / "split" / "checkpoints"
+    payload = torch.load(ckdir / "latest.pt", weights_only=False)
+    (ckdir / payload.pop("replay_file")).rename(ckdir / "replay.npz")
+    payload.pop("evals")
+    torch.save(payload, ckdir / "latest.pt")
     Trainer(None, tmp_path / "split", resume=True, total_steps=400, progress=False).run()
+    assert [p.name for p in ckdir.glob("replay*.npz")] == ["replay-0000000400.npz"]
     a, steps_a = _actor_params(tmp_path / "straight")
     b, steps_b = _actor_params(tmp_path / "split")
     assert steps_a == steps_b == 400
