@@ -579,6 +579,9 @@ class _NpzMembers(Mapping):
     def __len__(self) -> int:
         return len(self._members)
 
+    def __contains__(self, key: object) -> bool:  # Mapping's default would read the member to find out
+        return key in self._members
+
     def __getitem__(self, key: str) -> np.ndarray | _StoredArray:
         member = self._members[key]
         try:
