@@ -407,8 +407,13 @@ class Trainer:
             raise TrainingStopped(f"stopped at once at {self.env_steps} env steps; {kept}", exit_code=130) from exc
         finally:
             stop.restore()
-        final_eval = self.evaluate()
-        summary = self._log(t_start, steps_start, final_eval)
+        # The scheduled evaluation may have just run at this very step (total_steps a multiple of
+        # eval_every). Evaluation is deterministic in the weights, so reuse it: the curve (evals and
+        # metrics.jsonl) lists each step's evaluation once.
+        reused = bool(self.evals) and self.evals[-1]["env_steps"] == self.env_steps
+        final_eval = {k: v for k, v in self.evals[-1].items() if k != "env_steps"} if reused else self.evaluate()
+        summary = self._log(t_start, steps_start, None if reused else final_eval)
+        summary.update(final_eval)
         self.save("latest.pt")
         self.save("final.pt", with_replay=False)  # it names latest.pt's replay file: the same replay
         summary["throughput/updates_per_s"] = (self.agent.num_updates - updates_start) / max(self.update_seconds, 1e-9)

@@ -136,6 +136,11 @@ def test_resume_after_ctrl_c_continues_exactly(tmp_path, monkeypatch):
         tmp_path / "split" / "checkpoints" / "replay-0000000400.npz"]  # older replay files are cleaned up
     summary = json.loads((tmp_path / "split" / "summary.json").read_text())
     assert summary["evals"] == json.loads((tmp_path / "straight" / "summary.json").read_text())["evals"]
+    # total_steps is a multiple of eval_every: the final evaluation is the scheduled one, listed once
+    assert [e["env_steps"] for e in summary["evals"]] == [100, 200, 300, 400]
+    eval_rows = [r["env_steps"] for r in read_metrics(tmp_path / "split") if "eval/train/success_rate" in r]
+    assert eval_rows == [100, 200, 300, 400]
+    assert summary["final"]["eval/train/success_rate"] == summary["evals"][-1]["eval/train/success_rate"]
 
 
 @pytest.mark.slow
