@@ -132,9 +132,10 @@ class Trainer:
                  overwrite: bool = False, progress: bool = True, total_steps: int | None = None,
                  time_limit_minutes: float | None = None, device: str | None = None) -> None:
         self.run_dir = Path(run_dir)
+        self.latest_path = self.run_dir / "checkpoints" / "latest.pt"
         ckpt = None
         if resume:
-            ckpt = load_checkpoint(self.run_dir / "checkpoints" / "latest.pt")
+            ckpt = load_checkpoint(self.latest_path)
             saved = TrainConfig.from_dict(ckpt["config"])
             # On resume only when the run stops and where it computes may change (a run started on a
             # GPU can go on on a CPU; the numbers then differ in rounding only, see the module notes).
@@ -229,11 +230,12 @@ class Trainer:
         leaves ``latest.pt`` paired with the replay it was written with.
         """
         ckdir = self.run_dir / "checkpoints"
-        if self.cfg.save_replay and with_replay:
+        with_replay = with_replay and self.cfg.save_replay
+        if with_replay:
             self._replay_file = f"replay-{self.env_steps:010d}.npz"
             self.replay.save(ckdir / self._replay_file)
         path = save_checkpoint(ckdir / name, self._payload())
-        if self.cfg.save_replay and with_replay:
+        if with_replay:
             for old in [*ckdir.glob("replay-*.npz"), ckdir / "replay.npz"]:
                 if old.name != self._replay_file and old.is_file():
                     old.unlink()
@@ -387,7 +389,7 @@ class Trainer:
                     self.save("latest.pt")
                     next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)
                 if stop.requested:
-                    path = self.run_dir / "checkpoints" / "latest.pt" if saved else self.save("latest.pt")
+                    path = self.latest_path if saved else self.save("latest.pt")
                     self._close()
                     raise TrainingStopped(f"interrupted at {self.env_steps} env steps (an episode boundary); wrote "
                                           f"{path} (resume with --resume {self.run_dir})", exit_code=130)
@@ -395,15 +397,14 @@ class Trainer:
             self._close()
             raise TrainingStopped(
                 f"stopped: {exc.name} became {exc.value} at {self.env_steps} env steps; the last good checkpoint "
-                f"is {self.run_dir / 'checkpoints' / 'latest.pt'} (not overwritten)", exit_code=3
+                f"is {self.latest_path} (not overwritten)", exit_code=3
             ) from exc
         except KeyboardInterrupt as exc:
             # A second Ctrl-C (or one the handler could not catch): stop now. The state mid-episode or
             # mid-update is not a consistent checkpoint, so the last one written stays.
             self._close()
-            last = self.run_dir / "checkpoints" / "latest.pt"
-            kept = (f"the last checkpoint, {last}, is kept (resume with --resume {self.run_dir})"
-                    if last.is_file() else "no checkpoint had been written yet")
+            kept = (f"the last checkpoint, {self.latest_path}, is kept (resume with --resume {self.run_dir})"
+                    if self.latest_path.is_file() else "no checkpoint had been written yet")
             raise TrainingStopped(f"stopped at once at {self.env_steps} env steps; {kept}", exit_code=130) from exc
         finally:
             stop.restore()
