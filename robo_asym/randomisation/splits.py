@@ -1,75 +1,23 @@
 """Randomisation splits: named, data-defined parameter ranges (``assets/splits/splits.json``).
 
-A split maps group -> parameter -> range. Numeric ranges are magnitudes ``[lo, hi]``: a value
+A split maps group -> parameter -> value. Numeric ranges are magnitudes ``[lo, hi]``: a value
 ``m ~ U(lo, hi) * strength`` is applied as a signed offset, a random-direction offset, a
-random-axis rotation or, for the keys in :data:`LOG_SCALE_KEYS`, a factor ``exp(+-m)``.
+random-axis rotation or a factor ``exp(+-m)``, as the group declares for that parameter
+(:class:`~robo_asym.randomisation.params.Range`; one module per group under ``groups/``).
 Users add their own splits with :func:`register_split` or :func:`load_splits`.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from robo_asym.randomisation.registry import GROUPS, get_group
+
 SPLITS_FILE = Path(__file__).resolve().parents[2] / "assets" / "splits" / "splits.json"
-
-TEXTURE_FAMILIES: tuple[str, ...] = ("solid", "checker", "gradient", "noise", "stripes")
-TEXTURE_SLOTS: dict[str, str] = {
-    "table": "tex_table",
-    "floor": "tex_floor",
-    "object": "tex_object",
-    "skybox": "tex_skybox",
-    "robot_arm": "tex_robot_arm",
-    "robot_body": "tex_robot_body",
-}
-
-#: group -> parameter -> kind ("range": [lo, hi] magnitudes; "int_range"; "families"; "slots";
-#: "hues": list of [lo, hi] intervals in [0, 1]; "unit_range": [lo, hi] in [0, 1]; "names").
-GROUP_SCHEMA: dict[str, dict[str, str]] = {
-    "texture": {
-        "slots": "slots",
-        "families": "families",
-        "hues": "hues",
-        "saturation": "unit_range",
-        "value": "unit_range",
-    },
-    "colour": {
-        "materials": "names",
-        "hues": "hues",
-        "saturation": "unit_range",
-        "value": "unit_range",
-        "amount": "unit_range",
-    },
-    "lighting": {
-        "active": "int_range",
-        "position": "range",
-        "direction_deg": "range",
-        "diffuse": "range",
-        "ambient": "range",
-        "specular": "range",
-    },
-    "camera": {"position": "range", "rotation_deg": "range", "fovy_deg": "range"},
-    "dynamics": {"object_mass": "range", "friction": "range", "damping": "range", "action_gain": "range"},
-    "noise": {"gaussian_std": "range", "brightness": "range", "contrast": "range", "colour": "range"},
-}
-GROUPS: tuple[str, ...] = tuple(GROUP_SCHEMA)
-LOG_SCALE_KEYS: frozenset[tuple[str, str]] = frozenset(
-    {
-        ("lighting", "diffuse"),
-        ("lighting", "ambient"),
-        ("lighting", "specular"),
-        ("dynamics", "object_mass"),
-        ("dynamics", "friction"),
-        ("dynamics", "damping"),
-        ("dynamics", "action_gain"),
-        ("noise", "contrast"),
-        ("noise", "colour"),
-    }
-)
 
 
 @dataclass(frozen=True)
@@ -85,73 +33,19 @@ class Split:
         return {"name": self.name, "description": self.description, "groups": json.loads(json.dumps(self.groups))}
 
 
-def _pair(value: Any, where: str) -> tuple[float, float]:
-    if not (isinstance(value, (list, tuple)) and len(value) == 2):
-        raise ValueError(f"{where}: expected [lo, hi], got {value!r}")
-    lo, hi = float(value[0]), float(value[1])
-    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-        raise ValueError(f"{where}: need finite lo <= hi, got {value!r}")
-    return lo, hi
-
-
 def validate_split(name: str, spec: Mapping[str, Any], source: str = "") -> Split:
-    """Check a split's groups and parameters; raises ValueError naming the problem and valid choices."""
+    """Check a split's groups and parameters; raises ValueError naming the problem and valid choices.
+
+    Each group's entry is checked against that group's declared parameters
+    (:meth:`~robo_asym.randomisation.group.RandomisationGroup.validate`).
+    """
     if not isinstance(spec, Mapping) or "groups" not in spec:
         raise ValueError(f"split {name!r}: expected a mapping with a 'groups' entry")
     groups: dict[str, dict[str, Any]] = {}
     for group, params in dict(spec["groups"]).items():
-        if group not in GROUP_SCHEMA:
+        if group not in GROUPS:
             raise ValueError(f"split {name!r}: unknown group {group!r}; valid groups: {list(GROUPS)}")
-        schema = GROUP_SCHEMA[group]
-        unknown = set(params) - set(schema)
-        if unknown:
-            raise ValueError(
-                f"split {name!r}, group {group!r}: unknown parameter(s) {sorted(unknown)}; valid: {sorted(schema)}"
-            )
-        missing = set(schema) - set(params)
-        if missing:
-            raise ValueError(f"split {name!r}, group {group!r}: missing parameter(s) {sorted(missing)}")
-        clean: dict[str, Any] = {}
-        for key, kind in schema.items():
-            where = f"split {name!r}, {group}.{key}"
-            value = params[key]
-            if kind == "range":
-                lo, hi = _pair(value, where)
-                if lo < 0:
-                    raise ValueError(f"{where}: magnitudes must be >= 0, got {value!r}")
-                clean[key] = [lo, hi]
-            elif kind == "unit_range":
-                lo, hi = _pair(value, where)
-                if lo < 0 or hi > 1:
-                    raise ValueError(f"{where}: must lie in [0, 1], got {value!r}")
-                clean[key] = [lo, hi]
-            elif kind == "int_range":
-                lo, hi = _pair(value, where)
-                if lo < 1 or lo != int(lo) or hi != int(hi):
-                    raise ValueError(f"{where}: need whole numbers >= 1, got {value!r}")
-                clean[key] = [int(lo), int(hi)]
-            elif kind == "hues":
-                if not isinstance(value, (list, tuple)) or not value:
-                    raise ValueError(f"{where}: expected a non-empty list of [lo, hi] hue intervals")
-                ivs = [_pair(v, where) for v in value]
-                if any(lo < 0 or hi > 1 for lo, hi in ivs):
-                    raise ValueError(f"{where}: hues must lie in [0, 1], got {value!r}")
-                clean[key] = [list(iv) for iv in ivs]
-            elif kind == "families":
-                bad = [f for f in value if f not in TEXTURE_FAMILIES]
-                if bad or not value:
-                    raise ValueError(f"{where}: unknown texture family {bad}; valid: {list(TEXTURE_FAMILIES)}")
-                clean[key] = list(value)
-            elif kind == "slots":
-                bad = [s for s in value if s not in TEXTURE_SLOTS]
-                if bad or not value:
-                    raise ValueError(f"{where}: unknown texture slot {bad}; valid: {list(TEXTURE_SLOTS)}")
-                clean[key] = list(value)
-            elif kind == "names":
-                if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-                    raise ValueError(f"{where}: expected a list of material names")
-                clean[key] = list(value)
-        groups[group] = clean
+        groups[group] = get_group(group).validate(params, split=name)
     return Split(name=name, groups=groups, description=str(spec.get("description", "")), source=source)
 
 

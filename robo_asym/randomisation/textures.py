@@ -8,6 +8,9 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+#: The procedural families :func:`make_texture` draws.
+TEXTURE_FAMILIES: tuple[str, ...] = ("solid", "checker", "gradient", "noise", "stripes")
+
 
 def sample_colour(
     rng: np.random.Generator,
@@ -67,7 +70,5 @@ def make_texture(
         mask = ((proj // (period / 2.0)) % 2).astype(np.float64)
         img = _blend(mask, c1, c2)
     else:
-        from robo_asym.randomisation.splits import TEXTURE_FAMILIES
-
         raise ValueError(f"unknown texture family {family!r}; valid: {list(TEXTURE_FAMILIES)}")
     return np.clip(np.rint(np.asarray(img) * 255.0), 0, 255).astype(np.uint8)

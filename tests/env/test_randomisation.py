@@ -1,6 +1,7 @@
 """Domain randomisation: each change really shows in pixels or dynamics, and restores exactly."""
 
 import json
+import re
 
 import mujoco
 import numpy as np
@@ -9,14 +10,25 @@ import pytest
 import robo_asym
 from robo_asym.randomisation import (
     GROUPS,
+    SPLITS_FILE,
     DomainSample,
+    Names,
+    RandomisationGroup,
+    Range,
     available_splits,
     differing_groups,
+    get_group,
     get_split,
+    register_group,
     register_split,
     swap_groups,
+    sweep_factors,
+    unregister_group,
 )
+from robo_asym.randomisation.groups.dynamics import DynamicsParams
 from robo_asym.scenes import build_model
+
+BUILTIN_GROUPS = ("texture", "colour", "lighting", "camera", "dynamics", "noise")
 
 
 def canonical_image(env, seed=0):
@@ -24,11 +36,10 @@ def canonical_image(env, seed=0):
     return env.renderer.render(env.data).copy()
 
 
-def sample_with(env, **fields) -> DomainSample:
-    s = DomainSample(split="test", strengths={g: 0.0 for g in GROUPS})
-    for k, v in fields.items():
-        setattr(s, k, v)
-    return s
+def sample_with(env, **dynamics) -> DomainSample:
+    """A sample that sets only the dynamics group's params (the others stay canonical)."""
+    strengths = {g: 0.0 for g in GROUPS}
+    return DomainSample(split="test", strengths=strengths, params={"dynamics": DynamicsParams(**dynamics)})
 
 
 def test_splits_are_data_and_heldout_is_disjoint_from_train():
@@ -115,14 +126,15 @@ def test_strength_scales_ranges():
 def test_texture_change_needs_upload_and_shows_in_pixels():
     env = robo_asym.make("push", randomization="none", image_size=64)
     base = canonical_image(env)
-    t = env.modder.texture_ids["table"]
-    sl = env.modder._tex_slices[t]
+    textures = env.modder.groups["texture"]
+    t = textures.texture_ids["table"]
+    sl = textures.slices[t]
     env.model.tex_data[sl] = 0  # written, but not uploaded to the GL context
     np.testing.assert_array_equal(env.renderer.render(env.data), base)
     env.renderer.upload_texture(t)
     changed = env.renderer.render(env.data)
     assert np.abs(changed.astype(int) - base).mean() > 5
-    env.modder._dirty_textures.add(t)
+    textures.dirty.add(t)
     env.modder.restore()  # restore uploads the canonical pixels again
     np.testing.assert_array_equal(env.renderer.render(env.data), base)
     env.close()
@@ -145,7 +157,7 @@ def test_each_visual_group_changes_pixels(group):
 def test_camera_move_needs_forward():
     env = robo_asym.make("push", randomization="none", image_size=64)
     base = canonical_image(env)
-    cam = env.modder.camera_id
+    cam = env.modder.groups["camera"].camera_id
     env.model.cam_pos[cam] += np.array([0.0, 0.1, 0.0])
     stale = env.renderer.render(env.data)
     np.testing.assert_array_equal(stale, base)  # FACTS: the old pose is drawn until mj_forward
@@ -171,19 +183,20 @@ def test_mass_change_changes_dynamics():
     env = robo_asym.make("push", randomization="none", obs_mode="state")
     normal = _push_block(env)
     assert np.linalg.norm(normal[-1] - normal[0]) > 0.02  # the expert did move the block
-    b = env.modder.object_body
+    b = env.modder.groups["dynamics"].object_body
     base_mass, base_inertia = env.model.body_mass[b], env.model.body_inertia[b].copy()
-    heavy = sample_with(env, body_mass={b: (base_mass * 20, base_inertia * 20)})
+    heavy = sample_with(env, object_mass_scale=20.0)
     env.modder.sample = lambda *a, **k: heavy  # force this sample on the next reset
     moved_heavy = _push_block(env)
     assert env.model.body_mass[b] == pytest.approx(base_mass * 20)
+    np.testing.assert_allclose(env.model.body_inertia[b], base_inertia * 20)
     assert np.abs(moved_heavy - normal).max() > 0.005
 
 
 def test_friction_change_changes_dynamics():
     env = robo_asym.make("push", randomization="none", obs_mode="state")
     normal = _push_block(env)
-    env.modder.sample = lambda *a, **k: sample_with(env, geom_friction_scale=0.1)
+    env.modder.sample = lambda *a, **k: sample_with(env, friction_scale=0.1)
     moved = _push_block(env)
     g = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, "table0")
     assert env.model.geom_friction[g, 0] == pytest.approx(0.1)
@@ -208,3 +221,129 @@ def test_domain_info_is_json_serialisable():
     _, info = env.reset(seed=0)
     json.dumps(info["domain"])
     assert info["domain"]["split"] == "heldout"
+
+
+# ---------------------------------------------------------------------- the group registry
+def _shipped_splits():
+    raw = json.loads(SPLITS_FILE.read_text())
+    return {name: spec for name, spec in raw.items() if not name.startswith("_")}
+
+
+@pytest.mark.parametrize("group", BUILTIN_GROUPS)
+def test_every_group_validates_its_shipped_split_entries(group):
+    assert tuple(GROUPS) == BUILTIN_GROUPS  # stream order: new groups only ever go at the end
+    cls = get_group(group)
+    shipped = {name: spec["groups"][group] for name, spec in _shipped_splits().items() if group in spec["groups"]}
+    assert {"train", "heldout"} <= set(shipped)
+    for split, entry in shipped.items():
+        assert set(entry) == set(cls.params), split
+        assert cls.validate(entry, split) == entry  # lossless: numbers stay numbers, lists stay lists
+        assert get_split(split).groups[group] == entry
+        broken = {**entry, next(iter(entry)): "not a value"}
+        with pytest.raises(ValueError, match=re.escape(f"{group}.{next(iter(entry))}")):
+            cls.validate(broken, split)
+
+
+def test_unknown_group_or_parameter_names_the_valid_choices():
+    with pytest.raises(ValueError, match=re.escape(f"unknown group 'gravity'; valid groups: {list(BUILTIN_GROUPS)}")):
+        register_split("bad_group", {"groups": {"gravity": {}}})
+    camera = dict(get_split("train").groups["camera"])
+    with pytest.raises(ValueError, match=re.escape(
+            "group 'camera': unknown parameter(s) ['zoom']; valid: ['fovy_deg', 'position', 'rotation_deg']")):
+        register_split("bad_param", {"groups": {"camera": {**camera, "zoom": [0, 1]}}})
+    with pytest.raises(ValueError, match=re.escape("group 'camera': missing parameter(s) ['fovy_deg']")):
+        register_split("bad_missing", {"groups": {"camera": {k: v for k, v in camera.items() if k != "fovy_deg"}}})
+    with pytest.raises(ValueError, match=re.escape("camera.position: need finite lo <= hi")):
+        register_split("bad_range", {"groups": {"camera": {**camera, "position": [0.2, 0.1]}}})
+    with pytest.raises(ValueError, match="unknown randomisation group 'gravity'; valid: \\['texture'"):
+        get_group("gravity")
+    assert "bad_group" not in available_splits()
+
+
+def test_log_scale_is_declared_per_parameter_and_decides_the_draw():
+    assert {g: get_group(g).log_scale_params() for g in BUILTIN_GROUPS} == {
+        "texture": (), "colour": (), "lighting": ("diffuse", "ambient", "specular"), "camera": (),
+        "dynamics": ("object_mass", "friction", "damping", "action_gain"), "noise": ("contrast", "colour")}
+    draws = {scale: {Range(scale).draw(np.random.default_rng(i), [0.5, 0.5], 2.0) for i in range(20)}
+             for scale in ("magnitude", "signed", "log")}
+    assert draws == {"magnitude": {1.0}, "signed": {1.0, -1.0}, "log": {float(np.exp(1.0)), float(np.exp(-1.0))}}
+
+
+def test_sweep_factors_come_from_the_groups():
+    assert sweep_factors() == {
+        "camera": ("camera",),
+        "lighting": ("lighting",),
+        "texture": ("texture", "colour"),
+        "dynamics": ("dynamics",),
+        "noise": ("noise",),
+        "strength": (),
+    }
+
+
+class GlowGroup(RandomisationGroup):
+    """A toy group: named materials glow (``mat_emission`` += ``amount``), a field no built-in group writes."""
+
+    name = "glow"
+    sweep_factor = "glow"
+    params = {"materials": Names("material"), "amount": Range(unit=True)}
+    fields = ("mat_emission",)
+
+    def sample(self, spec, strength, rng):
+        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_MATERIAL, n) for n in spec["materials"]]
+        return {mid: (name, self.params["amount"].draw(rng, spec["amount"], strength))
+                for mid, name in zip(ids, spec["materials"])}
+
+    def apply(self, params):
+        for mid, (_, amount) in params.items():
+            self.model.mat_emission[mid] = self.defaults["mat_emission"][mid] + amount
+
+    def summary(self, params):
+        return {f"glow/{name}/amount": amount for name, amount in params.values()}
+
+
+def test_a_new_group_is_one_class_and_one_registration():
+    seeds = range(4)
+    ref = robo_asym.make("push", randomization="train", obs_mode="state")  # built before the group exists
+    want = [ref.reset(seed=s) for s in seeds]
+    ref_fields = list(ref.modder.defaults)
+    register_group(GlowGroup)
+    try:
+        assert tuple(GROUPS) == (*BUILTIN_GROUPS, "glow")
+        assert sweep_factors()["glow"] == ("glow",)
+        with pytest.raises(ValueError, match="taken"):
+            register_group(GlowGroup)
+        spec = {"groups": {**get_split("train").to_dict()["groups"],
+                           "glow": {"materials": ["robot0:gripper_mat"], "amount": [0.2, 0.8]}}}
+        env, twin = (robo_asym.make("push", randomization=spec, obs_mode="state") for _ in range(2))
+        mid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_MATERIAL, "robot0:gripper_mat")
+        canon = env.model.mat_emission.copy()
+        amounts = []
+        for s, (want_obs, want_info) in zip(seeds, want):
+            obs, info = env.reset(seed=s)
+            dom = info["domain"]
+            assert dom == twin.reset(seed=s)[1]["domain"]  # deterministic
+            amount = dom["glow/robot0:gripper_mat/amount"]
+            assert 0.2 <= amount <= 0.8
+            assert env.model.mat_emission[mid] == pytest.approx(canon[mid] + amount)
+            amounts.append(amount)
+            # the other groups drew exactly what they draw without the new group, and wrote the same model
+            assert {k: v for k, v in dom.items() if not k.startswith(("glow/", "strength/glow", "split"))} == {
+                k: v for k, v in want_info["domain"].items() if k != "split"}
+            np.testing.assert_array_equal(obs["state"], want_obs["state"])
+            ref.reset(seed=s)
+            for name in ref_fields:
+                np.testing.assert_array_equal(getattr(env.model, name), getattr(ref.model, name), err_msg=name)
+        assert len(set(amounts)) == len(amounts)
+        assert "mat_emission" in env.modder.changed_fields()
+        env.modder.restore()
+        assert env.modder.changed_fields() == []
+        np.testing.assert_array_equal(env.model.mat_emission, canon)
+        off = robo_asym.make("push", randomization=spec, obs_mode="state", group_strength={"glow": 0.0})
+        assert not any(k.startswith("glow/") for k in off.reset(seed=0)[1]["domain"])
+        for e in (env, twin, off):
+            e.close()
+    finally:
+        unregister_group("glow")
+        ref.close()
+    assert tuple(GROUPS) == BUILTIN_GROUPS
+    assert "glow" not in sweep_factors()

@@ -1,0 +1,1 @@
+"""The built-in randomisation groups, one module each; :mod:`robo_asym.randomisation.registry` lists them."""
