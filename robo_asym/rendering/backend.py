@@ -5,7 +5,7 @@ is imported: if the user set ``MUJOCO_GL`` it is left alone; otherwise the first
 library is found is chosen, EGL first (headless, and GPU-accelerated on a GPU machine, where
 ``MUJOCO_EGL_DEVICE_ID`` picks the device), then OSMesa. It also sets ``LP_NUM_THREADS=0``
 unless set: Mesa's llvmpipe then renders on the calling thread, which at 84x84 is ~1.5x faster
-than its thread pool (../shared/FACTS.md). This module must not import mujoco.
+than its thread pool (measured on 2-core llvmpipe). This module must not import mujoco.
 """
 
 from __future__ import annotations

@@ -1,10 +1,12 @@
 """One lazily created off-screen renderer per environment.
 
-Built on ``mujoco.Renderer``. Notes that silently go wrong otherwise (../shared/FACTS.md):
+Built on ``mujoco.Renderer``. Notes that silently go wrong otherwise:
 - ``vis.quality.offsamples`` and ``shadowsize`` are read when the GL context is created; the
   scene sets both to 0 (MSAA off: ~9 ms -> ~3 ms per 84x84 frame).
 - Texture pixels edited in ``model.tex_data`` reach the image only after
-  ``mjr_uploadTexture`` on this renderer's context: :meth:`upload_texture`.
+  ``mjr_uploadTexture`` on this renderer's context: :meth:`upload_texture`. The upload goes to
+  whichever GL context is current, so it makes this renderer's context current first: several
+  envs in one process (a training env and its in-run evaluation env) each have their own.
 - Camera and light poses must be propagated by ``mj_forward`` before :meth:`render`; the env
   does that after applying a domain sample.
 """
@@ -80,6 +82,7 @@ class OffscreenRenderer:
         creating the context uploads every texture)."""
         if self._renderer is None:
             return
+        self._renderer._gl_context.make_current()  # noqa: SLF001 - else it lands in another env's context
         mujoco.mjr_uploadTexture(self.model, self._renderer._mjr_context, texture_id)  # noqa: SLF001
 
     def render(self, data: mujoco.MjData, out: np.ndarray | None = None) -> np.ndarray:

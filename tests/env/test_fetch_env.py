@@ -86,18 +86,48 @@ def test_seed_in_make_fixes_the_stream():
 
 
 def test_desired_goal_never_drawn_in_actor_image():
-    """The goal reaches the actor as a vector only: moving it changes no pixel."""
+    """The goal reaches the actor as a vector only. Two episodes that differ only in their goal give the
+    same images through reset and step, where a goal marker would be moved (gymnasium-robotics' render
+    callback moves its target site to the goal before each frame)."""
     import mujoco
 
-    env = robo_asym.make("push", randomization="train", groups=["texture", "lighting", "camera"], image_size=64)
-    obs, _ = env.reset(seed=0)
-    before = env.renderer.render(env.data).copy()
-    env.goal = env.goal + np.array([0.1, -0.1, 0.2])
-    mujoco.mj_forward(env.model, env.data)
-    after = env.renderer.render(env.data)
-    np.testing.assert_array_equal(before, after)
-    np.testing.assert_array_equal(obs["image"], before)  # no noise group: the observation is the render
-    env.close()
+    kw = dict(randomization="train", groups=["texture", "lighting", "camera"], image_size=64)
+    a, b = robo_asym.make("push", **kw), robo_asym.make("push", **kw)
+    a.reset(seed=0)
+    b.reset(seed=0)
+    b.goal = a.goal + np.array([0.08, -0.08, 0.0])  # another table goal, in view
+    action = np.array([0.3, 0.2, 0.0, 0.0], np.float32)
+    for _ in range(3):
+        oa, *_ = a.step(action)
+        ob, *_ = b.step(action)
+        assert not np.array_equal(oa["desired_goal"], ob["desired_goal"])
+        np.testing.assert_array_equal(oa["image"], ob["image"])
+    # The camera sees b's goal: a block put there changes the picture, so a marker there would too.
+    before = b.renderer.render(b.data).copy()
+    adr = b._obj_qpos
+    b.data.qpos[adr : adr + 3] = b.goal
+    mujoco.mj_forward(b.model, b.data)
+    assert np.abs(b.renderer.render(b.data).astype(int) - before).sum() > 0
+    a.close()
+    b.close()
+
+
+def test_a_second_env_in_the_process_does_not_change_what_the_first_renders():
+    """Texture uploads go to the env's own GL context even after another env (an in-run evaluation's)
+    has rendered: the first env's next episode looks the same as without the other env."""
+    def next_episode_image(with_other_env: bool) -> np.ndarray:
+        env = robo_asym.make("reach", image_size=32)
+        env.reset(seed=0)
+        if with_other_env:
+            other = robo_asym.make("reach", image_size=32, randomization="heldout")
+            other.reset(seed=5)
+            other.step(np.zeros(4, np.float32))
+            other.close()
+        image = env.reset(seed=1)[0]["image"]
+        env.close()
+        return image
+
+    np.testing.assert_array_equal(next_episode_image(False), next_episode_image(True))
 
 
 def test_actor_view_excludes_privileged_state():
