@@ -1,4 +1,4 @@
-"""Learning algorithms: the asymmetric TD3/DDPG agent and its configuration.
+"""Learning algorithms: the asymmetric TD3/DDPG agent (a policy plus a learner) and its configuration.
 
 Imports only ``torch``/``numpy`` and :mod:`robo_asym.specs` / :mod:`robo_asym.networks`.
 """
@@ -12,6 +12,8 @@ from robo_asym.algorithms.config import (
     ENCODER_PRECISIONS,
     AgentConfig,
 )
+from robo_asym.algorithms.learner import Learner
+from robo_asym.algorithms.policy import ActorPolicy
 from robo_asym.algorithms.td3 import (
     AgentHidden,
     AsymmetricAgent,
@@ -27,9 +29,11 @@ __all__ = [
     "CORE_KINDS",
     "CRITIC_KINDS",
     "ENCODER_PRECISIONS",
+    "ActorPolicy",
     "AgentConfig",
     "AgentHidden",
     "AsymmetricAgent",
+    "Learner",
     "NonFiniteLossError",
     "TorchBatch",
     "batch_to_torch",

@@ -4,6 +4,11 @@ Kinds are configuration, not code copies: ``actor`` x ``critic`` x ``algo`` sele
 networks and the update rule of :class:`robo_asym.algorithms.td3.AsymmetricAgent`.
 Checks that depend only on the config run in ``__post_init__``; checks that need the
 observation spec (e.g. a pixel actor needs images) run in the agent's constructor.
+
+The network kinds (:data:`ACTOR_KINDS`, :data:`CRITIC_KINDS`, :data:`CORE_KINDS`,
+:data:`ENCODER_PRECISIONS`) are defined once, as ``Literal`` types in :mod:`robo_asym.networks`,
+and re-exported here; the kinds of the update rule (:data:`ALGO_KINDS`) and of the acting
+weights (:data:`ACTOR_WEIGHTS`) are defined here.
 """
 
 from __future__ import annotations
@@ -11,44 +16,63 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
-ACTOR_KINDS: tuple[str, ...] = ("recurrent", "frame-stack", "state")
-CRITIC_KINDS: tuple[str, ...] = ("state", "history-state", "history")
-ALGO_KINDS: tuple[str, ...] = ("td3", "ddpg")
-CORE_KINDS: tuple[str, ...] = ("gru", "lstm")
+from robo_asym.networks.actors import ACTOR_KINDS, PIXEL_ACTOR_KINDS, ActorKind
+from robo_asym.networks.critics import CRITIC_KINDS, CRITIC_READS, HISTORY_CRITIC_KINDS, CriticKind
+from robo_asym.networks.encoders import ENCODER_PRECISIONS, EncoderPrecision
+from robo_asym.networks.recurrent import CORE_KINDS, CoreKind
+
+__all__ = [
+    "ACTOR_KINDS",
+    "ACTOR_WEIGHTS",
+    "ALGO_KINDS",
+    "CORE_KINDS",
+    "CRITIC_KINDS",
+    "ENCODER_PRECISIONS",
+    "ActorKind",
+    "ActorWeights",
+    "AgentConfig",
+    "AlgoKind",
+    "CoreKind",
+    "CriticKind",
+    "EncoderPrecision",
+    "check_actor_weights",
+]
+
+#: Update rules: TD3 (twin critics, smoothing, delayed actor) or DDPG.
+AlgoKind = Literal["td3", "ddpg"]
+ALGO_KINDS: tuple[AlgoKind, ...] = get_args(AlgoKind)
 #: Which actor weights act at evaluation and export: the trained ones, or their Polyak average (the
 #: TD3/DDPG target actor, rate ``tau``), which is smoother than the latest update.
-ACTOR_WEIGHTS: tuple[str, ...] = ("online", "target")
+ActorWeights = Literal["online", "target"]
+ACTOR_WEIGHTS: tuple[ActorWeights, ...] = get_args(ActorWeights)
 
 
-def check_actor_weights(weights: str) -> str:
+def check_actor_weights(weights: str) -> ActorWeights:
     """``weights`` if it names one of :data:`ACTOR_WEIGHTS`, else ``ValueError`` listing them."""
     if weights not in ACTOR_WEIGHTS:
         raise ValueError(f"unknown actor weights {weights!r}; valid: {list(ACTOR_WEIGHTS)}")
-    return weights
-
-
-ENCODER_PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")
+    return weights  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
 class AgentConfig:
     """Hyper-parameters of the asymmetric TD3/DDPG agent."""
 
-    actor: str = "recurrent"
+    actor: ActorKind = "recurrent"
     """Actor kind: "recurrent" (CNN+proprio+goal+prev action -> GRU/LSTM -> MLP; deployable),
     "frame-stack" (feed-forward over the last `frame_stack` frames; deployable), or "state"
     (oracle on privileged state + goal, the state-based HER upper bound; never deployable)."""
-    critic: str = "state"
+    critic: CriticKind = "state"
     """Critic kind: "state" Q(s,g,a) (Pinto et al. 2018; cheapest, touches no image),
     "history-state" Q(h,s,g,a) (Baisero & Amato 2022; unbiased, own history encoder), or
     "history" Q(h,g,a) (symmetric baseline, own history encoder)."""
-    algo: str = "td3"
+    algo: AlgoKind = "td3"
     """Update rule: "td3" (twin critics, target policy smoothing, delayed actor, Fujimoto et al.
     2018) or "ddpg" (Pinto et al.'s config: one critic, no smoothing, policy delay 1; the
     `policy_delay`, `target_noise` and `target_noise_clip` fields are then ignored)."""
-    core: str = "gru"
+    core: CoreKind = "gru"
     """Recurrent cell of the recurrent actor and of history critics: "gru" or "lstm"."""
     frame_stack: int = 3
     """Number of frames k seen by the "frame-stack" actor (episode starts repeat the first frame)."""
@@ -59,7 +83,7 @@ class AgentConfig:
     """Conv strides, one per layer (DrQ-v2 uses (2,1,1,1); (2,2,1,1) is ~3x cheaper on CPU)."""
     feature_dim: int = 64
     """Width of the CNN trunk output (Linear -> LayerNorm -> tanh)."""
-    encoder_precision: str = "float32"
+    encoder_precision: EncoderPrecision = "float32"
     """Compute precision of every CNN's conv stack: "float32", or "bfloat16" under torch.autocast
     (weights, trunk, recurrent cores, heads and losses stay float32). Exported actors run float32."""
     rnn_hidden_dim: int = 128
@@ -130,18 +154,28 @@ class AgentConfig:
     """Lower bound on the normalisers' standard deviation (HER baselines: 0.01)."""
 
     def __post_init__(self) -> None:
-        def choice(field: str, value: Any, valid: tuple[str, ...]) -> None:
-            if value not in valid:
-                raise ValueError(f"AgentConfig.{field}={value!r} is unknown; choose one of {valid}")
-
-        choice("actor", self.actor, ACTOR_KINDS)
-        choice("critic", self.critic, CRITIC_KINDS)
-        choice("algo", self.algo, ALGO_KINDS)
-        choice("core", self.core, CORE_KINDS)
-        choice("encoder_precision", self.encoder_precision, ENCODER_PRECISIONS)
+        self._check_kinds()
         # Accept lists (e.g. from YAML/JSON) but store tuples so the dataclass stays hashable.
         object.__setattr__(self, "encoder_strides", tuple(int(s) for s in self.encoder_strides))
         object.__setattr__(self, "mlp_hidden", tuple(int(h) for h in self.mlp_hidden))
+        self._check_sizes()
+        self._check_rates()
+        self._check_encoder_sharing()
+
+    def _check_kinds(self) -> None:
+        kinds: dict[str, tuple[str, ...]] = {
+            "actor": ACTOR_KINDS,
+            "critic": CRITIC_KINDS,
+            "algo": ALGO_KINDS,
+            "core": CORE_KINDS,
+            "encoder_precision": ENCODER_PRECISIONS,
+        }
+        for field, valid in kinds.items():
+            value = getattr(self, field)
+            if value not in valid:
+                raise ValueError(f"AgentConfig.{field}={value!r} is unknown; choose one of {valid}")
+
+    def _check_sizes(self) -> None:
         positive_ints = {
             "frame_stack": self.frame_stack,
             "encoder_channels": self.encoder_channels,
@@ -157,6 +191,10 @@ class AgentConfig:
                              f"got {self.encoder_strides}")
         if any(h < 1 for h in self.mlp_hidden):
             raise ValueError(f"AgentConfig.mlp_hidden sizes must be >= 1, got {self.mlp_hidden}")
+        if not isinstance(self.aug_pad, int) or self.aug_pad < 0:
+            raise ValueError(f"AgentConfig.aug_pad must be an integer >= 0, got {self.aug_pad!r}")
+
+    def _check_rates(self) -> None:
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"AgentConfig.gamma must be in (0, 1), got {self.gamma}")
         if not 0.0 < self.tau <= 1.0:
@@ -173,28 +211,28 @@ class AgentConfig:
             raise ValueError(f"AgentConfig.grad_clip_norm must be None or > 0, got {self.grad_clip_norm}")
         if not 0.0 <= self.random_conv <= 1.0:
             raise ValueError(f"AgentConfig.random_conv must be a probability in [0, 1], got {self.random_conv}")
-        if not isinstance(self.aug_pad, int) or self.aug_pad < 0:
-            raise ValueError(f"AgentConfig.aug_pad must be an integer >= 0, got {self.aug_pad!r}")
-        if self.critic_share_actor_encoder and self.critic == "state":
+
+    def _check_encoder_sharing(self) -> None:
+        if self.critic_share_actor_encoder and not self.uses_history_critic:
             raise ValueError(
                 "AgentConfig.critic_share_actor_encoder applies to history critics only; "
-                f"critic={self.critic!r} has no image encoder (choose critic in ('history-state', 'history'))"
+                f"critic={self.critic!r} has no image encoder (choose critic in {HISTORY_CRITIC_KINDS})"
             )
-        if self.critic_share_actor_encoder and self.actor == "state":
+        if self.critic_share_actor_encoder and not self.uses_pixel_actor:
             raise ValueError(
                 "AgentConfig.critic_share_actor_encoder needs a pixel actor "
-                "(actor in ('recurrent', 'frame-stack')); actor 'state' has no CNN"
+                f"(actor in {PIXEL_ACTOR_KINDS}); actor {self.actor!r} has no CNN"
             )
 
     @property
     def uses_pixel_actor(self) -> bool:
-        """True for the deployable image-based actors ("recurrent", "frame-stack")."""
-        return self.actor in ("recurrent", "frame-stack")
+        """True for the deployable image-based actors (:data:`robo_asym.networks.PIXEL_ACTOR_KINDS`)."""
+        return self.actor in PIXEL_ACTOR_KINDS
 
     @property
     def uses_history_critic(self) -> bool:
-        """True for critics with a history encoder ("history-state", "history")."""
-        return self.critic in ("history-state", "history")
+        """True for critics with a history encoder (:data:`robo_asym.networks.HISTORY_CRITIC_KINDS`)."""
+        return CRITIC_READS[self.critic].history
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON dict (tuples become lists)."""

@@ -16,18 +16,33 @@ import torch
 from torch import nn
 
 from robo_asym.networks.actors import (
+    ACTOR_CLASSES,
+    ACTOR_KINDS,
+    PIXEL_ACTOR_KINDS,
     ActorHidden,
+    ActorKind,
     ActorOutput,
     ExportedPixelActor,
     FrameStackPixelActor,
     PixelActor,
     RecurrentPixelActor,
+    SequenceActor,
+    SequenceInputs,
     StateActor,
 )
-from robo_asym.networks.critics import CRITIC_KINDS, Critic, HistoryEncoder
+from robo_asym.networks.critics import (
+    CRITIC_KINDS,
+    CRITIC_READS,
+    HISTORY_CRITIC_KINDS,
+    Critic,
+    CriticKind,
+    CriticReads,
+    HistoryEncoder,
+)
 from robo_asym.networks.encoders import (
     ENCODER_PRECISIONS,
     ConvEncoder,
+    EncoderPrecision,
     conv_output_hw,
     mlp,
     native_bfloat16,
@@ -36,24 +51,36 @@ from robo_asym.networks.encoders import (
     set_encoder_precision,
 )
 from robo_asym.networks.normalizer import RunningNormalizer
-from robo_asym.networks.recurrent import CORE_KINDS, RecurrentCore, RecurrentState
+from robo_asym.networks.recurrent import CORE_KINDS, CoreKind, RecurrentCore, RecurrentState
 
 __all__ = [
+    "ACTOR_CLASSES",
+    "ACTOR_KINDS",
     "ActorHidden",
+    "ActorKind",
     "ActorOutput",
     "CORE_KINDS",
     "CRITIC_KINDS",
+    "CRITIC_READS",
     "ConvEncoder",
+    "CoreKind",
     "ENCODER_PRECISIONS",
+    "EncoderPrecision",
     "Critic",
+    "CriticKind",
+    "CriticReads",
     "ExportedPixelActor",
     "FrameStackPixelActor",
+    "HISTORY_CRITIC_KINDS",
     "HistoryEncoder",
+    "PIXEL_ACTOR_KINDS",
     "PixelActor",
     "RecurrentCore",
     "RecurrentPixelActor",
     "RecurrentState",
     "RunningNormalizer",
+    "SequenceActor",
+    "SequenceInputs",
     "StateActor",
     "conv_output_hw",
     "init_weights_",

@@ -29,21 +29,50 @@ training sequence of ``T`` frames costs ``T + k - 1`` encoder images instead of 
 
 ``StateActor`` (the state-based HER upper bound, Andrychowicz et al. 2017):
 ``a_t = tanh(MLP([s_t, g_t]))``; privileged, never exported for a real robot.
+
+Every kind implements :class:`SequenceActor`, the one protocol an agent drives them through:
+it reads its own inputs from an observation dict (:meth:`SequenceActor.select_obs`) and from a
+prepared :class:`SequenceInputs` (:meth:`SequenceActor.read_inputs`), so no caller branches on
+the kind.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import NamedTuple, Protocol
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar, Literal, NamedTuple, Protocol, get_args
 
 import torch
 from torch import Tensor, nn
 
 from robo_asym.networks.encoders import ConvEncoder, mlp
 from robo_asym.networks.normalizer import RunningNormalizer
-from robo_asym.networks.recurrent import RecurrentCore
+from robo_asym.networks.recurrent import CoreKind, RecurrentCore
+from robo_asym.specs import DESIRED_GOAL, IMAGE, PROPRIO, STATE, actor_view
 
 ActorHidden = tuple[Tensor, ...]
+
+#: Actor kinds (defined here once; the agent config imports them).
+ActorKind = Literal["recurrent", "frame-stack", "state"]
+ACTOR_KINDS: tuple[ActorKind, ...] = get_args(ActorKind)
+
+
+class SequenceInputs(NamedTuple):
+    """Normalised network inputs over ``(B, T)`` frames, prepared once per batch (or step, ``T = 1``).
+
+    Each network reads only its own fields (:meth:`SequenceActor.read_inputs`); a field that no
+    network of the agent reads is None.
+    """
+
+    image: Tensor | None  # uint8 (B, T, H, W, 3)
+    proprio: Tensor | None  # (B, T, P) normalised
+    goal: Tensor  # (B, T, G) normalised desired goal
+    state: Tensor | None  # (B, T, D) normalised privileged state
+    prev_action: Tensor  # (B, T, A): a_{t-1}
+    first: Tensor  # (B, T) bool: episode starts
+
+    def window(self, start: int, stop: int) -> SequenceInputs:
+        """Frames ``[start, stop)`` of every field (views)."""
+        return SequenceInputs(*(None if x is None else x[:, start:stop] for x in self))
 
 
 class ActorObsLike(Protocol):
@@ -79,8 +108,61 @@ def _mask_prev_action(prev_action: Tensor, first: Tensor) -> Tensor:
     return prev_action * (~first).to(prev_action.dtype).unsqueeze(-1)
 
 
-class PixelActor(nn.Module):
-    """Base of the deployable pixel actors: a single-step :meth:`act` over ``forward``."""
+class SequenceActor(nn.Module):
+    """The protocol of every actor kind: how it reads its inputs, and what it costs.
+
+    ``forward(*read_inputs(seq), hidden, seq.first) -> ActorOutput`` over ``(B, T)`` frames.
+    """
+
+    #: Whether the actor reads images (then it has a CNN ``encoder``).
+    reads_image: ClassVar[bool] = False
+    #: Whether the actor reads the privileged state (never deployable then).
+    reads_state: ClassVar[bool] = False
+
+    @staticmethod
+    def select_obs(obs: Mapping[str, Any]) -> dict[str, Any]:
+        """The entries of an observation dict this kind reads (and nothing else)."""
+        raise NotImplementedError
+
+    def read_inputs(self, seq: SequenceInputs) -> tuple[Tensor, ...]:
+        """``forward``'s inputs before ``hidden``, taken from a prepared sequence."""
+        raise NotImplementedError
+
+    def run(self, seq: SequenceInputs, hidden: ActorHidden) -> ActorOutput:
+        """``forward`` over ``seq``, reading only this kind's fields."""
+        return self(*self.read_inputs(seq), hidden, seq.first)
+
+    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
+        """Memory before an episode's first step (implemented by subclasses)."""
+        raise NotImplementedError
+
+    @property
+    def buffered_frames(self) -> int:
+        """Images re-encoded without gradient by every ``forward`` call besides its ``T`` frames."""
+        return 0
+
+
+class PixelActor(SequenceActor):
+    """Base of the deployable pixel actors: a single-step :meth:`act` over ``forward``.
+
+    Reads ``(image, proprio, desired_goal, prev_action)``: the actor view, never the state.
+    """
+
+    reads_image: ClassVar[bool] = True
+
+    @staticmethod
+    def select_obs(obs: Mapping[str, Any]) -> dict[str, Any]:
+        """:func:`robo_asym.specs.actor_view` of ``obs``: ``image``, ``proprio``, ``desired_goal``."""
+        view = actor_view(obs)
+        if view.image is None:
+            raise ValueError("a pixel actor needs obs['image'] (B, H, W, 3)")
+        return {IMAGE: view.image, PROPRIO: view.proprio, DESIRED_GOAL: view.desired_goal}
+
+    def read_inputs(self, seq: SequenceInputs) -> tuple[Tensor, ...]:
+        """``(image, proprio, desired_goal, prev_action)`` of ``seq``."""
+        if seq.image is None or seq.proprio is None:
+            raise ValueError("a pixel actor needs image (B, T, H, W, 3) and proprio (B, T, P) inputs")
+        return seq.image, seq.proprio, seq.goal, seq.prev_action
 
     def act(
         self, obs: ActorObsLike, prev_action: Tensor, hidden: ActorHidden, first: Tensor
@@ -95,10 +177,6 @@ class PixelActor(nn.Module):
             prev_action.unsqueeze(1), hidden, first.unsqueeze(1),
         )
         return out.action.squeeze(1), out.hidden
-
-    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
-        """Memory before an episode's first step (implemented by subclasses)."""
-        raise NotImplementedError
 
     def forward(
         self,
@@ -122,7 +200,7 @@ class RecurrentPixelActor(PixelActor):
         proprio_dim: int,
         goal_dim: int,
         action_dim: int,
-        core: str = "gru",
+        core: CoreKind = "gru",
         rnn_hidden_dim: int = 128,
         mlp_hidden: Sequence[int] = (256, 256),
         encoder_channels: int = 32,
@@ -185,6 +263,11 @@ class FrameStackPixelActor(PixelActor):
         self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim)
         in_dim = self.k * (feature_dim + proprio_dim) + goal_dim + action_dim
         self.head = mlp(in_dim, mlp_hidden, action_dim)
+
+    @property
+    def buffered_frames(self) -> int:
+        """The ``k - 1`` buffered frames re-encoded (without gradient) by every call."""
+        return self.k - 1
 
     def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
         """Empty frame buffer ``(zeros uint8 (B, k, H, W, 3), zeros (B, k, P))``.
@@ -257,8 +340,21 @@ class FrameStackPixelActor(PixelActor):
         return ActorOutput(action, new_hidden, z_new)
 
 
-class StateActor(nn.Module):
+class StateActor(SequenceActor):
     """Oracle actor ``tanh(MLP([s_t, g_t]))`` on the privileged state (no memory)."""
+
+    reads_state: ClassVar[bool] = True
+
+    @staticmethod
+    def select_obs(obs: Mapping[str, Any]) -> dict[str, Any]:
+        """``state`` and ``desired_goal`` of ``obs``."""
+        return {STATE: obs[STATE], DESIRED_GOAL: obs[DESIRED_GOAL]}
+
+    def read_inputs(self, seq: SequenceInputs) -> tuple[Tensor, ...]:
+        """``(state, desired_goal)`` of ``seq``."""
+        if seq.state is None:
+            raise ValueError("the state actor needs state (B, T, D) inputs")
+        return seq.state, seq.goal
 
     def __init__(
         self, state_dim: int, goal_dim: int, action_dim: int, mlp_hidden: Sequence[int] = (256, 256)
@@ -286,6 +382,18 @@ class StateActor(nn.Module):
         return ActorOutput(torch.tanh(self.head(torch.cat([state, desired_goal], dim=-1))), (), None)
 
 
+#: The class of each actor kind.
+ACTOR_CLASSES: dict[ActorKind, type[SequenceActor]] = {
+    "recurrent": RecurrentPixelActor,
+    "frame-stack": FrameStackPixelActor,
+    "state": StateActor,
+}
+#: The deployable kinds: they read images and never the privileged state.
+PIXEL_ACTOR_KINDS: tuple[ActorKind, ...] = tuple(
+    k for k in ACTOR_KINDS if ACTOR_CLASSES[k].reads_image and not ACTOR_CLASSES[k].reads_state
+)
+
+
 class ExportedPixelActor(nn.Module):
     """Deployable single-step policy: normalisers + pixel actor, no privileged inputs.
 
@@ -302,7 +410,6 @@ class ExportedPixelActor(nn.Module):
         self.actor = actor
         self.proprio_norm = proprio_norm
         self.goal_norm = goal_norm
-
 
     def forward(
         self,

@@ -20,19 +20,44 @@ separate actor/critic history encoders best):
 
 The goal enters only the heads, so HER relabelling never changes ``c_t``.  All heads share
 one history encoder (as DrQ-v2's twin heads share one image encoder).
+
+A kind is defined by which inputs its heads read (:data:`CRITIC_READS`); everything else (the
+agent config's checks, which observations a learner prepares, the image counts) follows from
+that table.  Adding a kind that reads a combination of ``c_t`` and ``s_t`` is one entry in
+:data:`CriticKind` and one row in :data:`CRITIC_READS`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal, NamedTuple, get_args
 
 import torch
 from torch import Tensor, nn
 
 from robo_asym.networks.encoders import ConvEncoder, mlp
-from robo_asym.networks.recurrent import RecurrentCore, RecurrentState
+from robo_asym.networks.recurrent import CoreKind, RecurrentCore, RecurrentState
 
-CRITIC_KINDS: tuple[str, ...] = ("state", "history-state", "history")
+#: Critic kinds (defined here once; the agent config imports them).
+CriticKind = Literal["state", "history-state", "history"]
+CRITIC_KINDS: tuple[CriticKind, ...] = get_args(CriticKind)
+
+
+class CriticReads(NamedTuple):
+    """The inputs a critic kind's heads read besides the goal and the action."""
+
+    history: bool  # c_t from a HistoryEncoder (images, proprio, previous actions)
+    state: bool  # the privileged simulator state s_t
+
+
+#: What each critic kind reads; the one table to extend with a new kind.
+CRITIC_READS: dict[CriticKind, CriticReads] = {
+    "state": CriticReads(history=False, state=True),
+    "history-state": CriticReads(history=True, state=True),
+    "history": CriticReads(history=True, state=False),
+}
+#: The critic kinds that own a history encoder (and so read images).
+HISTORY_CRITIC_KINDS: tuple[CriticKind, ...] = tuple(k for k in CRITIC_KINDS if CRITIC_READS[k].history)
 
 
 class HistoryEncoder(nn.Module):
@@ -48,7 +73,7 @@ class HistoryEncoder(nn.Module):
         image_shape: tuple[int, int, int] | None,
         proprio_dim: int,
         action_dim: int,
-        core: str = "gru",
+        core: CoreKind = "gru",
         rnn_hidden_dim: int = 128,
         encoder_channels: int = 32,
         encoder_strides: Sequence[int] = (2, 2, 1, 1),
@@ -103,7 +128,7 @@ class Critic(nn.Module):
 
     def __init__(
         self,
-        kind: str,
+        kind: CriticKind,
         num_q: int,
         state_dim: int,
         goal_dim: int,
@@ -116,11 +141,12 @@ class Critic(nn.Module):
             raise ValueError(f"unknown critic kind {kind!r}; choose one of {CRITIC_KINDS}")
         if num_q < 1:
             raise ValueError(f"num_q must be >= 1, got {num_q}")
-        if (kind == "state") != (history is None):
-            raise ValueError(f"critic {kind!r} {'takes no' if kind == 'state' else 'needs a'} history encoder")
+        reads = CRITIC_READS[kind]
+        if reads.history != (history is not None):
+            raise ValueError(f"critic {kind!r} {'needs a' if reads.history else 'takes no'} history encoder")
         self.kind = kind
         self.num_q = int(num_q)
-        self.uses_state = kind in ("state", "history-state")
+        self.uses_state = reads.state
         self.history = history
         in_dim = goal_dim + action_dim
         if self.uses_state:
@@ -146,12 +172,12 @@ class Critic(nn.Module):
                 raise ValueError(f"critic {self.kind!r} needs history features")
             parts.append(history_features)
         elif history_features is not None:
-            raise ValueError("critic 'state' takes no history/image features")
+            raise ValueError(f"critic {self.kind!r} takes no history/image features")
         if self.uses_state:
             if state is None:
                 raise ValueError(f"critic {self.kind!r} needs the state")
             parts.append(state)
         elif state is not None:
-            raise ValueError("critic 'history' takes no state")
+            raise ValueError(f"critic {self.kind!r} takes no state")
         x = torch.cat(parts + [desired_goal, action], dim=-1)
         return torch.cat([head(x) for head in self.heads], dim=-1)

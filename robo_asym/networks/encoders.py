@@ -43,12 +43,14 @@ Random convolution
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal, get_args
 
 import torch
 from torch import Tensor, nn
 
 #: Compute precision of the conv stack: float32, or bfloat16 under autocast (weights stay float32).
-ENCODER_PRECISIONS: tuple[str, ...] = ("float32", "bfloat16")
+EncoderPrecision = Literal["float32", "bfloat16"]
+ENCODER_PRECISIONS: tuple[EncoderPrecision, ...] = get_args(EncoderPrecision)
 
 
 def mlp(
@@ -122,7 +124,7 @@ class ConvEncoder(nn.Module):
             nn.Linear(self.conv_out_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
         )
         self.convs.to(memory_format=torch.channels_last)
-        self.precision = "float32"
+        self.precision: EncoderPrecision = "float32"
 
     def forward(self, image: Tensor) -> Tensor:
         """``uint8 (..., H, W, 3) -> (..., feature_dim)``."""
@@ -160,7 +162,7 @@ def native_bfloat16(device: torch.device) -> bool | None:
     return None
 
 
-def set_encoder_precision(module: nn.Module, precision: str) -> nn.Module:
+def set_encoder_precision(module: nn.Module, precision: EncoderPrecision) -> nn.Module:
     """Set the conv-stack precision of every :class:`ConvEncoder` inside ``module``; returns it."""
     if precision not in ENCODER_PRECISIONS:
         raise ValueError(f"unknown encoder precision {precision!r}; valid: {list(ENCODER_PRECISIONS)}")

@@ -18,10 +18,14 @@ steps under ``torch.no_grad`` and continues from the (detached) state it returns
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 import torch
 from torch import Tensor, nn
 
-CORE_KINDS: tuple[str, ...] = ("gru", "lstm")
+#: Recurrent cell kinds (defined here once; the agent config imports them).
+CoreKind = Literal["gru", "lstm"]
+CORE_KINDS: tuple[CoreKind, ...] = get_args(CoreKind)
 
 RecurrentState = tuple[Tensor, ...]
 
@@ -29,7 +33,7 @@ RecurrentState = tuple[Tensor, ...]
 class RecurrentCore(nn.Module):
     """GRU or LSTM cell unrolled over ``(B, T, input_dim)`` with resets at ``first``."""
 
-    def __init__(self, kind: str, input_dim: int, hidden_dim: int) -> None:
+    def __init__(self, kind: CoreKind, input_dim: int, hidden_dim: int) -> None:
         super().__init__()
         if kind not in CORE_KINDS:
             raise ValueError(f"unknown recurrent core {kind!r}; choose one of {CORE_KINDS}")

@@ -6,6 +6,7 @@ import dataclasses
 import io
 import itertools
 import math
+import typing
 from typing import Any
 
 import numpy as np
@@ -19,17 +20,21 @@ from robo_asym.algorithms import (
     CORE_KINDS,
     CRITIC_KINDS,
     ENCODER_PRECISIONS,
+    ActorPolicy,
     AgentConfig,
     AsymmetricAgent,
+    Learner,
     NonFiniteLossError,
     batch_to_torch,
 )
+from robo_asym.algorithms import learner as losses
+from robo_asym.algorithms.unroll import windows
 from robo_asym.networks import CORE_KINDS as NET_CORE_KINDS
 from robo_asym.networks import CRITIC_KINDS as NET_CRITIC_KINDS
 from robo_asym.networks import ENCODER_PRECISIONS as NET_ENCODER_PRECISIONS
-from robo_asym.networks import ConvEncoder
+from robo_asym.networks import ConvEncoder, CoreKind, Critic, CriticKind, EncoderPrecision, HistoryEncoder
 from robo_asym.replay import HerBatch
-from robo_asym.specs import ObsSpec
+from robo_asym.specs import ACTOR_KEYS, ObsSpec
 
 H = 32
 STATE_DIM = 25
@@ -392,15 +397,46 @@ def test_act_exploration_noise_and_state_actor() -> None:
     np.testing.assert_array_equal(greedy, greedy2)
     assert not np.allclose(greedy, noisy) and np.abs(noisy).max() <= 1.0
     np.testing.assert_array_equal(h.prev_action.numpy(), noisy)  # executed action is remembered
-    rand = make_agent(actor="recurrent", random_eps=1.0)
-    r, _ = rand.act(obs, rand.initial_hidden(3), first, explore=True)
-    assert np.abs(r).max() <= 1.0
+    # random_eps = 1: with the same noise draws, every exploring action is replaced by a uniform one
+    rand = make_agent(actor="recurrent", explore_noise=0.5, random_eps=1.0)
+    for a in (agent, rand):
+        a.generator.manual_seed(11)
+    noisy, _ = agent.act(obs, agent.initial_hidden(3), first, explore=True)
+    r, h = rand.act(obs, rand.initial_hidden(3), first, explore=True)
+    assert np.abs(r).max() <= 1.0 and (r != noisy).all()
+    np.testing.assert_array_equal(h.prev_action.numpy(), r)
     oracle = make_agent(actor="state", spec=STATE_SPEC)
     oracle_obs = {"state": obs["state"], "desired_goal": obs["desired_goal"]}
     a, h = oracle.act(oracle_obs, oracle.initial_hidden(3), first, False)
     assert a.shape == (3, 4) and h.actor == ()
     with pytest.raises(ValueError):
         agent.act(obs, agent.initial_hidden(2), first, explore=False)
+
+
+@pytest.mark.parametrize("random_eps", [0.0, 0.3, 1.0])
+def test_act_replaces_a_random_eps_share_of_exploring_actions_by_uniform_ones(random_eps: float) -> None:
+    """Without Gaussian noise an exploring action is the greedy one unless it was replaced, whole
+    (all action dimensions), by a uniform draw on [-1, 1]^A, with probability random_eps per row."""
+    agent = make_agent(actor="recurrent", explore_noise=0.0, random_eps=random_eps)
+    obs3 = step_obs(make_batch(), 0)
+    obs = {k: np.repeat(v, 50, axis=0) for k, v in obs3.items()}  # 150 episodes
+    first = np.ones(150, dtype=bool)
+    greedy, _ = agent.act(obs, agent.initial_hidden(150), first, explore=False)
+    replaced, uniform = [], []
+    for _ in range(8):
+        a, _ = agent.act(obs, agent.initial_hidden(150), first, explore=True)
+        differs = a != greedy
+        np.testing.assert_array_equal(differs.any(axis=1), differs.all(axis=1))  # whole rows are replaced
+        replaced.append(differs.any(axis=1))
+        uniform.append(a[differs.any(axis=1)])
+    share = float(np.concatenate(replaced).mean())  # 1200 rows
+    if random_eps in (0.0, 1.0):
+        assert share == random_eps
+    else:
+        assert abs(share - random_eps) < 0.05
+    if random_eps > 0:
+        u = np.concatenate(uniform).ravel()
+        assert np.abs(u).max() <= 1.0 and abs(u.mean()) < 0.1 and (u < -0.9).any() and (u > 0.9).any()
 
 
 def test_update_normalizers_routes_keys() -> None:
@@ -644,6 +680,11 @@ def test_bfloat16_encoders_follow_float32_and_export_in_float32(critic: str) -> 
 def test_kind_tuples_agree_between_config_and_networks() -> None:
     assert CRITIC_KINDS == NET_CRITIC_KINDS and CORE_KINDS == NET_CORE_KINDS
     assert ENCODER_PRECISIONS == NET_ENCODER_PRECISIONS
+    # defined once: the config re-exports the networks' tuples, each derived from its Literal type
+    assert CRITIC_KINDS is NET_CRITIC_KINDS and CORE_KINDS is NET_CORE_KINDS
+    assert ENCODER_PRECISIONS is NET_ENCODER_PRECISIONS
+    for kinds, literal in ((CRITIC_KINDS, CriticKind), (CORE_KINDS, CoreKind), (ENCODER_PRECISIONS, EncoderPrecision)):
+        assert kinds == typing.get_args(literal)
 
 
 def test_config_roundtrip_and_every_field_documented() -> None:
@@ -751,3 +792,127 @@ def test_q_filter_never_adds_bc_loss() -> None:
     off = make_agent(seed=3, bc_weight=1.0, bc_q_filter=False).update(batch, update_actor=True)
     assert 0.0 <= on["bc/q_filter_pass"] <= 1.0 and "bc/q_filter_pass" not in off
     assert on["losses/bc"] <= off["losses/bc"] + 1e-7
+
+
+# ----------------------------------------------------------------------------- policy / learner split
+
+
+@pytest.mark.parametrize("kw,spec", [(dict(actor="recurrent", critic="history-state"), SPEC),
+                                     (dict(actor="frame-stack", critic="history"), SPEC),
+                                     (dict(actor="state", critic="state"), STATE_SPEC)])
+def test_policy_is_built_and_acts_without_any_critic(kw: dict[str, Any], spec: ObsSpec) -> None:
+    cfg = AgentConfig(**{**SMALL, **kw})
+    policy = ActorPolicy(cfg, spec, CPU, torch.Generator().manual_seed(0))
+    parts = [v for v in vars(policy).values() if isinstance(v, nn.Module)]
+    assert {id(m) for m in parts} == {id(policy.actor), id(policy.actor_target), id(policy.normalizers)}
+    assert not any(isinstance(m, (Critic, HistoryEncoder)) for part in parts for m in part.modules())
+    assert not any(isinstance(v, (torch.optim.Optimizer, Learner)) for v in vars(policy).values())
+    agent = make_agent(seed=0, spec=spec, **kw)  # the learner initialises its networks after the actor
+    assert isinstance(agent.policy, ActorPolicy) and isinstance(agent.learner, Learner)
+    assert agent.learner.policy is agent.policy and agent.actor is agent.policy.actor
+    assert same(params(policy.actor), params(agent.actor)) and same(params(policy.actor_target), params(agent.actor))
+    assert policy.num_parameters() == agent.num_parameters()["actor"]
+    batch = make_batch(image=spec.image_shape is not None)
+    agent.update_normalizers(batch.obs)
+    agent.update(batch, update_actor=True)
+    policy.load_state_dict(agent.state_dict())  # a student loads the RL actor from an agent checkpoint
+    assert set(policy.state_dict()) == {"actor", "actor_target", "normalizers"}
+    hidden_p, hidden_a = policy.initial_hidden(3), agent.initial_hidden(3)
+    for t in range(3):
+        first = batch.is_first[:, t] | (t == 0)
+        a_p, hidden_p = policy.act(step_obs(batch, t), hidden_p, first, explore=False)
+        a_a, hidden_a = agent.act(step_obs(batch, t), hidden_a, first, explore=False)
+        np.testing.assert_array_equal(a_p, a_a)
+
+
+class _KeySpy(dict):
+    """An observation dict that records which keys were read."""
+
+    def __init__(self, *args: Any) -> None:
+        super().__init__(*args)
+        self.read: set[str] = set()
+
+    def __getitem__(self, key: str) -> Any:
+        self.read.add(key)
+        return super().__getitem__(key)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        self.read.add(key)
+        return super().get(key, default)
+
+
+@pytest.mark.parametrize("actor", ["recurrent", "frame-stack"])
+def test_policy_act_reads_only_the_actor_view(actor: str) -> None:
+    agent = make_agent(actor=actor, critic="history-state")
+    batch = make_batch()
+    agent.update_normalizers(batch.obs)
+    policy = agent.policy
+
+    def rollout(poison: bool, explore: bool) -> tuple[list[np.ndarray], set[str]]:
+        policy.generator.manual_seed(4)
+        hidden, out, read = policy.initial_hidden(3), [], set()
+        for t in range(3):
+            full = step_obs(batch, t)
+            if poison:  # privileged keys present but NaN
+                full = {k: np.full_like(v, np.nan) if k in ("state", "achieved_goal") else v for k, v in full.items()}
+            obs = _KeySpy({k: v for k, v in full.items() if poison or k in ACTOR_KEYS})
+            a, hidden = policy.act(obs, hidden, np.array([t == 0] * 3), explore=explore)
+            out.append(a)
+            read |= obs.read
+        return out, read
+
+    for explore in (False, True):
+        clean, read_clean = rollout(False, explore)
+        poisoned, read_poisoned = rollout(True, explore)
+        np.testing.assert_array_equal(np.stack(clean), np.stack(poisoned))
+        assert read_clean <= set(ACTOR_KEYS) and read_poisoned <= set(ACTOR_KEYS)
+
+
+def test_unroll_windows_split_burn_in_from_training_frames() -> None:
+    assert list(windows(5, 2, True)) == [(0, 2, False), (2, 5, True)]
+    assert list(windows(5, 0, True)) == [(0, 5, True)]
+    assert list(windows(6, 6, True)) == [(0, 6, False)]  # targets: everything without gradient
+    assert list(windows(4, 2, False)) == [(0, 2, False), (2, 4, False)]
+
+
+def test_td_target_and_smoothing_by_hand() -> None:
+    reward = torch.tensor([[-1.0, 0.0, -1.0]])
+    next_q = torch.tensor([[[-2.0, -4.0], [5.0, 3.0], [-60.0, -55.0]]])  # (B=1, S=3, num_q=2)
+    # y = r + 0.9 * min_j Q_j = [-4.6, 2.7, -55], clipped to [-1/(1-0.9), 0] = [-10, 0]
+    torch.testing.assert_close(losses.td_target(reward, next_q, 0.9, clip=True), torch.tensor([[-4.6, 0.0, -10.0]]))
+    torch.testing.assert_close(losses.td_target(reward, next_q, 0.9, clip=False), torch.tensor([[-4.6, 2.7, -55.0]]))
+    # a' = clip(a + clip(0.2 * eps, -0.5, 0.5), -1, 1)
+    action, eps = torch.tensor([0.9, -0.2, 0.0]), torch.tensor([1.0, -3.0, 0.5])
+    torch.testing.assert_close(losses.smoothed_target_action(action, eps, 0.2, 0.5), torch.tensor([1.0, -0.7, 0.1]))
+
+
+def test_masks_and_losses_by_hand() -> None:
+    train = torch.tensor([[False, True, True, True]])
+    valid = torch.tensor([[True, True, True, True, False]])
+    is_first = torch.tensor([[False, False, True, False, False]])
+    # step 1 ends at an episode start, step 3 at an invalid frame, step 0 is outside the window
+    assert torch.equal(losses.training_mask(train, valid, is_first), torch.tensor([[0.0, 0.0, 1.0, 0.0]]))
+
+    q = torch.tensor([[[1.0, 2.0], [0.0, 0.0], [3.0, 5.0]]])  # (1, 3, 2)
+    target = torch.tensor([[0.0, 10.0, 1.0]])
+    mask, count = torch.tensor([[1.0, 0.0, 1.0]]), torch.tensor(2.0)
+    # head 1: (1^2 + 2^2) / 2 = 2.5; head 2: (2^2 + 4^2) / 2 = 10; the masked step (error 10) does not count
+    assert losses.critic_loss(q, target, mask, count).item() == pytest.approx(12.5)
+    assert losses.critic_loss(q[..., :1], target, mask, count).item() == pytest.approx(2.5)
+
+    q_pi, pi = torch.tensor([[1.0, 3.0]]), torch.tensor([[[0.5, 0.5], [1.0, 0.0]]])
+    # -(1 + 3) / 2 + 1.0 * (0.25 + 0.5) / 2
+    assert losses.actor_loss(q_pi, pi, torch.ones(1, 2), torch.tensor(2.0), 1.0).item() == pytest.approx(-1.625)
+    pred, goal = torch.tensor([[[1.0, 0.0, 0.0], [4.0, 4.0, 4.0]]]), torch.zeros(1, 2, 3)
+    assert losses.aux_loss(pred, goal, torch.tensor([[1.0, 0.0]])).item() == pytest.approx(1.0 / 3.0)
+
+    demo_mask = torch.tensor([[1.0, 1.0, 0.0]])
+    q_demo, q_actor = torch.tensor([[1.0, -1.0, 5.0]]), torch.zeros(1, 3)
+    # clone where the critic prefers the demonstration, and only on demonstration steps
+    assert torch.equal(losses.q_filter(demo_mask, q_demo, q_actor), torch.tensor([[1.0, 0.0, 0.0]]))
+    pi, demo_action = torch.tensor([[[0.0, 0.0], [1.0, 1.0]]]), torch.tensor([[[1.0, 1.0], [1.0, -1.0]]])
+    # per-step errors mean_a: 1 and 2; the Q-filter drops steps but keeps the denominator (demo steps)
+    assert losses.bc_loss(pi, demo_action, torch.ones(1, 2), torch.tensor(2.0)).item() == pytest.approx(1.5)
+    assert losses.bc_loss(pi, demo_action, torch.tensor([[0.0, 1.0]]), torch.tensor(2.0)).item() == pytest.approx(1.0)
+    with pytest.raises(NonFiniteLossError, match="losses/critic"):
+        losses.check_finite("losses/critic", torch.tensor(float("nan")))

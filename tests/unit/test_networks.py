@@ -11,6 +11,11 @@ import torch
 from torch import nn
 
 from robo_asym.networks import (
+    ACTOR_CLASSES,
+    ACTOR_KINDS,
+    CRITIC_KINDS,
+    CRITIC_READS,
+    PIXEL_ACTOR_KINDS,
     ConvEncoder,
     Critic,
     ExportedPixelActor,
@@ -19,6 +24,8 @@ from robo_asym.networks import (
     RecurrentCore,
     RecurrentPixelActor,
     RunningNormalizer,
+    SequenceActor,
+    SequenceInputs,
     StateActor,
     conv_output_hw,
     init_weights_,
@@ -341,6 +348,43 @@ def test_pixel_actor_signature_has_no_privileged_arguments() -> None:
         params = list(inspect.signature(cls.forward).parameters)[1:]
         assert params == ["image", "proprio", "desired_goal", "prev_action", "hidden", "first"]
     assert list(inspect.signature(StateActor.forward).parameters)[1:] == ["state", "desired_goal", "hidden", "first"]
+
+
+@pytest.mark.parametrize("kind", ["recurrent", "frame-stack"])
+def test_actor_kinds_read_their_own_inputs_from_a_prepared_sequence(kind: str) -> None:
+    """SequenceActor: a pixel actor reads (image, proprio, goal, prev action), never the state."""
+    inp = seq_inputs(2, 4)
+    state = torch.randn(2, 4, 25, generator=gen(3))
+    seq = SequenceInputs(inp["image"], inp["proprio"], inp["desired_goal"], state, inp["prev_action"], inp["first"])
+    actor = small_pixel_actor(kind)
+    assert isinstance(actor, SequenceActor) and actor.reads_image and not actor.reads_state
+    read = actor.read_inputs(seq)
+    assert len(read) == 4 and all(x is y for x, y in zip(read, (seq.image, seq.proprio, seq.goal, seq.prev_action)))
+    assert actor.buffered_frames == (2 if kind == "frame-stack" else 0)
+    with torch.no_grad():
+        ran = actor.run(seq.window(1, 4), actor.initial_hidden(2)).action
+        called = call(actor, inp, actor.initial_hidden(2), slice(1, 4)).action
+    assert torch.equal(ran, called)
+    obs = {"image": inp["image"][:, 0].numpy(), "proprio": inp["proprio"][:, 0].numpy(),
+           "desired_goal": inp["desired_goal"][:, 0].numpy(), "state": state[:, 0].numpy()}
+    assert set(actor.select_obs(obs)) == {"image", "proprio", "desired_goal"}
+    oracle = init_weights_(StateActor(25, 3, 4, (16,)), gen())
+    assert oracle.reads_state and not oracle.reads_image
+    assert all(x is y for x, y in zip(oracle.read_inputs(seq), (seq.state, seq.goal), strict=True))
+    assert set(oracle.select_obs(obs)) == {"state", "desired_goal"}
+    with pytest.raises(ValueError, match="needs state"):
+        oracle.read_inputs(seq._replace(state=None))
+    with pytest.raises(ValueError, match="needs image"):
+        actor.read_inputs(seq._replace(image=None))
+
+
+def test_kind_tables_cover_every_kind() -> None:
+    assert set(ACTOR_CLASSES) == set(ACTOR_KINDS) and PIXEL_ACTOR_KINDS == ("recurrent", "frame-stack")
+    assert set(CRITIC_READS) == set(CRITIC_KINDS)
+    for kind, reads in CRITIC_READS.items():
+        hist = HistoryEncoder(HW, 10, 4, "gru", 8, encoder_channels=4, encoder_strides=(2, 2), feature_dim=8)
+        critic = Critic(kind, 1, 25, 3, 4, (16,), hist if reads.history else None)
+        assert critic.uses_state == reads.state and (critic.history is not None) == reads.history
 
 
 def test_state_actor_shapes() -> None:
