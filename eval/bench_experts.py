@@ -9,6 +9,7 @@ import argparse
 import time
 
 import robo_asym  # noqa: F401  (GL backend first)
+from robo_asym.envs import EnvConfig
 from robo_asym.evaluation import ExpertPolicy, evaluate
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 
@@ -24,8 +25,8 @@ def main() -> None:
     t0 = time.time()
     for task in ("reach", "push", "pick_and_place"):
         for split in ("train", "heldout"):
-            r = evaluate(ExpertPolicy(task), task=task, split=split, episodes=args.episodes, seed=args.seed,
-                         obs_mode="state")
+            r = evaluate(ExpertPolicy(task), EnvConfig(task=task, randomization=split, obs_mode="state"),
+                         episodes=args.episodes, seed=args.seed)
             rows[f"{task}/{split}"] = r
             print(f"{task:>16} {split:>8} {r['success_rate']:>8.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
                   f" {r['mean_final_distance']:>10.3f}")

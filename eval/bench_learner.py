@@ -98,9 +98,10 @@ def main() -> None:
 
             with tempfile.TemporaryDirectory() as d:
                 from robo_asym.config import TrainConfig
+                from robo_asym.envs import EnvConfig
 
                 save_checkpoint(Path(d) / "c.pt", {"version": robo_asym.__version__, "config": TrainConfig(
-                    image_size=s, agent=agent.cfg).to_dict(), "obs_spec": spec.to_dict(), "task": "push",
+                    env=EnvConfig(image_size=s), agent=agent.cfg).to_dict(), "obs_spec": spec.to_dict(), "task": "push",
                     "agent": agent.state_dict()})
                 policy = Policy.load(export_policy(Path(d) / "c.pt", Path(d) / "p.pt"))
                 frame = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)

@@ -1,13 +1,15 @@
 """Learning benchmark: train a preset, evaluate the final policy, write JSON + a PNG learning curve.
 
     .venv/bin/python eval/learning_benchmark.py --preset reach-pixels --critic state --seed 0 \
-        --out runs/bench/reach-pixels-state [--total-steps N] [--final-episodes 50] [--demo-episodes N] \
-        [--demo-fraction F] [--bc-weight W] [--[no-]bc-q-filter] [--time-limit-minutes M] [--save-replay] \
-        [--encoder-precision bfloat16] [--random-conv P]
+        --out runs/bench/reach-pixels-state [--final-episodes 50] [any robo-asym train flag ...]
 
     # continue a time-limited run (exact with --save-replay), then evaluate again:
     .venv/bin/python eval/learning_benchmark.py --preset push-pixels --resume runs/bench/NAME \
-        [--time-limit-minutes M]
+        [--time-limit-minutes M] [--total-steps N] [--device cpu]
+
+The flags after the benchmark's own (--final-episodes) are parsed by robo-asym train's parser, so
+every TrainConfig / AgentConfig field is a flag here too, with the same names and checks. An
+existing --out directory is replaced (benchmarks rerun from scratch).
 
 Not a test: it prints a table and writes RUN/benchmark.json and RUN/curve.png, and
 eval/results/<name>.json.
@@ -16,7 +18,6 @@ eval/results/<name>.json.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import io
 import json
 import time
@@ -26,6 +27,7 @@ import robo_asym  # noqa: F401
 from robo_asym.config import TrainConfig, load_preset
 from robo_asym.evaluation import AgentPolicy, evaluate
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
+from robo_asym.train.cli import parse as parse_train_args
 from robo_asym.train.loop import Trainer, read_metrics
 
 
@@ -51,94 +53,76 @@ def curve_png(rows: list[dict], path: Path, title: str) -> None:
     atomic_write(path, lambda f: f.write(buf.getvalue()))
 
 
-def new_run_config(args: argparse.Namespace) -> TrainConfig:
-    """The preset with this command line's overrides (for a new run; a resumed one keeps its own)."""
-    cfg = load_preset(args.preset)
-    agent = cfg.agent
-    if args.critic:
-        agent = dataclasses.replace(agent, critic=args.critic)
-    if args.bc_weight is not None:
-        agent = dataclasses.replace(agent, bc_weight=args.bc_weight)
-    if args.bc_q_filter is not None:
-        agent = dataclasses.replace(agent, bc_q_filter=args.bc_q_filter)
-    if args.actor:
-        agent = dataclasses.replace(agent, actor=args.actor)
-    if args.encoder_precision:
-        agent = dataclasses.replace(agent, encoder_precision=args.encoder_precision)
-    if args.random_conv is not None:
-        agent = dataclasses.replace(agent, random_conv=args.random_conv)
-    cfg = dataclasses.replace(cfg, seed=args.seed or 0, agent=agent, torch_threads=args.torch_threads,
-                              total_steps=args.total_steps or cfg.total_steps)
-    cfg = dataclasses.replace(cfg, time_limit_minutes=args.time_limit_minutes or 0.0, save_replay=args.save_replay)
-    if args.demo_episodes is not None:
-        cfg = dataclasses.replace(cfg, demo_episodes=args.demo_episodes)
-    if args.demo_fraction is not None:
-        cfg = dataclasses.replace(cfg, demo_fraction=args.demo_fraction)
-    if args.eval_weights is not None:
-        cfg = dataclasses.replace(cfg, eval_weights=args.eval_weights)
-    return cfg
+def parse_args(argv: list[str]) -> tuple[argparse.Namespace, TrainConfig | None, argparse.Namespace]:
+    """Benchmark flags, then everything else through ``robo-asym train``'s own parser (the same flags,
+    defaults and validation): (benchmark args, the new run's config or None on --resume, run args)."""
+    p = argparse.ArgumentParser(prog="eval/learning_benchmark.py", add_help=False)
+    p.add_argument("--final-episodes", type=int, default=50, help="final evaluation episodes per split and weights")
+    p.add_argument("--preset", default=None)
+    p.add_argument("-h", "--help", action="store_true")
+    bench, rest = p.parse_known_args(argv)
+    resuming = "--resume" in rest or any(a.startswith("--resume=") for a in rest)
+    if bench.help:
+        print(__doc__)
+        print("  --final-episodes N   final evaluation episodes per split and weights (default 50)\n"
+              "Every other flag is robo-asym train's (robo-asym train --help lists them).")
+        raise SystemExit(0)
+    if bench.final_episodes < 1:
+        raise ValueError(f"--final-episodes must be >= 1, got {bench.final_episodes}")
+    if not bench.preset:
+        raise ValueError("--preset NAME is required (with --resume too): it names the benchmark result")
+    if resuming:
+        load_preset(bench.preset)  # only names the result here, but a typo should fail before training
+    cfg, run = parse_train_args(rest if resuming else ["--preset", bench.preset, *rest])
+    run.preset = bench.preset
+    return bench, cfg, run
 
 
-def main() -> None:
-    p = argparse.ArgumentParser()
-    p.add_argument("--preset", required=True)
-    p.add_argument("--critic", default=None)
-    p.add_argument("--actor", default=None)
-    p.add_argument("--encoder-precision", default=None, help="float32 (default) or bfloat16 conv stacks")
-    p.add_argument("--random-conv", type=float, default=None,
-                   help="probability of the random-convolution augmentation per sequence (Lee et al. 2020)")
-    p.add_argument("--eval-weights", default=None,
-                   help="actor weights of the in-run evaluations (online or target; default: the preset's)")
-    p.add_argument("--seed", type=int, default=None, help="default 0; on --resume, the run's own")
-    p.add_argument("--total-steps", type=int, default=None)
-    p.add_argument("--torch-threads", type=int, default=0)
-    p.add_argument("--demo-episodes", type=int, default=None, help="override the preset's demo_episodes")
-    p.add_argument("--demo-fraction", type=float, default=None, help="override the preset's demo_fraction")
-    p.add_argument("--bc-weight", type=float, default=None, help="override the preset's agent.bc_weight")
-    p.add_argument("--bc-q-filter", action=argparse.BooleanOptionalAction, default=None,
-                   help="override the preset's agent.bc_q_filter (Nair's Q-filter on the BC loss)")
-    p.add_argument("--time-limit-minutes", type=float, default=None,
-                   help="stop training after this long (0: none); on --resume the clock restarts, and "
-                        "without this flag the run's own limit applies again")
-    p.add_argument("--save-replay", action="store_true",
-                   help="save the replay with every checkpoint so that --resume continues exactly")
-    p.add_argument("--final-episodes", type=int, default=50)
-    p.add_argument("--out", help="a new run directory")
-    p.add_argument("--resume", help="continue this benchmark run with its own config and seed (--preset names it)")
-    args = p.parse_args()
-    if bool(args.out) == bool(args.resume):
-        p.error("give exactly one of --out (a new run) and --resume RUN_DIR")
-    if args.resume:
-        changed = [f"--{k.replace('_', '-')}" for k in ("critic", "actor", "encoder_precision", "random_conv", "seed",
-                                                          "total_steps", "demo_episodes", "demo_fraction", "bc_weight",
-                                                          "bc_q_filter", "eval_weights")
-                   if getattr(args, k) is not None]
-        changed += ["--save-replay"] if args.save_replay else []
-        if changed:
-            p.error(f"--resume continues the run's own config; drop {' '.join(changed)}")
+def main(argv: list[str] | None = None) -> int:
+    import sys
+
+    try:
+        bench, cfg, run = parse_args(sys.argv[1:] if argv is None else argv)
+    except ValueError as exc:
+        print(f"learning_benchmark: error: {exc}", file=sys.stderr)
+        return 2
+    args = argparse.Namespace(preset=run.preset, final_episodes=bench.final_episodes, out=run.out,
+                              resume=run.resume)
     out = Path(args.out or args.resume)
     revision = git_revision()  # the code the run starts with, not whatever is checked out when it ends
+    trainer, summary, segments = train_segment(cfg, run, out, revision)
+    report(trainer, summary, segments, args, out, revision)
+    return 0
+
+
+def train_segment(cfg: TrainConfig | None, run: argparse.Namespace, out: Path,
+                  revision: str) -> tuple[Trainer, dict, list[dict]]:
+    """Train (a new run, or the next sitting of a resumed one): the trainer, its summary, all segments."""
     segments = []
-    if args.resume:
+    if run.resume:
         previous = out / "benchmark.json"
         if previous.is_file():
             segments = json.loads(previous.read_text()).get("segments", [])
-        load_preset(args.preset)  # only names the result here, but a typo should fail before training
-        trainer = Trainer(None, out, resume=True, time_limit_minutes=args.time_limit_minutes, progress=False)
+        trainer = Trainer(None, out, resume=True, total_steps=run.total_steps,
+                          time_limit_minutes=run.time_limit_minutes, device=run.device, progress=False)
     else:
-        trainer = Trainer(new_run_config(args), out, overwrite=True, progress=False)
-    cfg, agent = trainer.cfg, trainer.cfg.agent
+        trainer = Trainer(cfg, out, overwrite=True, progress=False)
     start_steps = trainer.env_steps
     t0 = time.time()
     summary = trainer.run()
-    train_s = time.time() - t0
-    segments.append({"from_env_steps": start_steps, "to_env_steps": trainer.env_steps, "train_wall_s": train_s,
-                     "updates": summary["updates"], "stopped_by": summary["stopped_by"], "revision": revision,
-                     "machine": machine_info()})
+    segments.append({"from_env_steps": start_steps, "to_env_steps": trainer.env_steps,
+                     "train_wall_s": time.time() - t0, "updates": summary["updates"],
+                     "stopped_by": summary["stopped_by"], "revision": revision, "machine": machine_info()})
+    return trainer, summary, segments
+
+
+def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse.Namespace, out: Path,
+           revision: str) -> None:
+    """Final evaluation with both actor weights; benchmark.json, the curve, and a printed line."""
+    cfg, agent = trainer.cfg, trainer.cfg.agent
     # Both actor weights on the same episodes; "final_eval" is the run's own eval_weights.
-    by_weights = {w: {split: evaluate(AgentPolicy(trainer.agent, w), task=cfg.task, split=split,
-                                      episodes=args.final_episodes, seed=50_000_000 + cfg.seed,
-                                      image_size=cfg.image_size, camera=cfg.camera, obs_mode=cfg.obs_mode)
+    by_weights = {w: {split: evaluate(AgentPolicy(trainer.agent, w), cfg.eval_env(split),
+                                      episodes=args.final_episodes, seed=50_000_000 + cfg.seed)
                       for split in ("train", "heldout")}
                   for w in ("online", "target")}
     final = by_weights[cfg.eval_weights]
@@ -172,7 +156,8 @@ def main() -> None:
     print(f"{name}: {trainer.env_steps} of {cfg.total_steps} steps ({summary['stopped_by']}) in "
           f"{report['train_wall_s'] / 60:.1f} min over {len(segments)} segment(s), {summary['updates']} updates; "
           f"final {finals}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -118,17 +118,17 @@ def main() -> None:
     top, agent_over = parse_overrides(args.set)
     cfg = load_preset(args.preset)
     cfg = dataclasses.replace(
-        cfg, task=args.task, seed=args.seed, total_steps=args.total_steps, num_envs=1,
+        cfg, env=cfg.env.replace(task=args.task), seed=args.seed, total_steps=args.total_steps, num_envs=1,
         eval_every=0, torch_threads=1, **top,
         agent=dataclasses.replace(cfg.agent, **agent_over),
     )
-    collect._make_env = lambda **kw: GymRoboticsAdapter(**kw)  # the diagnostic's only change
+    collect._make_env = lambda config: GymRoboticsAdapter(config.task)  # the diagnostic's only change
     t0 = time.perf_counter()
     trainer = Trainer(cfg, args.out, overwrite=True)
     trainer.evaluate = lambda: {}  # our evaluator runs our env; evaluate on the adapter below
     trainer.run()
     wall = time.perf_counter() - t0
-    final = evaluate(AgentPolicy(trainer.agent), task=args.task, split="none", episodes=args.final_episodes,
+    final = evaluate(AgentPolicy(trainer.agent), cfg.eval_env("none"), episodes=args.final_episodes,
                      seed=50_000_000 + args.seed, make_env=lambda: GymRoboticsAdapter(args.task))
     rows = read_metrics(args.out)
     curve = [(r["env_steps"], r.get("rollout/success_rate")) for r in rows]

@@ -67,6 +67,7 @@ def offline(args: argparse.Namespace) -> dict:
 
     from robo_asym.algorithms.td3 import AsymmetricAgent
     from robo_asym.config import load_preset
+    from robo_asym.envs import EnvConfig
     from robo_asym.evaluation import AgentPolicy, evaluate
     from robo_asym.experts import scripted
     from robo_asym.replay import EpisodeReplay, relabel
@@ -104,8 +105,8 @@ def offline(args: argparse.Namespace) -> dict:
         batch = relabel(replay.sample(cfg.batch_size, 1, rng), "future", 4, rng, reward_fn)
         agent.update(batch, update_actor=i % agent.policy_delay == 0)
         if i % args.eval_every == 0 or i == args.updates:
-            res = evaluate(AgentPolicy(agent), task="push", split="train", episodes=args.eval_episodes,
-                           seed=50_000_000 + args.seed, obs_mode="state")
+            res = evaluate(AgentPolicy(agent), EnvConfig(task="push", obs_mode="state"),
+                           episodes=args.eval_episodes, seed=50_000_000 + args.seed)
             curve.append({"updates": i, "success_rate": res["success_rate"], "ci95": res["ci95"],
                           "wall_s": time.perf_counter() - t0})
             print(f"| {i} | {res['success_rate']:.2f} [{res['ci95'][0]:.2f}, {res['ci95'][1]:.2f}] |", flush=True)

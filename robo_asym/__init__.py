@@ -12,9 +12,9 @@ __version__ = "0.1.0"
 
 
 
-def make(task: str, **kwargs):
-    """Build a randomised Fetch env: see :func:`robo_asym.envs.make` (imported lazily, so that the
-    deploy layer can import ``robo_asym.deploy`` without MuJoCo)."""
+def make(task, **kwargs):
+    """Build a randomised Fetch env from an EnvConfig or a task name: see :func:`robo_asym.envs.make`
+    (imported lazily, so that the deploy layer can import ``robo_asym.deploy`` without MuJoCo)."""
     from robo_asym.envs import make as _make
 
     return _make(task, **kwargs)

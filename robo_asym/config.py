@@ -12,9 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
+from robo_asym.envs.config import EnvConfig
+from robo_asym.replay.her import HER_STRATEGIES
 
 PRESET_DIR = Path(__file__).resolve().parents[1] / "train"
-HER_STRATEGIES = ("future", "final", "episode", "none")
 DEVICES = ("auto", "cpu", "cuda")
 
 
@@ -22,18 +23,10 @@ DEVICES = ("auto", "cpu", "cuda")
 class TrainConfig:
     """One training run: environment, data collection, replay/HER, schedule, evaluation and output."""
 
-    task: str = "push"
-    """Fetch task: reach, push or pick_and_place."""
-    image_size: int = 84
-    """Actor camera resolution (square, pixels)."""
-    camera: str = "front"
-    """Actor camera: front, side or wrist."""
-    randomization: str = "train"
-    """Randomisation split used for training episodes."""
-    strength: float = 1.0
-    """Scale of every randomisation range during training."""
-    flicker: float = 0.0
-    """Probability per step that the actor's image is blanked (partial observability)."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    """The training world: task, camera, image size, randomisation split and strengths, flicker. Its
+    obs_mode is derived from the agent (pixels unless no network reads images). In-run evaluation and
+    `robo-asym eval` use the same world, with only the split changed."""
     total_steps: int = 100_000
     """Environment steps to train for (summed over all workers)."""
     num_envs: int = 1
@@ -98,38 +91,43 @@ class TrainConfig:
     """Agent hyper-parameters and kinds (actor, critic, algo)."""
 
     def __post_init__(self) -> None:
-        from robo_asym.envs.tasks import TASKS
-        from robo_asym.randomisation import available_splits
-        from robo_asym.rendering.renderer import CAMERAS
+        if not isinstance(self.env, EnvConfig):
+            raise ValueError(f"env must be an EnvConfig, got {type(self.env).__name__}")
+        if self.env.obs_mode != self.obs_mode:
+            object.__setattr__(self, "env", self.env.replace(obs_mode=self.obs_mode))
+        self._check_counts()
+        self._check_choices()
+        self._check_rates()
+        object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
 
-        def positive_int(name: str, minimum: int = 1) -> None:
+    def _check_counts(self) -> None:
+        def whole(name: str, minimum: int) -> None:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                 raise ValueError(f"{name} must be a whole number >= {minimum}, got {v!r}")
 
-        if self.task not in TASKS:
-            raise ValueError(f"unknown task {self.task!r}; valid: {sorted(TASKS)}")
-        if self.camera not in CAMERAS:
-            raise ValueError(f"unknown camera {self.camera!r}; valid: {sorted(CAMERAS)}")
-        splits = available_splits()
-        for s in (self.randomization, *self.eval_splits):
-            if s not in splits:
-                raise ValueError(f"unknown randomisation split {s!r}; valid: {splits}")
         for name in ("total_steps", "num_envs", "batch_size", "seq_len", "replay_capacity", "eval_episodes"):
-            positive_int(name)
+            whole(name, 1)
         for name in ("warmup_steps", "demo_episodes", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
                      "torch_threads", "rerun_every"):
-            positive_int(name, 0)
-        if not 16 <= self.image_size <= 1024:
-            raise ValueError(f"image_size must be in 16..1024, got {self.image_size}")
+            whole(name, 0)
+        if self.seq_len + self.burn_in > 50:
+            raise ValueError(f"seq_len + burn_in must fit a 50-step episode, got {self.seq_len + self.burn_in}")
+
+    def _check_choices(self) -> None:
+        from robo_asym.randomisation import available_splits
+
+        splits = available_splits()
+        for s in self.eval_splits:
+            if s not in splits:
+                raise ValueError(f"unknown randomisation split {s!r}; valid: {splits}")
+        for name, valid in (("her_strategy", HER_STRATEGIES), ("eval_weights", ACTOR_WEIGHTS), ("device", DEVICES)):
+            if getattr(self, name) not in valid:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: {list(valid)}")
+
+    def _check_rates(self) -> None:
         if not (math.isfinite(self.updates_per_step) and self.updates_per_step > 0):
             raise ValueError(f"updates_per_step must be > 0, got {self.updates_per_step}")
-        if self.her_strategy not in HER_STRATEGIES:
-            raise ValueError(f"unknown her_strategy {self.her_strategy!r}; valid: {list(HER_STRATEGIES)}")
-        if self.eval_weights not in ACTOR_WEIGHTS:
-            raise ValueError(f"unknown eval_weights {self.eval_weights!r}; valid: {list(ACTOR_WEIGHTS)}")
-        if self.device not in DEVICES:
-            raise ValueError(f"unknown device {self.device!r}; valid: {list(DEVICES)}")
         if not (math.isfinite(self.time_limit_minutes) and self.time_limit_minutes >= 0):
             raise ValueError(f"time_limit_minutes must be >= 0 (0: no limit), got {self.time_limit_minutes}")
         if not (math.isfinite(self.demo_noise) and self.demo_noise >= 0):
@@ -141,13 +139,6 @@ class TrainConfig:
                 f"demo_fraction={self.demo_fraction} and agent.bc_weight={self.agent.bc_weight} need demonstrations; "
                 "set demo_episodes > 0 (or both to 0)"
             )
-        if not 0.0 <= self.flicker <= 1.0:
-            raise ValueError(f"flicker must be in [0, 1], got {self.flicker}")
-        if not (math.isfinite(self.strength) and self.strength >= 0):
-            raise ValueError(f"strength must be >= 0, got {self.strength}")
-        if self.seq_len + self.burn_in > 50:
-            raise ValueError(f"seq_len + burn_in must fit a 50-step episode, got {self.seq_len + self.burn_in}")
-        object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
 
     @property
     def obs_mode(self) -> str:
@@ -155,9 +146,18 @@ class TrainConfig:
         a = self.agent
         return "pixels" if (a.uses_pixel_actor or a.uses_history_critic) else "state"
 
+    @property
+    def task(self) -> str:
+        return self.env.task
+
+    def eval_env(self, split: Any) -> EnvConfig:
+        """The training world with another randomisation split (what evaluation on ``split`` runs in)."""
+        return self.env.replace(randomization=split)
+
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["eval_splits"] = list(self.eval_splits)
+        d["env"] = self.env.to_dict()
         d["agent"] = self.agent.to_dict()
         return d
 
@@ -171,9 +171,12 @@ class TrainConfig:
         agent = d.pop("agent", {})
         if not isinstance(agent, AgentConfig):
             agent = AgentConfig.from_dict(agent)
+        env = d.pop("env", {})
+        if not isinstance(env, EnvConfig):
+            env = EnvConfig.from_dict(env)
         if "eval_splits" in d:
             d["eval_splits"] = tuple(d["eval_splits"])
-        return cls(agent=agent, **d)
+        return cls(agent=agent, env=env, **d)
 
 
 def available_presets() -> list[str]:
@@ -187,5 +190,4 @@ def load_preset(name: str) -> TrainConfig:
         raise ValueError(f"unknown preset {name!r}; valid: {names}")
     raw = json.loads((PRESET_DIR / f"{name}.json").read_text())
     raw.pop("_doc", None)
-    agent = AgentConfig(**raw.pop("agent", {}))
-    return TrainConfig.from_dict({**raw, "agent": agent})
+    return TrainConfig.from_dict(raw)

@@ -69,7 +69,9 @@ def _train_eval_export(out: Path, task: str, seed: int) -> None:
     from robo_asym.evaluation.cli import eval_main
     from robo_asym.train.loop import Trainer
 
-    cfg = dataclasses.replace(load_preset("debug"), task=task, seed=seed, total_steps=500, eval_splits=("train",))
+    base = load_preset("debug")
+    cfg = dataclasses.replace(base, env=base.env.replace(task=task), seed=seed, total_steps=500,
+                              eval_splits=("train",))
     print(f"training the debug preset on {task} for {cfg.total_steps} steps (a smoke run, not a trained policy)")
     Trainer(cfg, out / "run", overwrite=True, progress=False).run()
     code = eval_main([str(out / "run"), "--expert", task, "--episodes", "4", "--seed", str(seed),

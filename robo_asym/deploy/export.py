@@ -18,19 +18,13 @@ EXPORT_FORMATS = ("torchscript", "onnx")
 
 def load_agent(run_or_checkpoint: str | Path, device: str = "cpu") -> tuple[Any, Any, dict[str, Any]]:
     """(agent, TrainConfig, checkpoint dict) from a run directory or a checkpoint file."""
-    import robo_asym
     from robo_asym.algorithms.td3 import AsymmetricAgent
     from robo_asym.config import TrainConfig
     from robo_asym.networks import native_bfloat16
     from robo_asym.specs import ObsSpec
     from robo_asym.train.checkpoint import load_checkpoint
 
-    ckpt = load_checkpoint(run_or_checkpoint)
-    if ckpt.get("version") != robo_asym.__version__:
-        raise ValueError(
-            f"checkpoint {ckpt['path']} was written by robo_asym {ckpt.get('version')}; this is "
-            f"{robo_asym.__version__} (incompatible version)"
-        )
+    ckpt = load_checkpoint(run_or_checkpoint)  # refuses newer schemas, migrates older ones
     cfg = TrainConfig.from_dict(ckpt["config"])
     spec = ObsSpec.from_dict(ckpt["obs_spec"])
     agent = AsymmetricAgent(cfg.agent, spec, torch.device(device), torch.Generator().manual_seed(0))

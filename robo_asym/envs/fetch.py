@@ -14,8 +14,8 @@ Every reset draws a :class:`~robo_asym.randomisation.DomainSample` from the env'
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
+import dataclasses
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -24,58 +24,15 @@ import numpy as np
 from gymnasium import spaces
 
 from robo_asym import specs
-from robo_asym.envs.tasks import TaskSpec, get_task, mat2euler
-from robo_asym.randomisation import GROUPS, DomainModder, DomainSample, ImageNoise, Split, get_split
+from robo_asym.envs.config import EnvConfig
+from robo_asym.envs.tasks import get_task, mat2euler
+from robo_asym.randomisation import DomainModder, DomainSample, ImageNoise
 from robo_asym.rendering.renderer import CAMERAS, OffscreenRenderer
 from robo_asym.rewards import sparse_goal_reward
 
-OBS_MODES = ("pixels", "state")
 RENDER_MODES = (None, "rgb_array")
 ACTION_SCALE = 0.05  # metres of gripper displacement per unit action (gymnasium-robotics)
 _GRIPPER_QUAT_DELTA = np.array([1.0, 0.0, 1.0, 0.0])
-
-
-def validate_options(
-    *,
-    task: str,
-    randomization: str | Split | Mapping[str, Any],
-    image_size: int,
-    obs_mode: str,
-    flicker: float,
-    camera: str,
-    strength: float,
-    groups: Sequence[str] | None,
-    group_strength: Mapping[str, float] | None,
-    render_mode: str | None,
-) -> tuple[TaskSpec, Split, dict[str, float]]:
-    """Check every option before any MuJoCo work; returns (task, split, per-group strengths)."""
-    spec = get_task(task)
-    split = get_split(randomization)
-    if obs_mode not in OBS_MODES:
-        raise ValueError(f"unknown obs_mode {obs_mode!r}; valid: {list(OBS_MODES)}")
-    if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or not 16 <= image_size <= 1024:
-        raise ValueError(f"image_size must be a whole number in 16..1024, got {image_size!r}")
-    if not (isinstance(flicker, (int, float)) and 0.0 <= float(flicker) <= 1.0):
-        raise ValueError(f"flicker must be a probability in [0, 1], got {flicker!r}")
-    if camera not in CAMERAS:
-        raise ValueError(f"unknown camera {camera!r}; valid: {sorted(CAMERAS)}")
-    if not (isinstance(strength, (int, float)) and math.isfinite(strength) and strength >= 0):
-        raise ValueError(f"strength must be a finite number >= 0, got {strength!r}")
-    if render_mode not in RENDER_MODES:
-        raise ValueError(f"unknown render_mode {render_mode!r}; valid: {list(RENDER_MODES)}")
-    enabled = list(GROUPS) if groups is None else list(groups)
-    bad = [g for g in enabled if g not in GROUPS]
-    if bad:
-        raise ValueError(f"unknown randomisation group(s) {bad}; valid: {list(GROUPS)}")
-    group_strength = dict(group_strength or {})
-    bad = [g for g in group_strength if g not in GROUPS]
-    if bad:
-        raise ValueError(f"unknown randomisation group(s) {bad} in group_strength; valid: {list(GROUPS)}")
-    for g, v in group_strength.items():
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"group_strength[{g!r}] must be a finite number >= 0, got {v!r}")
-    strengths = {g: (float(strength) * float(group_strength.get(g, 1.0)) if g in enabled else 0.0) for g in GROUPS}
-    return spec, split, strengths
 
 
 class FetchEnv(gym.Env):
@@ -85,36 +42,33 @@ class FetchEnv(gym.Env):
 
     def __init__(
         self,
-        task: str = "push",
+        task: str | EnvConfig = "push",
         *,
-        randomization: str | Split | Mapping[str, Any] = "train",
-        image_size: int = 84,
-        obs_mode: str = "pixels",
         seed: int | None = None,
-        flicker: float = 0.0,
-        camera: str = "front",
-        strength: float = 1.0,
-        groups: Sequence[str] | None = None,
-        group_strength: Mapping[str, float] | None = None,
         render_mode: str | None = None,
+        **options: Any,
     ) -> None:
-        self.task, self.split, self.strengths = validate_options(
-            task=task,
-            randomization=randomization,
-            image_size=image_size,
-            obs_mode=obs_mode,
-            flicker=flicker,
-            camera=camera,
-            strength=strength,
-            groups=groups,
-            group_strength=group_strength,
-            render_mode=render_mode,
-        )
+        """``task``: an :class:`EnvConfig`, or a task name with the EnvConfig fields as keywords."""
+        if render_mode not in RENDER_MODES:
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: {list(RENDER_MODES)}")
+        if isinstance(task, EnvConfig):
+            if options:
+                raise ValueError(f"pass either an EnvConfig or options, not both (got {sorted(options)})")
+            config = task
+        else:
+            valid = [f.name for f in dataclasses.fields(EnvConfig) if f.name != "task"]
+            unknown = sorted(set(options) - set(valid))
+            if unknown:
+                raise ValueError(f"unknown option(s) {unknown}; valid: {sorted([*valid, 'seed', 'render_mode'])}")
+            config = EnvConfig(task=task, **options)
+        self.config = config
+        self.task, self.split, self.strengths = get_task(config.task), config.split, config.strengths()
+        obs_mode, image_size, camera = config.obs_mode, config.image_size, config.camera
         from robo_asym.scenes import build_model
 
         self.obs_mode = obs_mode
         self.image_size = int(image_size)
-        self.flicker = float(flicker)
+        self.flicker = config.flicker
         self.camera = camera
         self.render_mode = render_mode
         self.model = build_model(has_object=self.task.has_object, gripper_actuated=self.task.gripper_actuated)
@@ -188,7 +142,6 @@ class FetchEnv(gym.Env):
         self.initial_gripper_xpos = d.site_xpos[self._grip_site].copy()
         self.height_offset = float(d.site_xpos[self._obj_site][2]) if self.task.has_object else 0.0
         self._initial = (d.time, d.qpos.copy(), d.qvel.copy(), d.mocap_pos.copy(), d.mocap_quat.copy())
-        self.modder.defaults["eq_data"] = m.eq_data.copy()
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -2,6 +2,12 @@
 attribution of a transfer gap to randomisation groups, several runs side by side, the scripted
 expert as a reference row, rerun recordings.
 
+Each run is evaluated in the world it was trained in: its own :class:`~robo_asym.envs.EnvConfig`
+(task, camera, image size, strength and group strengths, flicker), with only the randomisation split
+changed per split. ``--flicker`` and ``--strength`` override those values for every row (the
+scripted expert's reference row otherwise uses 84 px images from the front camera). ``eval.json``
+records the env config each row ran in.
+
 ``--attribute heldout`` answers "which of heldout's changes breaks the policy?": for every group
 (texture, colour, lighting, camera, ...) that heldout randomises differently from the run's training
 split, it evaluates the training split with only that group taken from heldout.
@@ -9,19 +15,28 @@ split, it evaluates the training split with only that group taken from heldout.
 ``--weights online,target`` evaluates each run with its trained actor and with the Polyak-averaged
 target actor side by side (default: the weights the run names in ``eval_weights``).
 
-Every input is checked before any checkpoint is loaded or episode run; outputs are written atomically.
+Every input is checked, and every checkpoint loaded (once), before any episode runs; outputs are
+written atomically.
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import math
 import multiprocessing as mp
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from robo_asym.envs.config import EnvConfig
 from robo_asym.io import atomic_write_json, git_revision
+from robo_asym.randomisation import sweep_factors
+
+#: sweep factor -> randomisation groups scaled by the level (others stay as in ``train``).
+SWEEP_FACTORS: dict[str, tuple[str, ...]] = sweep_factors()
+#: The scripted expert's reference row: the images a pixel run would see by default.
+EXPERT_IMAGE_SIZE, EXPERT_CAMERA = 84, "front"
 
 
 class _Target(NamedTuple):
@@ -31,15 +46,38 @@ class _Target(NamedTuple):
     weights: str
 
 
-#: sweep factor -> randomisation groups scaled by the level (others stay as in ``train``).
-SWEEP_FACTORS: dict[str, tuple[str, ...]] = {
-    "camera": ("camera",),
-    "lighting": ("lighting",),
-    "texture": ("texture", "colour"),
-    "dynamics": ("dynamics",),
-    "noise": ("noise",),
-    "strength": (),  # every group: the global strength
-}
+class _Entry(NamedTuple):
+    """One row of the report: a run's actor (or the scripted expert) and the world it is evaluated in."""
+
+    name: str
+    target: _Target | None
+    expert: str | None
+    config: dict[str, Any]
+    """The run's training config as saved (for the expert: its env options)."""
+    env: EnvConfig
+    """The run's training world with the CLI's overrides; each split row replaces only the split."""
+    agent: Any
+    """The loaded agent (one per checkpoint, shared by its weight rows); None for the expert."""
+
+
+class EvalPlan(NamedTuple):
+    """Everything ``robo-asym eval`` will do, validated (and every checkpoint loaded) up front."""
+
+    entries: tuple[_Entry, ...]
+    splits: tuple[str, ...]
+    episodes: int
+    seed: int
+    num_envs: int
+    overrides: dict[str, float]
+    """EnvConfig fields given on the command line (--flicker, --strength), applied to every row."""
+    sweep: str | None
+    levels: tuple[float, ...]
+    attribute: str | None
+    attribution: dict[str, tuple[Any, list[str]]]
+    """Run name -> (its training split, the groups ``attribute`` randomises differently)."""
+    out: Path
+    rerun: str | None
+    rerun_episodes: int
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,72 +99,57 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", default=None,
                    help="actor weights: online, target or online,target (one row each); "
                         "default: the run's eval_weights")
+    p.add_argument("--flicker", type=float, default=None, metavar="P",
+                   help="probability per step that the actor's image is blanked, for every row "
+                        "(default: each run's own training value; the expert: 0)")
+    p.add_argument("--strength", type=float, default=None, metavar="S",
+                   help="global randomisation strength for every row (default: each run's own; the expert: 1)")
     return p
-
-
-def _worker(target: _Target | None, expert: str | None, kwargs: dict[str, Any], start: int,
-            count: int) -> list[dict]:
-    policy, _, _ = _policy_for(target, expert)
-    import robo_asym  # noqa: F401  (GL backend before mujoco)
-    from robo_asym.evaluation.core import evaluate
-
-    res = evaluate(policy, **{**kwargs, "seed": kwargs["seed"] + start, "episodes": count}, per_episode=True)
-    return res["per_episode"]
-
-
-def _policy_for(target: _Target | None, expert: str | None):
-    from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy
-
-    if target is None:
-        return ExpertPolicy(expert), None, None
-    from robo_asym.deploy.export import load_agent
-
-    agent, cfg, ckpt = load_agent(target.path)
-    return AgentPolicy(agent, target.weights), agent, (cfg, ckpt)
-
-
-def _run_one(target, expert, kwargs, num_envs, recorder=None, record_episodes=0, agent=None) -> dict[str, Any]:
-    from robo_asym.evaluation.core import evaluate, summarise
-
-    n = kwargs["episodes"]
-    if num_envs <= 1:
-        policy, agent_, _ = _policy_for(target, expert)
-        q_fn = agent_.critic_value if agent_ is not None else None
-        return evaluate(policy, **kwargs, recorder=recorder, record_episodes=record_episodes, q_fn=q_fn)
-    chunks, start = [], 0
-    per = -(-n // num_envs)
-    while start < n:
-        chunks.append((start, min(per, n - start)))
-        start += per
-    ctx = mp.get_context("forkserver")
-    with cf.ProcessPoolExecutor(max_workers=num_envs, mp_context=ctx) as pool:
-        futs = [pool.submit(_worker, target, expert, kwargs, s, c) for s, c in chunks]
-        episodes = [e for f in futs for e in f.result()]
-    if recorder is not None and record_episodes:
-        policy, agent_, _ = _policy_for(target, expert)
-        q_fn = agent_.critic_value if agent_ is not None else None
-        evaluate(policy, **{**kwargs, "episodes": min(record_episodes, n)}, recorder=recorder,
-                 record_episodes=record_episodes, q_fn=q_fn)
-    return summarise(episodes, seed=kwargs["seed"])
 
 
 def eval_main(argv: Sequence[str]) -> int:
     import sys
 
     try:
-        return _eval(build_parser().parse_args(list(argv)))
+        return execute(validate(build_parser().parse_args(list(argv))))
     except ValueError as exc:
         print(f"robo-asym eval: error: {exc}", file=sys.stderr)
         return 2
 
 
-def _eval(args: argparse.Namespace) -> int:
-    from robo_asym.envs.tasks import TASKS
-    from robo_asym.evaluation.report import bar_chart, markdown_table, sweep_chart, write_markdown
+# ---------------------------------------------------------------------------------------------- validation
+def validate(args: argparse.Namespace) -> EvalPlan:
+    """Check every input and load every checkpoint (once); raises ValueError before any episode runs."""
+    splits = _check_rows(args)
+    levels = _parse_levels(args) if args.sweep else []
     from robo_asym.randomisation import available_splits
-    from robo_asym.train.checkpoint import load_checkpoint
 
-    # ---- validate everything first
+    if args.attribute is not None and args.attribute not in available_splits():
+        raise ValueError(f"unknown --attribute split {args.attribute!r}; valid: {available_splits()}")
+    if args.rerun and not args.rerun.endswith(".rrd"):
+        raise ValueError(f"--rerun must name a .rrd file, got {args.rerun!r}")
+    overrides = _parse_overrides(args)
+    weights = _parse_weights(args)
+    entries = _load_runs(args.targets, weights, overrides, bool(args.rerun))
+    if args.expert:
+        entries.append(_expert_entry(args.expert, overrides, bool(args.rerun)))
+    tasks = {e.env.task for e in entries}
+    if len(tasks) > 1:
+        raise ValueError(f"runs are from different tasks {sorted(tasks)}; compare runs of one task")
+    attribution = _attribution_plan(entries, args.attribute) if args.attribute else {}
+    return EvalPlan(
+        entries=tuple(entries), splits=tuple(splits), episodes=args.episodes, seed=args.seed,
+        num_envs=args.num_envs, overrides=overrides, sweep=args.sweep, levels=tuple(levels),
+        attribute=args.attribute, attribution=attribution, out=Path(args.out), rerun=args.rerun,
+        rerun_episodes=args.rerun_episodes,
+    )
+
+
+def _check_rows(args: argparse.Namespace) -> list[str]:
+    """Targets / expert, splits, episode and worker counts; returns the splits."""
+    from robo_asym.envs.tasks import TASKS
+    from robo_asym.randomisation import available_splits
+
     if not args.targets and not args.expert:
         raise ValueError("give at least one run directory / checkpoint, or --expert TASK")
     if args.expert and args.expert not in TASKS:
@@ -140,161 +163,257 @@ def _eval(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.num_envs < 1:
         raise ValueError(f"--num-envs must be >= 1, got {args.num_envs}")
-    levels: list[float] = []
-    if args.sweep:
-        try:
-            levels = [float(x) for x in args.levels.split(",") if x.strip()]
-        except ValueError as exc:
-            raise ValueError(f"--levels must be comma-separated numbers, got {args.levels!r}") from exc
-        if not levels or any(v < 0 for v in levels):
-            raise ValueError(f"--levels must be non-negative numbers, got {args.levels!r}")
-    if args.attribute is not None and args.attribute not in valid:
-        raise ValueError(f"unknown --attribute split {args.attribute!r}; valid: {valid}")
-    if args.rerun and not args.rerun.endswith(".rrd"):
-        raise ValueError(f"--rerun must name a .rrd file, got {args.rerun!r}")
-    weights = None if args.weights is None else [w.strip() for w in args.weights.split(",") if w.strip()]
-    if weights is not None:
-        from robo_asym.algorithms.config import ACTOR_WEIGHTS
+    return splits
 
-        if not weights or set(weights) - set(ACTOR_WEIGHTS) or len(set(weights)) < len(weights):
-            raise ValueError(f"--weights must be distinct names from {list(ACTOR_WEIGHTS)}, got {args.weights!r}")
-        if not args.targets:
-            raise ValueError("--weights applies to trained runs; the scripted expert has none")
-    entries: list[tuple[str, _Target | None, str | None, dict]] = []  # (name, target, expert, train config)
-    tasks = set()
-    for t in args.targets:
-        ck = load_checkpoint(t)  # missing / corrupt / foreign checkpoints fail here, before any episode
-        import robo_asym
 
-        if ck.get("version") != robo_asym.__version__:
-            raise ValueError(f"{t}: checkpoint from robo_asym {ck.get('version')}, this is {robo_asym.__version__}")
-        run_weights = weights or [ck["config"].get("eval_weights", "online")]
+def _parse_levels(args: argparse.Namespace) -> list[float]:
+    try:
+        levels = [float(x) for x in args.levels.split(",") if x.strip()]
+    except ValueError as exc:
+        raise ValueError(f"--levels must be comma-separated numbers, got {args.levels!r}") from exc
+    if not levels or any(not (math.isfinite(v) and v >= 0) for v in levels):
+        raise ValueError(f"--levels must be non-negative numbers, got {args.levels!r}")
+    return levels
+
+
+def _parse_overrides(args: argparse.Namespace) -> dict[str, float]:
+    """--flicker / --strength as EnvConfig fields (only those given)."""
+    if args.flicker is not None and not 0.0 <= args.flicker <= 1.0:
+        raise ValueError(f"--flicker must be a probability in [0, 1], got {args.flicker}")
+    if args.strength is not None and not (math.isfinite(args.strength) and args.strength >= 0):
+        raise ValueError(f"--strength must be a finite number >= 0, got {args.strength}")
+    return {k: float(v) for k, v in (("flicker", args.flicker), ("strength", args.strength)) if v is not None}
+
+
+def _parse_weights(args: argparse.Namespace) -> list[str] | None:
+    if args.weights is None:
+        return None
+    from robo_asym.algorithms.config import ACTOR_WEIGHTS
+
+    weights = [w.strip() for w in args.weights.split(",") if w.strip()]
+    if not weights or set(weights) - set(ACTOR_WEIGHTS) or len(set(weights)) < len(weights):
+        raise ValueError(f"--weights must be distinct names from {list(ACTOR_WEIGHTS)}, got {args.weights!r}")
+    if not args.targets:
+        raise ValueError("--weights applies to trained runs; the scripted expert has none")
+    return weights
+
+
+def _load_runs(targets: Sequence[str], weights: list[str] | None, overrides: dict[str, float],
+               record: bool) -> list[_Entry]:
+    """One entry per run and actor weights, each with the run's loaded agent and its training world."""
+    from robo_asym.deploy.export import load_agent
+
+    entries = []
+    for t in targets:
+        # missing / corrupt / foreign / incompatible checkpoints fail here, before any episode
+        agent, cfg, ckpt = load_agent(t)
+        pixels = cfg.obs_mode == "pixels" or record
+        env = cfg.env.replace(obs_mode="pixels" if pixels else "state", **overrides)
+        run_weights = weights or [cfg.eval_weights]
         for w in run_weights:
             name = (Path(t).name or t) + (f":{w}" if len(run_weights) > 1 else "")
-            entries.append((name, _Target(str(ck["path"]), w), None, ck["config"]))
-        tasks.add(ck["config"]["task"])
-    if args.expert:
-        entries.append((f"expert:{args.expert}", None, args.expert, {"task": args.expert, "image_size": 84,
-                                                                      "camera": "front"}))
-        tasks.add(args.expert)
-    if len(tasks) > 1:
-        raise ValueError(f"runs are from different tasks {sorted(tasks)}; compare runs of one task")
-    plan = _attribution_plan(entries, args.attribute) if args.attribute else {}
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-
-    recorder = None
-    if args.rerun:
-        from robo_asym.evaluation.recording import RolloutRecorder
-
-        recorder = RolloutRecorder(args.rerun)
-    report: dict[str, Any] = {"seed": args.seed, "episodes": args.episodes, "revision": git_revision(), "runs": {}}
-    try:
-        for name, target, expert, cfg in entries:
-            base = _env_kwargs(cfg, target, args)
-            res_splits = {}
-            for split in splits:
-                if recorder is not None:
-                    recorder.set_source(run=name, weights=target.weights if target else "expert", split=split)
-                res_splits[split] = _run_one(target, expert, {**base, "split": split}, args.num_envs,
-                                             recorder, args.rerun_episodes)
-                r = res_splits[split]
-                print(f"{name:>24} {split:>8}: success {r['success_rate']:.2f} "
-                      f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m")
-            report["runs"][name] = {"checkpoint": target and target.path, "weights": target and target.weights,
-                                    "config": cfg, "splits": res_splits}
-        if len(entries) == 1:
-            only = report["runs"][entries[0][0]]
-            report.update(splits=only["splits"], checkpoint=only["checkpoint"], weights=only["weights"],
-                          config=only["config"])
-        table = {n: r["splits"] for n, r in report["runs"].items()}
-        atomic_write_json(out / "eval.json", report)
-        write_markdown(out / "eval.md", f"# Evaluation (seed {args.seed}, {args.episodes} episodes per split)\n\n"
-                       + markdown_table(table))
-        bar_chart(table, out / "eval.png")
-        if args.sweep:
-            curves: dict[str, list] = {}
-            for name, target, expert, cfg in entries:
-                base = _env_kwargs(cfg, target, args)
-                pts = []
-                for level in levels:
-                    kw = {**base, "split": "train"}
-                    if args.sweep == "strength":
-                        kw["strength"] = level
-                    else:
-                        kw["group_strength"] = {g: level for g in SWEEP_FACTORS[args.sweep]}
-                    r = _run_one(target, expert, kw, args.num_envs)
-                    print(f"{name:>24} {args.sweep}={level:<4}: success {r['success_rate']:.2f}")
-                    pts.append((level, r))
-                curves[name] = pts
-            atomic_write_json(out / f"sweep_{args.sweep}.json", {
-                "factor": args.sweep, "groups": list(SWEEP_FACTORS[args.sweep]) or "all", "levels": levels,
-                "seed": args.seed, "episodes": args.episodes,
-                "runs": {n: [{"level": lv, **r} for lv, r in pts] for n, pts in curves.items()},
-            })
-            sweep_chart(args.sweep, curves, out / f"sweep_{args.sweep}.png")
-        if args.attribute:
-            _attribute(entries, plan, args, out)
-    finally:
-        if recorder is not None:
-            recorder.close()
-    print(f"wrote {out / 'eval.json'}, {out / 'eval.md'}, {out / 'eval.png'}"
-          + (f", {args.rerun}" if args.rerun else ""))
-    return 0
+            entries.append(_Entry(name, _Target(str(ckpt["path"]), w), None, ckpt["config"], env, agent))
+    return entries
 
 
-def _attribution_plan(entries: list, donor: str) -> dict[str, tuple[str, list[str]]]:
+def _expert_entry(task: str, overrides: dict[str, float], record: bool) -> _Entry:
+    env = EnvConfig(task=task, image_size=EXPERT_IMAGE_SIZE, camera=EXPERT_CAMERA,
+                    obs_mode="pixels" if record else "state", **overrides)
+    config = {"task": task, "image_size": EXPERT_IMAGE_SIZE, "camera": EXPERT_CAMERA}
+    return _Entry(f"expert:{task}", None, task, config, env, None)
+
+
+def _attribution_plan(entries: Sequence[_Entry], donor: str) -> dict[str, tuple[Any, list[str]]]:
     """Run name -> (its training split, the groups ``donor`` randomises differently); checked up front."""
     from robo_asym.randomisation import differing_groups
 
     plan = {}
-    for name, _, _, cfg in entries:
-        base_split = cfg.get("randomization", "train")
-        base_split = base_split if isinstance(base_split, str) else "train"
-        groups = differing_groups(base_split, donor)
+    for e in entries:
+        # a registered split by name; a run trained on a Split / dict spec keeps its resolved Split
+        base = e.env.randomization if isinstance(e.env.randomization, str) else e.env.split
+        groups = differing_groups(base, donor)
         if not groups:
-            raise ValueError(f"split {donor!r} randomises every group as {base_split!r} does: nothing to attribute")
-        plan[name] = (base_split, groups)
+            raise ValueError(f"split {donor!r} randomises every group as {e.env.split_name!r} does: "
+                             "nothing to attribute")
+        plan[e.name] = (base, groups)
     return plan
 
 
-def _attribute(entries: list, plan: dict[str, tuple[str, list[str]]], args: argparse.Namespace, out: Path) -> None:
-    """Per run: its training split with each differing group swapped in from ``args.attribute``."""
-    from robo_asym.evaluation.report import write_markdown
-    from robo_asym.randomisation import swap_groups
+# ---------------------------------------------------------------------------------------------- rollouts
+def _policy(entry: _Entry):
+    from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy
 
-    donor = args.attribute
+    return ExpertPolicy(entry.expert) if entry.agent is None else AgentPolicy(entry.agent, entry.target.weights)
+
+
+def _policy_for(target: _Target | None, expert: str | None):
+    """A worker process's own policy (it loads the checkpoint itself)."""
+    from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy
+
+    if target is None:
+        return ExpertPolicy(expert)
+    from robo_asym.deploy.export import load_agent
+
+    agent, _, _ = load_agent(target.path)
+    return AgentPolicy(agent, target.weights)
+
+
+def _worker(target: _Target | None, expert: str | None, env: EnvConfig, seed: int, start: int,
+            count: int) -> list[dict]:
+    """Episodes ``start .. start+count`` in a worker process; ``env`` carries its resolved Split."""
+    policy = _policy_for(target, expert)
+    import robo_asym  # noqa: F401  (GL backend before mujoco)
+    from robo_asym.evaluation.core import evaluate
+
+    return evaluate(policy, env, episodes=count, seed=seed + start, per_episode=True)["per_episode"]
+
+
+def _parallel_episodes(entry: _Entry, env: EnvConfig, episodes: int, seed: int, num_envs: int) -> list[dict]:
+    # a split registered or built in this process only (run time, attribution swaps) travels whole
+    env = env.replace(randomization=env.split)
+    per = -(-episodes // num_envs)
+    chunks = [(s, min(per, episodes - s)) for s in range(0, episodes, per)]
+    ctx = mp.get_context("forkserver")
+    with cf.ProcessPoolExecutor(max_workers=num_envs, mp_context=ctx) as pool:
+        futs = [pool.submit(_worker, entry.target, entry.expert, env, seed, s, c) for s, c in chunks]
+        return [e for f in futs for e in f.result()]
+
+
+def _run_one(entry: _Entry, env: EnvConfig, plan: EvalPlan, recorder=None, record_episodes: int = 0) -> dict:
+    """``plan.episodes`` episodes of ``entry``'s policy in ``env`` (in ``plan.num_envs`` processes)."""
+    from robo_asym.evaluation.core import evaluate, summarise
+
+    q_fn = entry.agent.critic_value if entry.agent is not None else None
+    if plan.num_envs <= 1:
+        return evaluate(_policy(entry), env, episodes=plan.episodes, seed=plan.seed, recorder=recorder,
+                        record_episodes=record_episodes, q_fn=q_fn)
+    rows = _parallel_episodes(entry, env, plan.episodes, plan.seed, plan.num_envs)
+    if recorder is not None and record_episodes:
+        evaluate(_policy(entry), env, episodes=min(record_episodes, plan.episodes), seed=plan.seed,
+                 recorder=recorder, record_episodes=record_episodes, q_fn=q_fn)
+    return summarise(rows, seed=plan.seed)
+
+
+# ---------------------------------------------------------------------------------------------- execution
+def execute(plan: EvalPlan) -> int:
+    """Run every row of ``plan`` and write eval.json / eval.md / eval.png (and sweep_*, attribute_*)."""
+    plan.out.mkdir(parents=True, exist_ok=True)
+    recorder = None
+    if plan.rerun:
+        from robo_asym.evaluation.recording import RolloutRecorder
+
+        recorder = RolloutRecorder(plan.rerun)
+    try:
+        _write_report(plan, _split_rows(plan, recorder))
+        if plan.sweep:
+            _sweep(plan)
+        if plan.attribute:
+            _attribute(plan)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    out = plan.out
+    print(f"wrote {out / 'eval.json'}, {out / 'eval.md'}, {out / 'eval.png'}"
+          + (f", {plan.rerun}" if plan.rerun else ""))
+    return 0
+
+
+def _split_rows(plan: EvalPlan, recorder) -> dict[str, Any]:
+    """The eval.json report: every entry on every split, each in its own world with that split."""
+    report: dict[str, Any] = {"seed": plan.seed, "episodes": plan.episodes, "overrides": plan.overrides,
+                              "revision": git_revision(), "runs": {}}
+    for e in plan.entries:
+        results, envs = {}, {}
+        for split in plan.splits:
+            env = e.env.replace(randomization=split)
+            if recorder is not None:
+                recorder.set_source(run=e.name, weights=e.target.weights if e.target else "expert", split=split)
+            results[split] = r = _run_one(e, env, plan, recorder, plan.rerun_episodes)
+            envs[split] = env.to_dict()
+            print(f"{e.name:>24} {split:>8}: success {r['success_rate']:.2f} "
+                  f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m")
+        report["runs"][e.name] = {"checkpoint": e.target and e.target.path, "weights": e.target and e.target.weights,
+                                  "config": e.config, "env": envs, "splits": results}
+    if len(plan.entries) == 1:
+        only = report["runs"][plan.entries[0].name]
+        report.update(splits=only["splits"], checkpoint=only["checkpoint"], weights=only["weights"],
+                      config=only["config"], env=only["env"])
+    return report
+
+
+def _write_report(plan: EvalPlan, report: dict[str, Any]) -> None:
+    from robo_asym.evaluation.report import bar_chart, markdown_table, write_markdown
+
+    table = {n: r["splits"] for n, r in report["runs"].items()}
+    atomic_write_json(plan.out / "eval.json", report)
+    write_markdown(plan.out / "eval.md", f"# Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)\n\n"
+                   + markdown_table(table))
+    bar_chart(table, plan.out / "eval.png")
+
+
+def _sweep_env(base: EnvConfig, factor: str, level: float) -> EnvConfig:
+    """The ``train`` split in ``base``'s world with ``factor`` scaled by ``level``."""
+    env = base.replace(randomization="train")
+    if factor == "strength":
+        return env.replace(strength=level)
+    return env.replace(group_strength={**env.group_strength, **{g: level for g in SWEEP_FACTORS[factor]}})
+
+
+def _sweep(plan: EvalPlan) -> None:
+    """Success per level of ``plan.sweep`` per entry: sweep_<factor>.json and .png."""
+    from robo_asym.evaluation.report import sweep_chart
+
+    curves: dict[str, list] = {}
+    envs: dict[str, list[dict[str, Any]]] = {}
+    for e in plan.entries:
+        pts, envs[e.name] = [], []
+        for level in plan.levels:
+            env = _sweep_env(e.env, plan.sweep, level)
+            r = _run_one(e, env, plan)
+            print(f"{e.name:>24} {plan.sweep}={level:<4}: success {r['success_rate']:.2f}")
+            pts.append((level, r))
+            envs[e.name].append(env.to_dict())
+        curves[e.name] = pts
+    atomic_write_json(plan.out / f"sweep_{plan.sweep}.json", {
+        "factor": plan.sweep, "groups": list(SWEEP_FACTORS[plan.sweep]) or "all", "levels": list(plan.levels),
+        "seed": plan.seed, "episodes": plan.episodes, "overrides": plan.overrides,
+        "runs": {n: [{"level": lv, **r, "env": env} for (lv, r), env in zip(pts, envs[n])]
+                 for n, pts in curves.items()},
+    })
+    sweep_chart(plan.sweep, curves, plan.out / f"sweep_{plan.sweep}.png")
+
+
+def _attribute(plan: EvalPlan) -> None:
+    """Per run: its training split with each differing group swapped in from ``plan.attribute``."""
+    from robo_asym.randomisation import get_split, swap_groups
+
+    donor = plan.attribute
     runs: dict[str, dict[str, Any]] = {}
-    for name, target, expert, cfg in entries:
-        base_split, groups = plan[name]
-        base = _env_kwargs(cfg, target, args)
+    for e in plan.entries:
+        base, groups = plan.attribution[e.name]
+        base_name = get_split(base).name
         rows = {}
-        for label, swap in [(base_split, None), *((f"{g} from {donor}", [g]) for g in groups), (donor, groups)]:
-            split = base_split if swap is None else swap_groups(base_split, donor, swap)
-            rows[label] = _run_one(target, expert, {**base, "split": split}, args.num_envs)
-            r = rows[label]
-            print(f"{name:>24} {label:>22}: success {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]")
-        runs[name] = {"base": base_split, "groups": groups, "rows": rows}
-    atomic_write_json(out / f"attribute_{donor}.json", {"donor": donor, "seed": args.seed,
-                                                        "episodes": args.episodes, "runs": runs})
-    text = (f"# Transfer attribution to {donor} (seed {args.seed}, {args.episodes} episodes per row)\n\n"
+        for label, swap in [(base_name, None), *((f"{g} from {donor}", [g]) for g in groups), (donor, groups)]:
+            split = base if swap is None else swap_groups(base, donor, swap)
+            rows[label] = r = _run_one(e, e.env.replace(randomization=split), plan)
+            print(f"{e.name:>24} {label:>22}: success {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]")
+        runs[e.name] = {"base": base_name, "groups": groups, "env": e.env.replace(randomization=base).to_dict(),
+                        "rows": rows}
+    atomic_write_json(plan.out / f"attribute_{donor}.json", {"donor": donor, "seed": plan.seed,
+                                                             "episodes": plan.episodes, "overrides": plan.overrides,
+                                                             "runs": runs})
+    _write_attribution_markdown(plan, runs)
+
+
+def _write_attribution_markdown(plan: EvalPlan, runs: dict[str, dict[str, Any]]) -> None:
+    from robo_asym.evaluation.report import write_markdown
+
+    donor = plan.attribute
+    text = (f"# Transfer attribution to {donor} (seed {plan.seed}, {plan.episodes} episodes per row)\n\n"
             "Each row but the first and last is the run's training split with one group from "
             f"{donor}; the last takes all of them from {donor}.\n")
     for name, r in runs.items():
         text += f"\n## {name}\n\n| split | success (95% CI) | final dist (m) |\n|---|---|---|\n"
         text += "".join(f"| {label} | {v['success_rate']:.2f} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}] "
                         f"(n={v['episodes']}) | {v['mean_final_distance']:.3f} |\n" for label, v in r["rows"].items())
-    write_markdown(out / f"attribute_{donor}.md", text)
-
-
-def _env_kwargs(cfg: dict, target: _Target | None, args: argparse.Namespace) -> dict[str, Any]:
-    agent = cfg.get("agent", {})
-    pixels = target is not None and (agent.get("actor") != "state" or agent.get("critic") != "state")
-    return {
-        "task": cfg["task"],
-        "episodes": args.episodes,
-        "seed": args.seed,
-        "image_size": cfg.get("image_size", 84),
-        "camera": cfg.get("camera", "front"),
-        "obs_mode": "pixels" if (pixels or args.rerun) else "state",
-    }
+    write_markdown(plan.out / f"attribute_{donor}.md", text)

@@ -9,6 +9,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from robo_asym.envs.config import EnvConfig
+
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     """95% Wilson score interval for a binomial proportion (Wilson 1927)."""
@@ -68,41 +70,32 @@ class ExpertPolicy:
 
 def evaluate(
     policy: RolloutPolicy,
+    env: EnvConfig,
     *,
-    task: str,
-    split: str,
     episodes: int,
     seed: int,
-    image_size: int = 84,
-    camera: str = "front",
-    obs_mode: str = "pixels",
-    strength: float = 1.0,
-    group_strength: Mapping[str, float] | None = None,
-    flicker: float = 0.0,
     recorder: Any | None = None,
     record_episodes: int = 0,
     q_fn: Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray] | None = None,
     per_episode: bool = False,
     make_env: Callable[[], Any] | None = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` episodes; episode ``i`` uses env seed ``seed + i`` (paired across splits: the
-    same seeds give the same object and goal layouts under every split).
+    """Run ``episodes`` episodes in the world ``env``; episode ``i`` uses env seed ``seed + i`` (paired
+    across splits: the same seeds give the same object and goal layouts under every split).
 
     With a ``recorder`` (:class:`~robo_asym.evaluation.recording.RolloutRecorder`) the first
     ``record_episodes`` episodes are recorded; ``q_fn(obs_seq, actions) -> (T,)`` gives the critic's
     value of the taken actions (``obs_seq``: key -> (1, T+1, ...), actions (1, T, A)).
-    ``make_env()`` replaces ``robo_asym.make`` (e.g. another simulator behind the same observation
-    keys); ``split``, ``image_size`` and the other env arguments are then unused.
+    ``make_env()`` replaces ``robo_asym.make(env)`` (e.g. another simulator behind the same observation
+    keys); ``env`` then only names the task.
     """
     import robo_asym
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if make_env is not None:
-        env = make_env()
-    else:
-        env = robo_asym.make(task, randomization=split, image_size=image_size, camera=camera, obs_mode=obs_mode,
-                             strength=strength, group_strength=group_strength, flicker=flicker)
+    if not isinstance(env, EnvConfig):
+        raise ValueError(f"env must be an EnvConfig, got {type(env).__name__}")
+    env = make_env() if make_env is not None else robo_asym.make(env)
     rows: list[dict[str, Any]] = []
     try:
         for ep in range(episodes):

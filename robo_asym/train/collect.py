@@ -17,48 +17,48 @@ from typing import Any
 import numpy as np
 
 from robo_asym import specs
+from robo_asym.envs.config import EnvConfig
+from robo_asym.envs.tasks import get_task
 
 
-def _make_env(**kwargs):
+def _make_env(config: EnvConfig):
     import robo_asym
 
-    return robo_asym.make(**kwargs)
+    return robo_asym.make(config)
 
 
-def _make_worker_env(**kwargs):
+def _make_worker_env(config: EnvConfig):
     """In an env worker process: ignore SIGINT, so that a Ctrl-C at the terminal (sent to the whole
     process group) reaches only the trainer, which finishes the episode with the workers alive."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return _make_env(**kwargs)
+    return _make_env(config)
 
 
 class EnvPool:
-    """``num_envs`` randomised Fetch envs with batched (K, ...) observations."""
+    """``num_envs`` randomised Fetch envs of one :class:`~robo_asym.envs.EnvConfig`, with batched
+    (K, ...) observations. The config travels whole to each worker process (split spec included)."""
 
-    def __init__(self, num_envs: int, seed: int, **make_kwargs: Any) -> None:
+    def __init__(self, config: EnvConfig, num_envs: int, seed: int) -> None:
+        self.config = config
         self.num_envs = num_envs
         self.seed = seed
-        self._kwargs = make_kwargs
         self._seeded = False
+        task = get_task(config.task)
+        self.obs_spec = specs.obs_spec_for(task.has_object, config.image_size if config.obs_mode == "pixels" else None)
+        self.max_episode_steps = task.max_episode_steps
         if num_envs == 1:
-            self._env = _make_env(**make_kwargs)
+            self._env = _make_env(config)
             self._vec = None
-            self.obs_spec = self._env.obs_spec
-            self.max_episode_steps = self._env.task.max_episode_steps
         else:
             import gymnasium as gym
 
-            fns = [functools.partial(_make_worker_env, **make_kwargs) for _ in range(num_envs)]
+            # the resolved Split travels, so a split registered in this process is known in the workers
+            worker_config = config.replace(randomization=config.split)
+            fns = [functools.partial(_make_worker_env, worker_config) for _ in range(num_envs)]
             self._vec = gym.vector.AsyncVectorEnv(
                 fns, shared_memory=True, context="forkserver", autoreset_mode=gym.vector.AutoresetMode.DISABLED
             )
             self._env = None
-            from robo_asym.envs.tasks import get_task
-
-            task = get_task(make_kwargs["task"])
-            pixels = make_kwargs.get("obs_mode", "pixels") == "pixels"
-            self.obs_spec = specs.obs_spec_for(task.has_object, make_kwargs.get("image_size", 84) if pixels else None)
-            self.max_episode_steps = task.max_episode_steps
 
     def reset(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Reset all envs. The first call seeds env i with ``seed + i``; later calls continue each env's stream."""

@@ -7,7 +7,7 @@ Update schedule: after ``warmup_steps`` random steps, ``updates_per_step`` gradi
 env step (fractions accumulate), each on ``batch_size`` sequences of ``seq_len`` transitions
 (+ ``burn_in``); the actor and targets update on every ``policy_delay``-th one (TD3). With the
 ``state`` critic a critic-only update touches no image gradient, which is what makes pixel
-training fit a CPU budget (../shared/FACTS.md).
+training fit a CPU budget: on 2 cores the CNN's backward pass, not simulation, bounds the run.
 
 Demonstrations: with ``demo_episodes > 0`` the first episodes are driven by the task's scripted
 expert (plus ``demo_noise``) and go into the replay like any other episode (HER relabels them
@@ -39,6 +39,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -57,8 +58,12 @@ from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
 from robo_asym.specs import obs_spec_for
-from robo_asym.train.checkpoint import load_checkpoint, save_checkpoint
+from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint, save_checkpoint
 from robo_asym.train.collect import EnvPool, EpisodeBuffer
+
+
+class InexactResumeWarning(UserWarning):
+    """A resumed run will not reproduce the uninterrupted one (its saved replay is missing)."""
 
 
 class TrainingStopped(RuntimeError):
@@ -125,6 +130,32 @@ def _next_multiple(steps: int, every: int) -> float:
     return (steps // every + 1) * every if every else math.inf
 
 
+def _check_replay_memory(cfg: TrainConfig, obs_spec: Any, max_steps: int) -> int:
+    """The replay's size in bytes; refuses one that would not fit in the available memory."""
+    need = EpisodeReplay.bytes_needed(obs_spec, cfg.replay_capacity, max_steps)
+    avail = available_memory_bytes()
+    print(f"replay: {cfg.replay_capacity} steps, {need / 2**30:.2f} GiB"
+          + (f" (available: {avail / 2**30:.1f} GiB)" if avail else ""))
+    if avail is not None and need > 0.8 * avail:
+        raise ValueError(
+            f"the replay would take {need / 2**30:.1f} GiB but only {avail / 2**30:.1f} GiB is available; "
+            f"lower --replay-capacity (each 84x84 step costs ~{max(1, need // cfg.replay_capacity) // 1024} KiB)"
+        )
+    return need
+
+
+def _resumed_config(ckpt: dict[str, Any], total_steps: int | None, time_limit_minutes: float | None,
+                    device: str | None) -> TrainConfig:
+    """The saved run's config; on resume only when the run stops and where it computes may change (a
+    run started on a GPU can go on on a CPU; the numbers then differ in rounding only)."""
+    saved = TrainConfig.from_dict(ckpt["config"])
+    return dataclasses.replace(
+        saved, total_steps=total_steps or saved.total_steps,
+        time_limit_minutes=saved.time_limit_minutes if time_limit_minutes is None else time_limit_minutes,
+        device=saved.device if device is None else device,
+    )
+
+
 class Trainer:
     """Builds everything for one run; :meth:`run` trains to ``cfg.total_steps``."""
 
@@ -133,33 +164,15 @@ class Trainer:
                  time_limit_minutes: float | None = None, device: str | None = None) -> None:
         self.run_dir = Path(run_dir)
         self.latest_path = self.run_dir / "checkpoints" / "latest.pt"
-        ckpt = None
-        if resume:
-            ckpt = load_checkpoint(self.latest_path)
-            saved = TrainConfig.from_dict(ckpt["config"])
-            # On resume only when the run stops and where it computes may change (a run started on a
-            # GPU can go on on a CPU; the numbers then differ in rounding only, see the module notes).
-            cfg = dataclasses.replace(
-                saved, total_steps=total_steps or saved.total_steps,
-                time_limit_minutes=saved.time_limit_minutes if time_limit_minutes is None else time_limit_minutes,
-                device=saved.device if device is None else device,
-            )
+        ckpt = load_checkpoint(self.latest_path) if resume else None
+        if ckpt is not None:
+            cfg = _resumed_config(ckpt, total_steps, time_limit_minutes, device)
         elif cfg is None:
             raise ValueError("a TrainConfig is required unless resuming")
         self.cfg = cfg
         self.task = get_task(cfg.task)
-        obs_mode = cfg.obs_mode
-        obs_spec = obs_spec_for(self.task.has_object, cfg.image_size if obs_mode == "pixels" else None)
-        need = EpisodeReplay.bytes_needed(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
-        avail = available_memory_bytes()
-        self.replay_bytes = need
-        print(f"replay: {cfg.replay_capacity} steps, {need / 2**30:.2f} GiB"
-              + (f" (available: {avail / 2**30:.1f} GiB)" if avail else ""))
-        if avail is not None and need > 0.8 * avail:
-            raise ValueError(
-                f"the replay would take {need / 2**30:.1f} GiB but only {avail / 2**30:.1f} GiB is available; "
-                f"lower --replay-capacity (each 84x84 step costs ~{max(1, need // cfg.replay_capacity) // 1024} KiB)"
-            )
+        obs_spec = obs_spec_for(self.task.has_object, cfg.env.image_size if cfg.obs_mode == "pixels" else None)
+        self.replay_bytes = _check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
         self.device = resolve_device(cfg.device)
         check_encoder_precision(cfg.agent.encoder_precision, self.device)
         if not resume:
@@ -173,11 +186,7 @@ class Trainer:
         self.agent = AsymmetricAgent(cfg.agent, obs_spec, self.device, self.generator)
         self.replay = EpisodeReplay(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
         self.reward_fn = functools.partial(sparse_goal_reward, threshold=self.task.distance_threshold)
-        self.pool = EnvPool(
-            cfg.num_envs, self.seeds["envs"], task=cfg.task, randomization=cfg.randomization,
-            image_size=cfg.image_size, obs_mode=obs_mode, camera=cfg.camera, strength=cfg.strength,
-            flicker=cfg.flicker,
-        )
+        self.pool = EnvPool(cfg.env, cfg.num_envs, self.seeds["envs"])
         self.obs_spec = obs_spec
         self.demo_policy = ExpertPolicy(cfg.task)
         self.env_steps = 0
@@ -193,8 +202,8 @@ class Trainer:
         else:
             atomic_write_json(self.run_dir / "config.json", {
                 "config": cfg.to_dict(), "seed": cfg.seed, "version": robo_asym.__version__,
-                "revision": git_revision(), "machine": machine_info(), "device": str(self.device),
-                "obs_spec": obs_spec.to_dict(),
+                "schema": SCHEMA_VERSION, "revision": git_revision(), "machine": machine_info(),
+                "device": str(self.device), "obs_spec": obs_spec.to_dict(),
             })
         self.logger = make_logger(self.run_dir)
         self.progress = ProgressLine(cfg.total_steps) if progress else None
@@ -242,8 +251,7 @@ class Trainer:
         return path
 
     def _restore(self, ckpt: dict[str, Any]) -> None:
-        if ckpt.get("version") != robo_asym.__version__:
-            raise ValueError(f"checkpoint is from robo_asym {ckpt.get('version')}, this is {robo_asym.__version__}")
+        """Continue from ``ckpt`` (already migrated to the current schema by ``load_checkpoint``)."""
         self.agent.load_state_dict(ckpt["agent"])
         self.env_steps = int(ckpt["env_steps"])
         self.episodes = int(ckpt["episodes"])
@@ -253,23 +261,23 @@ class Trainer:
         self.warmup_rng.bit_generator.state = ckpt["rng"]["warmup"]
         self.generator.set_state(ckpt["rng"]["torch"])
         self.pool.set_rng_states(ckpt["env_rng"])
-        # older checkpoints lack the evaluations: summary.json then lists only this segment's
-        self.evals = list(ckpt.get("evals", []))
+        self.evals = list(ckpt["evals"])
         _drop_rows_after(self.run_dir / "metrics.jsonl", self.env_steps)
         if ckpt.get("has_replay"):
-            # checkpoints written before replay files were named by step used one replay.npz
-            self._replay_file = ckpt.get("replay_file") or "replay.npz"
+            self._replay_file = ckpt["replay_file"]
             replay_file = self.run_dir / "checkpoints" / self._replay_file
             if replay_file.is_file():
                 self.replay.load(replay_file)
             else:
-                print(f"warning: {replay_file} (the replay this checkpoint was saved with) is missing; "
-                      "the replay restarts empty, so this resume is not exact")
+                warnings.warn(f"{replay_file} (the replay this checkpoint was saved with) is missing; "
+                              "the replay restarts empty, so this resume is not exact", InexactResumeWarning,
+                              stacklevel=2)
                 self._replay_file = None
         print(f"resumed {self.run_dir} at {self.env_steps} env steps ({self.replay.num_episodes} episodes in replay)")
         if self.cfg.demo_episodes and self.episodes >= self.cfg.demo_episodes and not self.replay.num_demo_episodes:
-            print("warning: the replay was not saved (--save-replay), so its demonstrations are gone; "
-                  "batches are now drawn uniformly and the BC loss has no demonstration steps")
+            warnings.warn("the replay was not saved (--save-replay), so its demonstrations are gone; batches are "
+                          "now drawn uniformly and the BC loss has no demonstration steps", InexactResumeWarning,
+                          stacklevel=2)
 
     # ------------------------------------------------------------------ training
     def _update(self) -> None:
@@ -284,11 +292,11 @@ class Trainer:
         self.update_seconds += time.perf_counter() - t0
 
     def evaluate(self) -> dict[str, Any]:
+        """Success and final distance on each of ``eval_splits``, in the training world otherwise."""
         out: dict[str, Any] = {}
         for split in self.cfg.eval_splits:
-            res = evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), task=self.cfg.task, split=split,
-                           episodes=self.cfg.eval_episodes, seed=10_000_000 + self.cfg.seed,
-                           image_size=self.cfg.image_size, camera=self.cfg.camera, obs_mode=self.cfg.obs_mode)
+            res = evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), self.cfg.eval_env(split),
+                           episodes=self.cfg.eval_episodes, seed=10_000_000 + self.cfg.seed)
             out[f"eval/{split}/success_rate"] = res["success_rate"]
             out[f"eval/{split}/mean_final_distance"] = res["mean_final_distance"]
         self.evals.append({"env_steps": self.env_steps, **out})
@@ -300,10 +308,9 @@ class Trainer:
 
         path = self.run_dir / "recordings" / f"episode_{self.episodes:07d}.rrd"
         with RolloutRecorder(path, application_id="robo_asym_train") as rec:
-            evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), task=self.cfg.task,
-                     split=self.cfg.randomization, episodes=1,
-                     seed=20_000_000 + self.episodes, image_size=self.cfg.image_size, camera=self.cfg.camera,
-                     obs_mode="pixels", recorder=rec, record_episodes=1, q_fn=self.agent.critic_value)
+            evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), self.cfg.env.replace(obs_mode="pixels"),
+                     episodes=1, seed=20_000_000 + self.episodes, recorder=rec, record_episodes=1,
+                     q_fn=self.agent.critic_value)
         return path
 
     def _log(self, t_start: float, steps_start: int, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -324,75 +331,22 @@ class Trainer:
         return m
 
     def run(self) -> dict[str, Any]:
+        """Train to ``total_steps`` (or the time limit): whole episodes, each followed by its bookkeeping."""
         cfg = self.cfg
-        K, T = cfg.num_envs, self.task.max_episode_steps
-        buf = EpisodeBuffer(self.obs_spec, K, T)
-        t_start, steps_start = time.perf_counter(), self.env_steps
-        updates_start = self.agent.num_updates  # update_seconds counts this process only, so must this
-        next_log = _next_multiple(self.env_steps, cfg.log_every)
-        next_eval = _next_multiple(self.env_steps, cfg.eval_every)
-        next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)
-        min_episodes = max(1, math.ceil(cfg.batch_size / 8))
-        deadline = t_start + 60.0 * cfg.time_limit_minutes if cfg.time_limit_minutes else math.inf
+        buf = EpisodeBuffer(self.obs_spec, cfg.num_envs, self.task.max_episode_steps)
+        clock = _Clock(self.env_steps, self.agent.num_updates, cfg.time_limit_minutes)
+        schedule = _Schedule(self.env_steps, cfg)
         stopped_by = "total_steps"
         stop = _StopRequest()
         try:
             while self.env_steps < cfg.total_steps:
-                if time.perf_counter() >= deadline:
+                if clock.expired():
                     stopped_by = "time_limit"
                     print(f"time limit of {cfg.time_limit_minutes} min reached at {self.env_steps} env steps")
                     break
-                obs, _ = self.pool.reset()
-                buf.start(obs)
-                hidden = self.agent.initial_hidden(K)
-                first = np.ones(K, dtype=bool)
                 demo = self.episodes < cfg.demo_episodes
-                if demo:
-                    self.demo_policy.reset(K)
-                for _ in range(T):
-                    if demo:
-                        action = self._demo_actions(obs, first)
-                    elif self.env_steps < cfg.warmup_steps:
-                        action = self.warmup_rng.uniform(-1, 1, size=(K, self.obs_spec.action_dim)).astype(np.float32)
-                    else:
-                        action, hidden = self.agent.act(obs, hidden, first, explore=True)
-                    obs, reward, done, info = self.pool.step(action)
-                    buf.add(action, reward, obs)
-                    first[:] = False
-                    self.env_steps += K
-                    if self.env_steps >= cfg.warmup_steps and self.replay.num_episodes >= min_episodes:
-                        self.pending_updates += cfg.updates_per_step * K
-                        while self.pending_updates >= 1.0:
-                            self._update()
-                            self.pending_updates -= 1.0
-                    if self.progress is not None:
-                        self.progress.update(self.env_steps, self._progress_fields(t_start, steps_start))
-                    if done.all():
-                        break
-                for ep in buf.episodes():
-                    ep.pop("reward")
-                    self.replay.add_episode(ep, demo=demo)
-                    self.agent.update_normalizers(ep["obs"])
-                self.recent_success.extend(info["is_success"].tolist())
-                self.episodes += K
-                extra: dict[str, Any] = {}
-                if self.env_steps >= next_eval:
-                    extra.update(self.evaluate())
-                    next_eval = _next_multiple(self.env_steps, cfg.eval_every)
-                if self.env_steps >= next_log or extra:
-                    self._log(t_start, steps_start, extra)
-                    next_log = _next_multiple(self.env_steps, cfg.log_every)
-                if cfg.rerun_every and (self.episodes // K) % max(1, cfg.rerun_every // K) == 0:
-                    self.record_rollout()
-                saved = self.env_steps >= next_ckpt
-                if saved:
-                    self.save("latest.pt")
-                    next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)
-                if stop.requested:
-                    path = self.latest_path if saved else self.save("latest.pt")
-                    self._close()
-                    raise TrainingStopped(f"interrupted at {self.env_steps} env steps (an episode boundary); wrote "
-                                          f"{path} (resume with --resume {self.run_dir})", exit_code=130)
+                info = self._collect_episode(buf, demo, clock)
+                self._on_episode_end(buf, demo, info, schedule, clock, stop)
         except NonFiniteLossError as exc:
             self._close()
             raise TrainingStopped(
@@ -408,16 +362,83 @@ class Trainer:
             raise TrainingStopped(f"stopped at once at {self.env_steps} env steps; {kept}", exit_code=130) from exc
         finally:
             stop.restore()
+        return self._finish(clock, stopped_by)
+
+    def _collect_episode(self, buf: EpisodeBuffer, demo: bool, clock: _Clock) -> dict[str, Any]:
+        """Step all envs through one episode (expert, warm-up or actor actions), updating as scheduled."""
+        cfg, K = self.cfg, self.cfg.num_envs
+        min_episodes = max(1, math.ceil(cfg.batch_size / 8))
+        obs, _ = self.pool.reset()
+        buf.start(obs)
+        hidden = self.agent.initial_hidden(K)
+        first = np.ones(K, dtype=bool)
+        if demo:
+            self.demo_policy.reset(K)
+        info: dict[str, Any] = {}
+        for _ in range(self.task.max_episode_steps):
+            if demo:
+                action = self._demo_actions(obs, first)
+            elif self.env_steps < cfg.warmup_steps:
+                action = self.warmup_rng.uniform(-1, 1, size=(K, self.obs_spec.action_dim)).astype(np.float32)
+            else:
+                action, hidden = self.agent.act(obs, hidden, first, explore=True)
+            obs, reward, done, info = self.pool.step(action)
+            buf.add(action, reward, obs)
+            first[:] = False
+            self.env_steps += K
+            if self.env_steps >= cfg.warmup_steps and self.replay.num_episodes >= min_episodes:
+                self.pending_updates += cfg.updates_per_step * K
+                while self.pending_updates >= 1.0:
+                    self._update()
+                    self.pending_updates -= 1.0
+            if self.progress is not None:
+                self.progress.update(self.env_steps, self._progress_fields(clock.start, clock.steps_start))
+            if done.all():
+                break
+        return info
+
+    def _on_episode_end(self, buf: EpisodeBuffer, demo: bool, info: dict[str, Any], schedule: _Schedule,
+                        clock: _Clock, stop: _StopRequest) -> None:
+        """Store the episodes, then evaluate, log, record and checkpoint as scheduled; honour a Ctrl-C."""
+        cfg, K = self.cfg, self.cfg.num_envs
+        for ep in buf.episodes():
+            ep.pop("reward")
+            self.replay.add_episode(ep, demo=demo)
+            self.agent.update_normalizers(ep["obs"])
+        self.recent_success.extend(info["is_success"].tolist())
+        self.episodes += K
+        extra: dict[str, Any] = {}
+        if schedule.due("eval", self.env_steps):
+            extra = self.evaluate()
+            schedule.done("eval", self.env_steps)
+        if schedule.due("log", self.env_steps) or extra:
+            self._log(clock.start, clock.steps_start, extra)
+            schedule.done("log", self.env_steps)
+        if cfg.rerun_every and (self.episodes // K) % max(1, cfg.rerun_every // K) == 0:
+            self.record_rollout()
+        saved = schedule.due("checkpoint", self.env_steps)
+        if saved:
+            self.save("latest.pt")
+            schedule.done("checkpoint", self.env_steps)
+        if stop.requested:
+            path = self.latest_path if saved else self.save("latest.pt")
+            self._close()
+            raise TrainingStopped(f"interrupted at {self.env_steps} env steps (an episode boundary); wrote "
+                                  f"{path} (resume with --resume {self.run_dir})", exit_code=130)
+
+    def _finish(self, clock: _Clock, stopped_by: str) -> dict[str, Any]:
+        """Final evaluation, ``final.pt`` and ``summary.json``."""
         # The scheduled evaluation may have just run at this very step (total_steps a multiple of
         # eval_every). Evaluation is deterministic in the weights, so reuse it: the curve (evals and
         # metrics.jsonl) lists each step's evaluation once.
         reused = bool(self.evals) and self.evals[-1]["env_steps"] == self.env_steps
         final_eval = {k: v for k, v in self.evals[-1].items() if k != "env_steps"} if reused else self.evaluate()
-        summary = self._log(t_start, steps_start, None if reused else final_eval)
+        summary = self._log(clock.start, clock.steps_start, None if reused else final_eval)
         summary.update(final_eval)
         self.save("latest.pt")
         self.save("final.pt", with_replay=False)  # it names latest.pt's replay file: the same replay
-        summary["throughput/updates_per_s"] = (self.agent.num_updates - updates_start) / max(self.update_seconds, 1e-9)
+        updates = self.agent.num_updates - clock.updates_start
+        summary["throughput/updates_per_s"] = updates / max(self.update_seconds, 1e-9)
         summary["stopped_by"] = stopped_by
         atomic_write_json(self.run_dir / "summary.json", {"final": summary, "evals": self.evals})
         self._close()
@@ -444,6 +465,34 @@ class Trainer:
             self.progress.close()
         self.logger.close()
         self.pool.close()
+
+
+class _Clock:
+    """Where this sitting started (wall clock, env steps, updates) and when its time limit ends."""
+
+    def __init__(self, env_steps: int, updates: int, time_limit_minutes: float) -> None:
+        self.start = time.perf_counter()
+        self.steps_start = env_steps
+        self.updates_start = updates  # update_seconds counts this process only, so must this
+        self.deadline = self.start + 60.0 * time_limit_minutes if time_limit_minutes else math.inf
+
+    def expired(self) -> bool:
+        return time.perf_counter() >= self.deadline
+
+
+class _Schedule:
+    """The eval / log / checkpoint points: each fires at the first episode boundary at or past a
+    multiple of its period (0: never), counted from where the run (or the resumed run) stands."""
+
+    def __init__(self, env_steps: int, cfg: TrainConfig) -> None:
+        self.every = {"eval": cfg.eval_every, "log": cfg.log_every, "checkpoint": cfg.checkpoint_every}
+        self.next = {k: _next_multiple(env_steps, v) for k, v in self.every.items()}
+
+    def due(self, what: str, env_steps: int) -> bool:
+        return env_steps >= self.next[what]
+
+    def done(self, what: str, env_steps: int) -> None:
+        self.next[what] = _next_multiple(env_steps, self.every[what])
 
 
 class _StopRequest:

@@ -1,5 +1,6 @@
 """eval / recordings / export / Policy, on a seconds-long trained run."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -23,6 +24,16 @@ from robo_asym.train.loop import Trainer
 def run_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("runs") / "debug"
     Trainer(load_preset("debug"), d, progress=False).run()
+    return d
+
+
+@pytest.fixture(scope="module")
+def world_run(tmp_path_factory):
+    """A debug run trained in a non-default world: flicker 0.5, strength 0.5, camera strength x2."""
+    cfg = load_preset("debug")
+    cfg = dataclasses.replace(cfg, env=cfg.env.replace(flicker=0.5, strength=0.5, group_strength={"camera": 2.0}))
+    d = tmp_path_factory.mktemp("runs") / "world"
+    Trainer(cfg, d, progress=False).run()
     return d
 
 
@@ -100,8 +111,8 @@ def test_recording_reads_back(run_dir, tmp_path):
 
     path = tmp_path / "roll.rrd"
     with RolloutRecorder(path) as rec:
-        evaluate(Spy(agent), task="reach", split="train", episodes=1, seed=0, image_size=cfg.image_size,
-                 recorder=rec, record_episodes=1, q_fn=agent.critic_value)
+        evaluate(Spy(agent), cfg.eval_env("train"), episodes=1, seed=0, recorder=rec, record_episodes=1,
+                 q_fn=agent.critic_value)
     rows: dict[str, list] = {}
     for chunk in RrdReader(str(path)).stream().to_chunks():
         rows.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
@@ -114,7 +125,7 @@ def test_recording_reads_back(run_dir, tmp_path):
 
     blob = np.asarray(rows["/camera/image"][0].column("EncodedImage:blob")[0].values.to_pylist(), dtype=np.uint8)
     img = cv2.imdecode(np.frombuffer(blob.tobytes(), np.uint8), cv2.IMREAD_COLOR)
-    assert img.shape == (cfg.image_size, cfg.image_size, 3)
+    assert img.shape == (cfg.env.image_size, cfg.env.image_size, 3)
     logged = {}
     for name in ("dx", "dy", "dz", "gripper"):
         batches = rows[f"/action/{name}"]
@@ -129,7 +140,7 @@ def test_export_matches_in_process_actor(run_dir, tmp_path):
     path = export_policy(run_dir, tmp_path / "policy.pt")
     policy = Policy.load(path)
     agent, cfg, _ = load_agent(run_dir)
-    env = robo_asym.make(cfg.task, image_size=cfg.image_size)
+    env = robo_asym.make(cfg.env)
     obs, _ = env.reset(seed=3)
     hidden = agent.initial_hidden(1)
     first = np.ones(1, dtype=bool)
@@ -170,8 +181,7 @@ def test_eval_and_export_with_the_target_actor(run_dir, tmp_path, capsys):
     assert runs["debug:online"]["splits"] != runs["debug:target"]["splits"]  # two different actors
     agent, cfg, _ = load_agent(run_dir)
     for w in ("online", "target"):  # each row is that actor's own rollout, seed for seed
-        ref = evaluate(AgentPolicy(agent, w), task=cfg.task, split="train", episodes=2, seed=0,
-                       image_size=cfg.image_size)
+        ref = evaluate(AgentPolicy(agent, w), cfg.eval_env("train"), episodes=2, seed=0)
         assert runs[f"debug:{w}"]["splits"]["train"] == ref
     # without --weights: the run's own eval_weights (here a copy of the run that names "target")
     from robo_asym.train.checkpoint import load_checkpoint, save_checkpoint
@@ -188,7 +198,7 @@ def test_eval_and_export_with_the_target_actor(run_dir, tmp_path, capsys):
     policy = Policy.load(export_policy(own_ck, tmp_path / "target.pt"))  # the run's own weights again
     assert policy.meta.weights == "target"
     assert Policy.load(export_policy(run_dir, tmp_path / "online.pt")).meta.weights == "online"
-    env = robo_asym.make(cfg.task, image_size=cfg.image_size)
+    env = robo_asym.make(cfg.env)
     obs, _ = env.reset(seed=4)
     hidden, first = agent.initial_hidden(1), np.ones(1, dtype=bool)
     for _ in range(5):
@@ -297,8 +307,84 @@ def test_a_bfloat16_run_is_evaluated_in_float32_where_bfloat16_is_emulated(run_d
     assert "trained its conv stacks in bfloat16" in capsys.readouterr().err
     assert cfg.agent.encoder_precision == "bfloat16"  # the run's own config still says how it trained
     ref, _, _ = load_agent(run_dir)  # same weights, float32 from the start: the same actions
-    obs = {k: v[None] for k, v in robo_asym.make(cfg.task, image_size=cfg.image_size).reset(seed=1)[0].items()}
+    obs = {k: v[None] for k, v in robo_asym.make(cfg.env).reset(seed=1)[0].items()}
     first = np.ones(1, dtype=bool)
     a, _ = agent.act(obs, agent.initial_hidden(1), first, explore=False)
     b, _ = ref.act(obs, ref.initial_hidden(1), first, explore=False)
     np.testing.assert_array_equal(a, b)
+
+
+def test_eval_defaults_to_the_run_s_own_world_and_overrides_apply_to_every_row(world_run, tmp_path):
+    agent, cfg, _ = load_agent(world_run)
+    assert (cfg.env.flicker, cfg.env.strength, cfg.env.group_strength) == (0.5, 0.5, {"camera": 2.0})
+    args = [str(world_run), "--splits", "train,heldout", "--episodes", "2"]
+    assert eval_main(args + ["--out", str(tmp_path / "own")]) == 0
+    own = json.loads((tmp_path / "own" / "eval.json").read_text())
+    assert own["overrides"] == {} and own["env"] == own["runs"]["world"]["env"]
+    for split in ("train", "heldout"):
+        env = cfg.eval_env(split)  # the training world, only the split replaced
+        assert own["runs"]["world"]["env"][split] == env.to_dict()
+        ref = evaluate(AgentPolicy(agent), env, episodes=2, seed=0)
+        assert own["runs"]["world"]["splits"][split] == ref
+        assert ref != evaluate(AgentPolicy(agent), env.replace(flicker=0.0), episodes=2, seed=0)  # flicker matters
+
+    # --flicker / --strength override the run's values, for the expert row as well, and say so
+    assert eval_main(args + ["--flicker", "0", "--strength", "1", "--expert", "reach",
+                             "--out", str(tmp_path / "over")]) == 0
+    over = json.loads((tmp_path / "over" / "eval.json").read_text())
+    assert over["overrides"] == {"flicker": 0.0, "strength": 1.0}
+    for split in ("train", "heldout"):
+        env = cfg.eval_env(split).replace(flicker=0.0, strength=1.0)
+        assert over["runs"]["world"]["env"][split] == env.to_dict()
+        assert env.group_strength == {"camera": 2.0}  # what is not overridden stays the run's own
+        assert over["runs"]["world"]["splits"][split] == evaluate(AgentPolicy(agent), env, episodes=2, seed=0)
+        assert over["runs"]["world"]["splits"][split] != own["runs"]["world"]["splits"][split]
+        expert_env = over["runs"]["expert:reach"]["env"][split]
+        assert (expert_env["image_size"], expert_env["camera"], expert_env["flicker"], expert_env["strength"],
+                expert_env["group_strength"]) == (84, "front", 0.0, 1.0, {})
+    bad = tmp_path / "bad"
+    assert eval_main(args + ["--flicker", "1.5", "--out", str(bad)]) == 2
+    assert eval_main(args + ["--strength", "-1", "--out", str(bad)]) == 2
+    assert eval_main(args + ["--strength", "nan", "--out", str(bad)]) == 2
+    assert not bad.exists()
+
+
+def test_each_checkpoint_is_loaded_once_and_sweeps_and_attribution_use_the_run_s_world(world_run, tmp_path,
+                                                                                         monkeypatch):
+    import robo_asym.deploy.export as export
+
+    loads = []
+
+    def counting_load_agent(path, *a, **kw):
+        loads.append(str(path))
+        return load_agent(path, *a, **kw)
+
+    monkeypatch.setattr(export, "load_agent", counting_load_agent)
+    out = tmp_path / "all"
+    assert eval_main([str(world_run), "--weights", "online,target", "--splits", "none,train,heldout",
+                      "--episodes", "1", "--sweep", "camera", "--levels", "0,1", "--attribute", "heldout",
+                      "--rerun", str(tmp_path / "all.rrd"), "--rerun-episodes", "1", "--out", str(out)]) == 0
+    assert loads == [str(world_run)]  # one load for 2 weight rows x 3 splits, 2 sweep levels, 6 attribution rows
+    _, cfg, _ = load_agent(world_run)
+    sweep = json.loads((out / "sweep_camera.json").read_text())["runs"]["world:online"]
+    assert [p["env"] for p in sweep] == [cfg.eval_env("train").replace(group_strength={"camera": lv}).to_dict()
+                                         for lv in (0.0, 1.0)]
+    att = json.loads((out / "attribute_heldout.json").read_text())["runs"]["world:target"]
+    assert att["base"] == "train" and att["env"] == cfg.env.to_dict()
+
+
+def test_workers_evaluate_a_split_registered_only_in_this_process(world_run, tmp_path, request):
+    from robo_asym.randomisation import get_split, register_split, splits
+
+    spec = get_split("train").to_dict()
+    spec["groups"]["camera"]["fovy_deg"] = [4.0, 8.0]
+    spec["groups"].pop("noise")
+    register_split("mine", spec)
+    request.addfinalizer(lambda: splits._REGISTRY.pop("mine", None))
+    args = [str(world_run), "--splits", "mine,train", "--episodes", "3", "--seed", "2"]
+    assert eval_main(args + ["--out", str(tmp_path / "one")]) == 0
+    assert eval_main(args + ["--out", str(tmp_path / "two"), "--num-envs", "2"]) == 0
+    one = json.loads((tmp_path / "one" / "eval.json").read_text())["runs"]
+    two = json.loads((tmp_path / "two" / "eval.json").read_text())["runs"]
+    assert one == two
+    assert one["world"]["splits"]["mine"] != one["world"]["splits"]["train"]

@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from robo_asym.config import TrainConfig, load_preset
-from robo_asym.train.checkpoint import load_checkpoint
+from robo_asym.envs import EnvConfig
+from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint
 from robo_asym.train.cli import train_main
 from robo_asym.train.loop import Trainer, TrainingStopped, read_metrics
 
@@ -21,7 +22,20 @@ from robo_asym.train.loop import Trainer, TrainingStopped, read_metrics
 def tiny(**changes) -> TrainConfig:
     cfg = load_preset("debug")
     agent_changes = {k: changes.pop(k) for k in list(changes) if k in ("actor", "critic", "algo", "core", "bc_weight")}
-    return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **agent_changes), **changes)
+    env_changes = {k: changes.pop(k) for k in list(changes) if k in {f.name for f in dataclasses.fields(EnvConfig)}}
+    return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **agent_changes),
+                               env=cfg.env.replace(**env_changes), **changes)
+
+
+#: The reference for the exact-resume tests: one uninterrupted run, trained once per session.
+RESUME_CFG = dict(total_steps=400, checkpoint_every=200, save_replay=True, eval_every=100)
+
+
+@pytest.fixture(scope="module")
+def straight_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("straight") / "run"
+    Trainer(tiny(**RESUME_CFG), run, progress=False).run()
+    return run
 
 
 @pytest.mark.slow
@@ -56,21 +70,24 @@ def _actor_params(run_dir):
 
 
 @pytest.mark.slow
-def test_resume_continues_exactly_with_saved_replay(tmp_path):
-    cfg = tiny(total_steps=400, checkpoint_every=200, save_replay=True)
-    Trainer(cfg, tmp_path / "straight", progress=False).run()
+def test_resume_continues_exactly_with_saved_replay(tmp_path, straight_run):
+    cfg = tiny(**RESUME_CFG)
     Trainer(dataclasses.replace(cfg, total_steps=200), tmp_path / "split", progress=False).run()
     assert load_checkpoint(tmp_path / "split")["env_steps"] == 200
-    # Give the checkpoint the layout of runs made before replay files were named by step (one
-    # replay.npz, no replay_file or evals in latest.pt): those runs must resume exactly too.
+    # Give the checkpoint the oldest layout (schema 1: no schema key, the env options flat in the
+    # config, one replay.npz, no replay_file or evals): those runs must resume exactly too.
     ckdir = tmp_path / "split" / "checkpoints"
     payload = torch.load(ckdir / "latest.pt", weights_only=False)
+    assert payload.pop("schema") == SCHEMA_VERSION
+    payload["config"] = {**{k: v for k, v in payload["config"].items() if k != "env"}, **payload["config"]["env"]}
+    for key in ("group_strength", "groups", "obs_mode"):  # schema 1 had no such options
+        payload["config"].pop(key)
     (ckdir / payload.pop("replay_file")).rename(ckdir / "replay.npz")
     payload.pop("evals")
     torch.save(payload, ckdir / "latest.pt")
     Trainer(None, tmp_path / "split", resume=True, total_steps=400, progress=False).run()
     assert [p.name for p in ckdir.glob("replay*.npz")] == ["replay-0000000400.npz"]
-    a, steps_a = _actor_params(tmp_path / "straight")
+    a, steps_a = _actor_params(straight_run)
     b, steps_b = _actor_params(tmp_path / "split")
     assert steps_a == steps_b == 400
     for k in a:
@@ -118,16 +135,15 @@ def test_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(tmp_path, mon
 
 
 @pytest.mark.slow
-def test_resume_after_ctrl_c_continues_exactly(tmp_path, monkeypatch):
-    cfg = tiny(total_steps=400, checkpoint_every=200, save_replay=True, eval_every=100)
-    Trainer(cfg, tmp_path / "straight", progress=False).run()
+def test_resume_after_ctrl_c_continues_exactly(tmp_path, monkeypatch, straight_run):
+    cfg = tiny(**RESUME_CFG)
     tr = Trainer(cfg, tmp_path / "split", progress=False)
     _sigint_on_update(monkeypatch, tr, lambda: tr.env_steps > 230)
     with pytest.raises(TrainingStopped):
         tr.run()
     assert load_checkpoint(tmp_path / "split")["env_steps"] == 250  # the episode boundary after 230
     Trainer(None, tmp_path / "split", resume=True, progress=False).run()
-    a, steps_a = _actor_params(tmp_path / "straight")
+    a, steps_a = _actor_params(straight_run)
     b, steps_b = _actor_params(tmp_path / "split")
     assert steps_a == steps_b == 400
     for k in a:
@@ -135,7 +151,7 @@ def test_resume_after_ctrl_c_continues_exactly(tmp_path, monkeypatch):
     assert sorted((tmp_path / "split" / "checkpoints").glob("replay*.npz")) == [
         tmp_path / "split" / "checkpoints" / "replay-0000000400.npz"]  # older replay files are cleaned up
     summary = json.loads((tmp_path / "split" / "summary.json").read_text())
-    assert summary["evals"] == json.loads((tmp_path / "straight" / "summary.json").read_text())["evals"]
+    assert summary["evals"] == json.loads((straight_run / "summary.json").read_text())["evals"]
     # total_steps is a multiple of eval_every: the final evaluation is the scheduled one, listed once
     assert [e["env_steps"] for e in summary["evals"]] == [100, 200, 300, 400]
     eval_rows = [r["env_steps"] for r in read_metrics(tmp_path / "split") if "eval/train/success_rate" in r]
@@ -204,7 +220,8 @@ def test_nonfinite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypat
 def test_oracle_actor_learns_reach(tmp_path):
     """A learnability test that really learns: the state actor solves reach in a few thousand steps."""
     cfg = TrainConfig(
-        task="reach", total_steps=3000, warmup_steps=500, batch_size=128, seq_len=1, updates_per_step=0.5,
+        env=EnvConfig(task="reach"), total_steps=3000, warmup_steps=500, batch_size=128, seq_len=1,
+        updates_per_step=0.5,
         replay_capacity=10_000, eval_every=0, eval_episodes=20, eval_splits=("train",), log_every=1000,
         checkpoint_every=0, seed=1,
         agent=dataclasses.replace(load_preset("push-state").agent, mlp_hidden=(64, 64)),
@@ -304,8 +321,9 @@ def test_vectorised_workers_match_one_env_per_seed(tmp_path):
     """num_envs=2 runs in worker processes (AsyncVectorEnv); env i is seeded like a single env would be."""
     from robo_asym.train.collect import EnvPool
 
-    pool = EnvPool(2, seed=11, task="reach", image_size=32, randomization="train")
-    single = EnvPool(1, seed=12, task="reach", image_size=32, randomization="train")
+    world = EnvConfig(task="reach", image_size=32, randomization="train")
+    pool = EnvPool(world, 2, seed=11)
+    single = EnvPool(world, 1, seed=12)
     obs, info = pool.reset()
     obs1, _ = single.reset()
     assert obs["image"].shape == (2, 32, 32, 3) and len(info["domain"]) == 2

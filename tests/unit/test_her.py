@@ -282,3 +282,42 @@ def test_sparse_goal_reward_bad_inputs() -> None:
         sparse_goal_reward(np.zeros((2, 3)), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="threshold"):
         sparse_goal_reward(np.zeros(3), np.zeros(3), threshold=0.0)
+
+
+def test_replay_rewards_recomputed_for_the_real_goal_equal_the_env_step_rewards():
+    """Episodes go into the replay without rewards; relabelling with the real goal (strategy none)
+    recomputes every reward, and those equal what env.step returned, step for step."""
+    import functools
+
+    import robo_asym
+    from robo_asym.replay import EpisodeReplay, relabel
+    from robo_asym.rewards import sparse_goal_reward
+
+    env = robo_asym.make("reach", obs_mode="state")
+    replay = EpisodeReplay(env.obs_spec, 1_000, env.task.max_episode_steps)
+    step_rewards = []
+    arng = np.random.default_rng(3)
+    for ep in range(4):
+        obs, _ = env.reset(seed=ep)
+        frames, actions, rewards = [obs], [], []
+        for _ in range(env.task.max_episode_steps):
+            # steer towards the goal half the time, so that rewards of 0 occur as well as -1
+            a = arng.uniform(-1, 1, 4)
+            if ep % 2:
+                a[:3] = np.clip((obs["desired_goal"] - obs["achieved_goal"]) / 0.05, -1, 1)
+            obs, r, *_ = env.step(a.astype(np.float32))
+            frames.append(obs)
+            actions.append(a.astype(np.float32))
+            rewards.append(r)
+        replay.add_episode({"obs": {k: np.stack([f[k] for f in frames]) for k in frames[0]},
+                            "action": np.stack(actions)})
+        step_rewards.append(rewards)
+    step_rewards = np.array(step_rewards, dtype=np.float32)
+    assert set(np.unique(step_rewards)) == {-1.0, 0.0}
+    rng = np.random.default_rng(0)
+    reward_fn = functools.partial(sparse_goal_reward, threshold=env.task.distance_threshold)
+    sample = replay.sample(64, 6, rng)
+    batch = relabel(sample, "none", 4, rng, reward_fn)
+    expected = np.stack([step_rewards[e, s : s + 6] for e, s in zip(sample.episode_index, sample.start)])
+    np.testing.assert_array_equal(batch.reward, expected)
+    env.close()

@@ -1,0 +1,134 @@
+"""The env configuration: one frozen object that says which world an episode runs in.
+
+Every option of a randomised Fetch env is declared here once, validated once (before any MuJoCo
+work), and passed whole: ``robo_asym.make``, ``FetchEnv``, the training loop's env workers, the
+in-run evaluation and ``robo-asym eval`` all take an :class:`EnvConfig`. A run saves it in its
+config, so evaluation defaults to the world the run was trained in and says so.
+
+Seeds are not part of it: a seed picks episodes within the world (the caller passes it to
+``reset``), while the config picks the world.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+OBS_MODES: tuple[str, ...] = ("pixels", "state")
+
+
+def _finite_at_least_zero(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """A randomised Fetch world: task, camera, randomisation and observation rules."""
+
+    task: str = "push"
+    """Fetch task: reach, push or pick_and_place."""
+    image_size: int = 84
+    """Actor camera resolution (square, pixels)."""
+    camera: str = "front"
+    """Actor camera: front, side or wrist."""
+    randomization: str = "train"
+    """Randomisation split (a registered name; library callers may also pass a Split or a dict spec)."""
+    strength: float = 1.0
+    """Scale of every randomisation range (0: the canonical scene)."""
+    group_strength: Mapping[str, float] = field(default_factory=dict)
+    """Per-group factors on top of `strength`, e.g. {"camera": 0.5} (missing groups: 1)."""
+    groups: tuple[str, ...] | None = None
+    """Groups to randomise (None: every group the split names)."""
+    flicker: float = 0.0
+    """Probability per step that the actor's image is blanked (partial observability)."""
+    obs_mode: str = "pixels"
+    """pixels (image + proprio + goals + state) or state (no image). Training derives it from the agent."""
+
+    def __post_init__(self) -> None:
+        from robo_asym.envs.tasks import get_task
+        from robo_asym.randomisation import GROUPS, Split, get_split
+        from robo_asym.rendering.renderer import CAMERAS
+
+        get_task(self.task)
+        if not isinstance(self.randomization, (str, Split, Mapping)):
+            raise ValueError(f"randomization must be a split name, a Split or a dict spec, got {self.randomization!r}")
+        get_split(self.randomization)
+        if self.obs_mode not in OBS_MODES:
+            raise ValueError(f"unknown obs_mode {self.obs_mode!r}; valid: {list(OBS_MODES)}")
+        size = self.image_size
+        if isinstance(size, bool) or not isinstance(size, int) or not 16 <= size <= 1024:
+            raise ValueError(f"image_size must be a whole number in 16..1024, got {size!r}")
+        if self.camera not in CAMERAS:
+            raise ValueError(f"unknown camera {self.camera!r}; valid: {sorted(CAMERAS)}")
+        flicker = self.flicker
+        if isinstance(flicker, bool) or not isinstance(flicker, (int, float)) or not 0.0 <= flicker <= 1.0:
+            raise ValueError(f"flicker must be a probability in [0, 1], got {flicker!r}")
+        object.__setattr__(self, "flicker", float(flicker))
+        object.__setattr__(self, "strength", _finite_at_least_zero("strength", self.strength))
+        if self.groups is not None:
+            if isinstance(self.groups, str) or not isinstance(self.groups, Sequence):
+                raise ValueError(f"groups must be a list of group names or None, got {self.groups!r}")
+            bad = [g for g in self.groups if g not in GROUPS]
+            if bad:
+                raise ValueError(f"unknown randomisation group(s) {bad}; valid: {list(GROUPS)}")
+            object.__setattr__(self, "groups", tuple(self.groups))
+        if not isinstance(self.group_strength, Mapping):
+            raise ValueError(f"group_strength must map group names to numbers, got {self.group_strength!r}")
+        bad = [g for g in self.group_strength if g not in GROUPS]
+        if bad:
+            raise ValueError(f"unknown randomisation group(s) {bad} in group_strength; valid: {list(GROUPS)}")
+        object.__setattr__(self, "group_strength", {
+            g: _finite_at_least_zero(f"group_strength[{g!r}]", v) for g, v in self.group_strength.items()
+        })
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def split(self):
+        """The validated :class:`~robo_asym.randomisation.Split`."""
+        from robo_asym.randomisation import get_split
+
+        return get_split(self.randomization)
+
+    @property
+    def split_name(self) -> str:
+        return self.split.name
+
+    def strengths(self) -> dict[str, float]:
+        """Group -> effective strength (``strength`` x ``group_strength``; 0 for disabled groups)."""
+        from robo_asym.randomisation import GROUPS
+
+        enabled = GROUPS if self.groups is None else self.groups
+        return {g: (self.strength * self.group_strength.get(g, 1.0) if g in enabled else 0.0) for g in GROUPS}
+
+    def replace(self, **changes: Any) -> EnvConfig:
+        """A copy with ``changes`` (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON. A split given as a Split or a dict is stored as its full spec."""
+        from robo_asym.randomisation import Split, get_split
+
+        rand: Any = self.randomization
+        if isinstance(rand, (Split, Mapping)):
+            rand = get_split(rand).to_dict()
+        return {
+            "task": self.task, "image_size": self.image_size, "camera": self.camera, "randomization": rand,
+            "strength": self.strength, "group_strength": dict(self.group_strength),
+            "groups": None if self.groups is None else list(self.groups), "flicker": self.flicker,
+            "obs_mode": self.obs_mode,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> EnvConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError`` naming the valid ones."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise ValueError(f"unknown EnvConfig field(s) {unknown}; valid: {names}")
+        return cls(**dict(d))
