@@ -67,6 +67,7 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
         goal_dim=spec.goal_dim, action_dim=spec.action_dim,
         hidden=[[list(h.shape[1:]), str(h.dtype).replace("torch.", "")] for h in hidden],
         version=robo_asym.__version__, source_checkpoint=str(ckpt["path"]), weights=weights,
+        env=cfg.env.replace(randomization=cfg.env.split).to_dict(),
     )
     out = Path(out)
     if fmt == "onnx":

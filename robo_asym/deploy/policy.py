@@ -13,6 +13,7 @@ the 3-D target. Depends on torch, numpy and OpenCV only.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,9 +43,28 @@ class PolicyMetadata:
     color_order: str = "rgb"
     resize_interpolation: str = "area"
     weights: str = "online"  # which actor weights were exported: online or target (Polyak average)
+    env: dict | None = None  # the training world (EnvConfig dict, split spec included); None before 0.1.0's env config
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__)
+
+
+def _archive_names(path: Path) -> list[str]:
+    try:
+        with zipfile.ZipFile(path) as z:
+            return z.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return []
+
+
+def is_policy_file(path: str | Path) -> bool:
+    """Whether ``path`` is a policy written by ``robo-asym export`` (TorchScript with robo_asym metadata)."""
+    return any(n.endswith(f"extra/{METADATA_FILE}") for n in _archive_names(Path(path)))
+
+
+def _is_training_checkpoint(path: Path) -> bool:
+    names = _archive_names(path)
+    return any(n.endswith("/data.pkl") for n in names) and not any(n.endswith("/constants.pkl") for n in names)
 
 
 class Policy:
@@ -63,6 +83,9 @@ class Policy:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"policy file {path} does not exist")
+        if _is_training_checkpoint(path):
+            raise ValueError(f"{path} is a training checkpoint, not an exported policy; make one with "
+                             f"`robo-asym export RUN_DIR --out policy.pt`")
         extra = {METADATA_FILE: ""}
         try:
             module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)

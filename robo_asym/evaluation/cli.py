@@ -12,6 +12,9 @@ records the env config each row ran in.
 (texture, colour, lighting, camera, ...) that heldout randomises differently from the run's training
 split, it evaluates the training split with only that group taken from heldout.
 
+An exported policy (``robo-asym export``) is evaluated through ``robo_asym.Policy``, exactly what would run
+on the robot, in the training world its metadata records.
+
 ``--weights online,target`` evaluates each run with its trained actor and with the Polyak-averaged
 target actor side by side (default: the weights the run names in ``eval_weights``).
 
@@ -40,10 +43,13 @@ EXPERT_IMAGE_SIZE, EXPERT_CAMERA = 84, "front"
 
 
 class _Target(NamedTuple):
-    """A checkpoint to evaluate and the actor weights to act with."""
+    """A checkpoint (or an exported policy file) to evaluate and the actor weights to act with."""
 
     path: str
     weights: str
+    exported: bool = False
+    """An exported policy (``robo-asym export``): it runs through ``robo_asym.Policy``, exactly as on a
+    robot; its weights are the ones it was exported with."""
 
 
 class _Entry(NamedTuple):
@@ -57,7 +63,8 @@ class _Entry(NamedTuple):
     env: EnvConfig
     """The run's training world with the CLI's overrides; each split row replaces only the split."""
     agent: Any
-    """The loaded agent (one per checkpoint, shared by its weight rows); None for the expert."""
+    """The loaded agent (one per checkpoint, shared by its weight rows); None for the expert and for
+    exported policies."""
 
 
 class EvalPlan(NamedTuple):
@@ -82,7 +89,9 @@ class EvalPlan(NamedTuple):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="robo-asym eval", description=__doc__)
-    p.add_argument("targets", nargs="*", help="run directories or checkpoint files (several: side by side)")
+    p.add_argument("targets", nargs="*",
+                   help="run directories, checkpoint files or exported policies (policy.pt from robo-asym export; "
+                        "evaluated through robo_asym.Policy, as on the robot); several: side by side")
     p.add_argument("--expert", default=None, help="also evaluate the scripted expert of this task (reference row)")
     p.add_argument("--splits", default="none,train,heldout", help="comma-separated randomisation splits")
     p.add_argument("--episodes", type=int, default=50, help="episodes per split (and per sweep level)")
@@ -202,9 +211,16 @@ def _load_runs(targets: Sequence[str], weights: list[str] | None, overrides: dic
                record: bool) -> list[_Entry]:
     """One entry per run and actor weights, each with the run's loaded agent and its training world."""
     from robo_asym.deploy.export import load_agent
+    from robo_asym.deploy.policy import is_policy_file
 
     entries = []
     for t in targets:
+        if is_policy_file(t):
+            if weights is not None:
+                raise ValueError(f"{t} is an exported policy: its weights were fixed at export; drop --weights "
+                                 "or evaluate the run directory")
+            entries.append(_exported_entry(t, overrides))
+            continue
         # missing / corrupt / foreign / incompatible checkpoints fail here, before any episode
         agent, cfg, ckpt = load_agent(t)
         pixels = cfg.obs_mode == "pixels" or record
@@ -214,6 +230,19 @@ def _load_runs(targets: Sequence[str], weights: list[str] | None, overrides: dic
             name = (Path(t).name or t) + (f":{w}" if len(run_weights) > 1 else "")
             entries.append(_Entry(name, _Target(str(ckpt["path"]), w), None, ckpt["config"], env, agent))
     return entries
+
+
+def _exported_entry(path: str, overrides: dict[str, float]) -> _Entry:
+    """An exported policy, evaluated in the training world its metadata records."""
+    from robo_asym.deploy import Policy
+
+    meta = Policy.load(path).meta
+    if meta.env is None:
+        raise ValueError(f"{path} was exported before policies recorded their training world; export it again "
+                         "from its run directory")
+    env = EnvConfig.from_dict(meta.env).replace(obs_mode="pixels", **overrides)
+    name = Path(path).name
+    return _Entry(name, _Target(str(path), meta.weights, exported=True), None, {"policy": meta.__dict__}, env, None)
 
 
 def _expert_entry(task: str, overrides: dict[str, float], record: bool) -> _Entry:
@@ -240,9 +269,34 @@ def _attribution_plan(entries: Sequence[_Entry], donor: str) -> dict[str, tuple[
 
 
 # ---------------------------------------------------------------------------------------------- rollouts
+class _DeployedPolicy:
+    """An exported policy behind the rollout interface: each step goes through ``robo_asym.Policy.act``
+    with the env's RGB frame, proprio and goal, as a robot loop would call it (batch size 1)."""
+
+    def __init__(self, path: str) -> None:
+        from robo_asym.deploy import Policy
+
+        self.policy = Policy.load(path)
+
+    def reset(self, batch_size: int) -> None:
+        if batch_size != 1:
+            raise ValueError(f"an exported policy runs one episode at a time, got batch size {batch_size}")
+        self.policy.reset()
+
+    def act(self, obs: dict, first) -> Any:
+        import numpy as np
+
+        if first[0]:
+            self.policy.reset()
+        action = self.policy.act(obs["image"][0], obs["proprio"][0], obs["desired_goal"][0], color="rgb")
+        return np.asarray(action)[None]
+
+
 def _policy(entry: _Entry):
     from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy
 
+    if entry.target is not None and entry.target.exported:
+        return _DeployedPolicy(entry.target.path)
     return ExpertPolicy(entry.expert) if entry.agent is None else AgentPolicy(entry.agent, entry.target.weights)
 
 
@@ -252,6 +306,8 @@ def _policy_for(target: _Target | None, expert: str | None):
 
     if target is None:
         return ExpertPolicy(expert)
+    if target.exported:
+        return _DeployedPolicy(target.path)
     from robo_asym.deploy.export import load_agent
 
     agent, _, _ = load_agent(target.path)

@@ -388,3 +388,28 @@ def test_workers_evaluate_a_split_registered_only_in_this_process(world_run, tmp
     two = json.loads((tmp_path / "two" / "eval.json").read_text())["runs"]
     assert one == two
     assert one["world"]["splits"]["mine"] != one["world"]["splits"]["train"]
+
+
+@pytest.mark.slow
+def test_eval_of_an_exported_policy_equals_eval_of_its_run(world_run, tmp_path):
+    """`robo-asym eval policy.pt` runs what a robot would run (robo_asym.Policy), in the world the
+    run was trained in (the export records it): the same episodes as evaluating the run itself."""
+    policy_file = export_policy(world_run, tmp_path / "policy.pt")
+    common = ["--splits", "train,heldout", "--episodes", "3", "--seed", "2"]
+    assert eval_main([str(world_run), *common, "--out", str(tmp_path / "run")]) == 0
+    assert eval_main([str(policy_file), *common, "--out", str(tmp_path / "exported")]) == 0
+    run = json.loads((tmp_path / "run" / "eval.json").read_text())
+    exported = json.loads((tmp_path / "exported" / "eval.json").read_text())
+    assert exported["runs"]["policy.pt"]["env"] == run["runs"]["world"]["env"]  # flicker 0.5, strength 0.5 ...
+    for split in ("train", "heldout"):
+        a, b = run["runs"]["world"]["splits"][split], exported["runs"]["policy.pt"]["splits"][split]
+        assert a["successes"] == b["successes"]
+        assert a["mean_final_distance"] == pytest.approx(b["mean_final_distance"], abs=1e-5)
+    assert eval_main([str(policy_file), "--weights", "online", "--episodes", "1",
+                      "--out", str(tmp_path / "x")]) == 2  # an export's weights are fixed
+
+
+def test_policy_load_names_a_training_checkpoint(run_dir):
+    with pytest.raises(ValueError, match=r"is a training checkpoint, not an exported policy; make one with "
+                                         r"`robo-asym export RUN_DIR --out policy.pt`"):
+        Policy.load(run_dir / "checkpoints" / "final.pt")
