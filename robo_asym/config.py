@@ -155,15 +155,29 @@ class TrainConfig:
         return self.env.replace(randomization=split)
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON that describes the run whole: the training split is stored as its full spec (so a
+        run on a user's split, or on a shipped split that later changed, resumes and evaluates in the
+        world it trained in), and ``eval_split_specs`` holds the specs of the evaluation splits."""
+        from robo_asym.randomisation import get_split
+
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["eval_splits"] = list(self.eval_splits)
-        d["env"] = self.env.to_dict()
+        d["eval_split_specs"] = {name: get_split(name).to_dict() for name in self.eval_splits}
+        d["env"] = self.env.replace(randomization=self.env.split).to_dict()
         d["agent"] = self.agent.to_dict()
         return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_dict`. An evaluation split that this process does not know (a user's
+        split saved with the run) is registered from ``eval_split_specs``; a known name keeps its
+        registered meaning."""
+        from robo_asym.randomisation import available_splits, register_split
+
         d = dict(d)
+        for name, spec in d.pop("eval_split_specs", {}).items():
+            if name not in available_splits():
+                register_split(name, spec)
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:

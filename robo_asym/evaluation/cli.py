@@ -108,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", default=None,
                    help="actor weights: online, target or online,target (one row each); "
                         "default: the run's eval_weights")
+    p.add_argument("--splits-file", default=None, metavar="FILE",
+                   help="add the randomisation splits of FILE (JSON, the schema of assets/splits/splits.json): "
+                        "their names become valid in --splits and --attribute")
     p.add_argument("--flicker", type=float, default=None, metavar="P",
                    help="probability per step that the actor's image is blanked, for every row "
                         "(default: each run's own training value; the expert: 0)")
@@ -129,6 +132,10 @@ def eval_main(argv: Sequence[str]) -> int:
 # ---------------------------------------------------------------------------------------------- validation
 def validate(args: argparse.Namespace) -> EvalPlan:
     """Check every input and load every checkpoint (once); raises ValueError before any episode runs."""
+    if args.splits_file:
+        from robo_asym.randomisation import load_splits
+
+        load_splits(args.splits_file)
     splits = _check_rows(args)
     levels = _parse_levels(args) if args.sweep else []
     from robo_asym.randomisation import available_splits

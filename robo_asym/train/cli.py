@@ -36,6 +36,7 @@ def _split_run_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]
     p.add_argument("--resume", default=None)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--splits-file", default=None)
     p.add_argument("-h", "--help", action="store_true")
     return p.parse_known_args(list(argv))
 
@@ -49,12 +50,19 @@ HEADER = (
     "                    resume's start, and without the flag the run's last limit applies)\n"
     "  --overwrite       replace an existing --out directory\n"
     "  --no-progress     no progress line\n"
+    "  --splits-file F   add the randomisation splits of F (JSON, the schema of assets/splits/splits.json);\n"
+    "                    their names become valid in --randomization and --eval-splits, and the run\n"
+    "                    stores their specs, so eval and --resume need no file\n"
     "Every field below is a flag; the preset supplies the defaults shown.\n"
 )
 
 
 def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
     run_args, rest = _split_run_args(argv)
+    if run_args.splits_file:
+        from robo_asym.randomisation import load_splits
+
+        load_splits(run_args.splits_file)
     if run_args.resume and run_args.preset:
         raise ValueError("--resume continues a run with its own config; do not pass --preset with it")
     base = load_preset(run_args.preset) if run_args.preset else TrainConfig()
