@@ -9,6 +9,7 @@ randomisation.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,21 @@ def _rate(fn, seconds: float) -> tuple[float, int]:
             return n / dt, n
 
 
+def _stepper(env: Any, actions: np.ndarray, seed: int) -> Callable[[], None]:
+    """Reset ``env`` with ``seed`` and return a function that steps it through ``actions`` (cycling),
+    resetting (unseeded) whenever an episode ends."""
+    env.reset(seed=seed)
+    i = [0]
+
+    def step():
+        _, _, term, trunc, _ = env.step(actions[i[0] % len(actions)])
+        i[0] += 1
+        if term or trunc:
+            env.reset()
+
+    return step
+
+
 def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0, seed: int = 0) -> dict[str, Any]:
     import robo_asym
 
@@ -34,48 +50,20 @@ def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0
     actions = rng.uniform(-1, 1, size=(4096, 4)).astype(np.float32)
     results: dict[str, Any] = {}
 
-    def stepper(env):
-        env.reset(seed=seed)
-        i = [0]
-
-        def step():
-            _, _, term, trunc, _ = env.step(actions[i[0] % len(actions)])
-            i[0] += 1
-            if term or trunc:
-                env.reset()
-
-        return step
-
     ours = robo_asym.make(task, randomization="train", image_size=image_size)
-    stepper(ours)()  # warm-up: GL context
-    results["ours_image_steps_per_s"], _ = _rate(stepper(ours), seconds)
+    _stepper(ours, actions, seed)()  # warm-up: GL context
+    results["ours_image_steps_per_s"], _ = _rate(_stepper(ours, actions, seed), seconds)
 
     state_env = robo_asym.make(task, randomization="train", obs_mode="state")
-    results["physics_only_steps_per_s"], _ = _rate(stepper(state_env), seconds)
+    results["physics_only_steps_per_s"], _ = _rate(_stepper(state_env, actions, seed), seconds)
 
     ours.reset(seed=seed)
     results["render_only_frames_per_s"], _ = _rate(lambda: ours.renderer.render(ours.data), seconds)
 
-    reset_times = []
-    for k in range(100):
-        t0 = time.perf_counter()
-        ours.reset(seed=seed + k)
-        reset_times.append(time.perf_counter() - t0)
-    results["reset_ms_mean"] = 1e3 * float(np.mean(reset_times))
-    results["reset_ms_p95"] = 1e3 * float(np.percentile(reset_times, 95))
+    results.update(_reset_ms(ours, seed))
     ours.close()
 
-    # gymnasium-robotics as a user runs it today: its own process, MUJOCO_GL=egl and nothing else
-    # (no LP_NUM_THREADS, its default MSAA and shadows). Also measured in this process, where it
-    # shares our LP_NUM_THREADS=0, for a like-for-like view.
-    results["gymnasium_robotics_image_steps_per_s"] = _gym_robotics_subprocess(task, image_size, seconds, seed)
-    results["gymnasium_robotics_same_process_steps_per_s"] = gym_robotics_rate(task, image_size, seconds, seed)
-    results["speedup_vs_gymnasium_robotics"] = (
-        results["ours_image_steps_per_s"] / results["gymnasium_robotics_image_steps_per_s"]
-    )
-    results["speedup_vs_gymnasium_robotics_same_process"] = (
-        results["ours_image_steps_per_s"] / results["gymnasium_robotics_same_process_steps_per_s"]
-    )
+    results.update(_gym_robotics_results(task, image_size, seconds, seed, results["ours_image_steps_per_s"]))
     return {
         "benchmark": "env",
         "task": task,
@@ -87,6 +75,36 @@ def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0
         "targets": {"ours_image_steps_per_s": ">= 190", "speedup_vs_gymnasium_robotics": ">= 4",
                     "reset_ms_mean": "<= 25"},
         "results": results,
+    }
+
+
+def _reset_ms(env: Any, seed: int, n: int = 100) -> dict[str, float]:
+    """Mean and 95th percentile of ``n`` seeded resets (seeds ``seed .. seed + n - 1``), in ms."""
+    reset_times = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        env.reset(seed=seed + k)
+        reset_times.append(time.perf_counter() - t0)
+    return {
+        "reset_ms_mean": 1e3 * float(np.mean(reset_times)),
+        "reset_ms_p95": 1e3 * float(np.percentile(reset_times, 95)),
+    }
+
+
+def _gym_robotics_results(
+    task: str, image_size: int, seconds: float, seed: int, ours_steps_per_s: float
+) -> dict[str, float]:
+    """gymnasium-robotics image steps/s, in its own process and in this one, and our speed-ups."""
+    # gymnasium-robotics as a user runs it today: its own process, MUJOCO_GL=egl and nothing else
+    # (no LP_NUM_THREADS, its default MSAA and shadows). Also measured in this process, where it
+    # shares our LP_NUM_THREADS=0, for a like-for-like view.
+    own = _gym_robotics_subprocess(task, image_size, seconds, seed)
+    same = gym_robotics_rate(task, image_size, seconds, seed)
+    return {
+        "gymnasium_robotics_image_steps_per_s": own,
+        "gymnasium_robotics_same_process_steps_per_s": same,
+        "speedup_vs_gymnasium_robotics": ours_steps_per_s / own,
+        "speedup_vs_gymnasium_robotics_same_process": ours_steps_per_s / same,
     }
 
 

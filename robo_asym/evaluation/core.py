@@ -99,36 +99,8 @@ def evaluate(
     rows: list[dict[str, Any]] = []
     try:
         for ep in range(episodes):
-            obs, info = env.reset(seed=seed + ep)
-            policy.reset(1)
-            first = np.ones(1, dtype=bool)
-            ret, done = 0.0, False
             record = recorder is not None and ep < record_episodes
-            if record:
-                recorder.begin_episode(env, obs, info)
-                seq, acts = {k: [v] for k, v in obs.items()}, []
-            while not done:
-                action = policy.act({k: v[None] for k, v in obs.items()}, first)[0]
-                obs, r, term, trunc, info = env.step(action)
-                if record:
-                    recorder.step(env, action, r, obs, info)
-                    acts.append(np.asarray(action, dtype=np.float32))
-                    for k, v in obs.items():
-                        seq[k].append(v)
-                first[:] = False
-                ret += r
-                done = term or trunc
-            if record:
-                if q_fn is not None:
-                    q = q_fn({k: np.stack(v)[None] for k, v in seq.items()}, np.stack(acts)[None])
-                    recorder.log_critic_values(np.asarray(q).reshape(-1))
-                recorder.end_episode()
-            rows.append({
-                "seed": seed + ep,
-                "success": float(info["is_success"]),
-                "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
-                "return": ret,
-            })
+            rows.append(_run_episode(policy, env, seed + ep, recorder if record else None, q_fn))
     finally:
         env.close()
     out = summarise(rows, seed=seed)
@@ -136,6 +108,61 @@ def evaluate(
         out["per_episode"] = rows
     return out
 
+
+def _run_episode(
+    policy: RolloutPolicy,
+    env: Any,
+    seed: int,
+    recorder: Any | None,
+    q_fn: Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray] | None,
+) -> dict[str, Any]:
+    """Roll out one episode from ``env.reset(seed=seed)``, recorded if a ``recorder`` is given;
+    return its row (seed, success, final_distance, return)."""
+    obs, info = env.reset(seed=seed)
+    policy.reset(1)
+    first = np.ones(1, dtype=bool)
+    ret, done = 0.0, False
+    recording = _EpisodeRecording(recorder, env, obs, info) if recorder is not None else None
+    while not done:
+        action = policy.act({k: v[None] for k, v in obs.items()}, first)[0]
+        obs, r, term, trunc, info = env.step(action)
+        if recording is not None:
+            recording.step(env, action, r, obs, info)
+        first[:] = False
+        ret += r
+        done = term or trunc
+    if recording is not None:
+        recording.end(q_fn)
+    return {
+        "seed": seed,
+        "success": float(info["is_success"]),
+        "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
+        "return": ret,
+    }
+
+
+class _EpisodeRecording:
+    """One episode being written to a recorder, keeping the observations and actions ``q_fn`` needs."""
+
+    def __init__(self, recorder: Any, env: Any, obs: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None:
+        self.recorder = recorder
+        recorder.begin_episode(env, obs, info)
+        self.seq: dict[str, list[np.ndarray]] = {k: [v] for k, v in obs.items()}
+        self.acts: list[np.ndarray] = []
+
+    def step(self, env: Any, action: np.ndarray, reward: float, obs: Mapping[str, np.ndarray],
+             info: Mapping[str, Any]) -> None:
+        self.recorder.step(env, action, reward, obs, info)
+        self.acts.append(np.asarray(action, dtype=np.float32))
+        for k, v in obs.items():
+            self.seq[k].append(v)
+
+    def end(self, q_fn: Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray] | None) -> None:
+        """Log the critic's values of the taken actions (when ``q_fn`` is given) and close the episode."""
+        if q_fn is not None:
+            q = q_fn({k: np.stack(v)[None] for k, v in self.seq.items()}, np.stack(self.acts)[None])
+            self.recorder.log_critic_values(np.asarray(q).reshape(-1))
+        self.recorder.end_episode()
 
 def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
     """Aggregate per-episode rows (success, final_distance, return) into the report fields."""

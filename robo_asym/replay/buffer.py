@@ -331,6 +331,16 @@ class EpisodeReplay:
             ValueError: on bad arguments, when no stored episode has ``T >= seq_len``, or
                 when ``demo_fraction`` asks for demonstrations and none is eligible.
         """
+        b, sl, bi = self._check_sample_args(batch_size, seq_len, rng, burn_in, demo_fraction)
+        ep = self._draw_episodes(b, sl, rng, demo_fraction)
+        ep_len = self._length[ep]
+        start = rng.integers(0, ep_len - sl + 1).astype(np.int64)  # inclusive of T - seq_len
+        return self._cut_windows(ep, ep_len, start, sl, bi)
+
+    def _check_sample_args(
+        self, batch_size: Any, seq_len: Any, rng: Any, burn_in: Any, demo_fraction: Any
+    ) -> tuple[int, int, int]:
+        """Validate :meth:`sample`'s arguments; return ``(batch_size, seq_len, burn_in)`` as ints."""
         b = _check_int("batch_size", batch_size, 1)
         sl = _check_int("seq_len", seq_len, 1)
         bi = _check_int("burn_in", burn_in, 0)
@@ -343,31 +353,56 @@ class EpisodeReplay:
             )
         if not (isinstance(demo_fraction, (int, float, np.floating)) and 0.0 <= demo_fraction <= 1.0):
             raise ValueError(f"demo_fraction must be a number in [0, 1], got {demo_fraction!r}")
+        return b, sl, bi
+
+    def _draw_episodes(
+        self, b: int, sl: int, rng: np.random.Generator, demo_fraction: float
+    ) -> np.ndarray:
+        """Slot ids of ``b`` windows, drawn proportionally to ``T`` among episodes with ``T >= sl``.
+
+        The first ``round(b * demo_fraction)`` come from demonstration episodes only.
+        """
+        weights = self._eligible_weights(sl)
+        total = weights.sum()
+        n_demo = int(round(b * float(demo_fraction)))
+        ep = np.empty((b,), dtype=np.int64)
+        if n_demo > 0:
+            demo_p = self._demo_probabilities(weights, n_demo, sl, demo_fraction)
+            ep[:n_demo] = rng.choice(self._num_filled, size=n_demo, p=demo_p)
+        ep[n_demo:] = rng.choice(self._num_filled, size=b - n_demo, p=weights / total)
+        return ep
+
+    def _eligible_weights(self, sl: int) -> np.ndarray:
+        """Per filled slot: ``T`` where ``T >= sl``, else 0 (float64); raises if all are 0."""
         lengths = self._length[: self._num_filled]
         weights = np.where(lengths >= sl, lengths, 0).astype(np.float64)
-        total = weights.sum()
-        if total <= 0:
+        if weights.sum() <= 0:
             raise ValueError(
                 f"no stored episode has at least seq_len = {sl} transitions "
                 f"({self._num_filled} episodes stored, longest T = "
                 f"{int(lengths.max()) if lengths.size else 0}); add episodes or lower seq_len"
             )
-        n_demo = int(round(b * float(demo_fraction)))
-        ep = np.empty((b,), dtype=np.int64)
-        if n_demo > 0:
-            demo_weights = np.where(self._demo[: self._num_filled], weights, 0.0)
-            demo_total = demo_weights.sum()
-            if demo_total <= 0:
-                raise ValueError(
-                    f"demo_fraction = {demo_fraction} asks for {n_demo} demonstration windows but the "
-                    f"replay holds no demonstration episode with T >= seq_len = {sl} "
-                    f"({self.num_demo_episodes} demonstrations stored); add some or set demo_fraction=0"
-                )
-            ep[:n_demo] = rng.choice(self._num_filled, size=n_demo, p=demo_weights / demo_total)
-        ep[n_demo:] = rng.choice(self._num_filled, size=b - n_demo, p=weights / total)
-        ep_len = self._length[ep]
-        start = rng.integers(0, ep_len - sl + 1).astype(np.int64)  # inclusive of T - seq_len
+        return weights
 
+    def _demo_probabilities(
+        self, weights: np.ndarray, n_demo: int, sl: int, demo_fraction: float
+    ) -> np.ndarray:
+        """``weights`` restricted to demonstration slots and normalised; raises if none is eligible."""
+        demo_weights = np.where(self._demo[: self._num_filled], weights, 0.0)
+        demo_total = demo_weights.sum()
+        if demo_total <= 0:
+            raise ValueError(
+                f"demo_fraction = {demo_fraction} asks for {n_demo} demonstration windows but the "
+                f"replay holds no demonstration episode with T >= seq_len = {sl} "
+                f"({self.num_demo_episodes} demonstrations stored); add some or set demo_fraction=0"
+            )
+        return demo_weights / demo_total
+
+    def _cut_windows(
+        self, ep: np.ndarray, ep_len: np.ndarray, start: np.ndarray, sl: int, bi: int
+    ) -> SequenceSample:
+        """Copy the windows of slots ``ep`` whose first trained transition is step ``start``."""
+        b = ep.shape[0]
         s = bi + sl
         steps = start[:, None] - bi + np.arange(s + 1, dtype=np.int64)[None, :]  # (B, S+1)
         valid = steps >= 0
@@ -376,25 +411,27 @@ class EpisodeReplay:
         obs = {key: arr[rows, frame_idx] for key, arr in self._obs.items()}  # fancy index: copies
         action = self._action[rows, frame_idx[:, :-1]]
         action[~valid[:, :-1]] = 0.0
-        is_first = steps == 0
         train_mask = np.zeros((b, s), dtype=bool)
         train_mask[:, bi:] = True
-        goal_idx = np.minimum(
-            np.arange(self._max_steps + 1, dtype=np.int64)[None, :], ep_len[:, None]
-        )
-        future_ag = self._obs[ACHIEVED_GOAL][rows, goal_idx].astype(np.float32, copy=False)
         return SequenceSample(
             obs=obs,
             action=action,
-            is_first=is_first,
+            is_first=steps == 0,
             valid=valid,
             train_mask=train_mask,
             episode_index=ep,
             start=start,
             length=ep_len.astype(np.int64, copy=True),
-            future_achieved_goal=future_ag,
+            future_achieved_goal=self._episode_achieved_goals(ep, ep_len),
             demo=self._demo[ep],  # fancy index: a copy
         )
+
+    def _episode_achieved_goals(self, ep: np.ndarray, ep_len: np.ndarray) -> np.ndarray:
+        """float32 ``(B, M + 1, 3)`` achieved goals of slots ``ep``; rows past ``T`` repeat row ``T``."""
+        goal_idx = np.minimum(
+            np.arange(self._max_steps + 1, dtype=np.int64)[None, :], ep_len[:, None]
+        )
+        return self._obs[ACHIEVED_GOAL][ep[:, None], goal_idx].astype(np.float32, copy=False)
 
     # ------------------------------------------------------------------ checkpointing
     def _config_arrays(self) -> dict[str, np.ndarray]:
@@ -442,6 +479,24 @@ class EpisodeReplay:
             ValueError: if ``d`` lacks keys or was saved from a buffer with a different
                 layout (capacity, episode length, observation keys/shapes/dtypes).
         """
+        self._check_state_layout(d)
+        n, next_slot, total = self._check_state_ring(d)
+        self._check_state_shapes(d, n)
+        demo = self._checked_state_demo(d, n)
+        lengths = self._checked_state_lengths(d, n)
+        for k, v in self._obs.items():
+            _copy_into(v[:n], d[f"obs.{k}"])
+        _copy_into(self._action[:n], d["action"])
+        self._length[:] = 0
+        self._length[:n] = lengths
+        self._demo[:] = False
+        self._demo[:n] = demo
+        self._num_filled = n
+        self._next_slot = next_slot
+        self._total_added = total
+
+    def _check_state_layout(self, d: Mapping[str, np.ndarray]) -> None:
+        """Check a state's keys and ``meta.*`` layout against this buffer."""
         required = (
             list(self._config_arrays())
             + [f"obs.{k}" for k in self._obs]
@@ -462,6 +517,9 @@ class EpisodeReplay:
                 f"replay state_dict has observation keys {sorted(saved_obs)}, this buffer "
                 f"expects {sorted(self._obs)}"
             )
+
+    def _check_state_ring(self, d: Mapping[str, np.ndarray]) -> tuple[int, int, int]:
+        """Return a state's ``(num_filled, next_slot, total_added)`` after checking they agree."""
         n = int(np.asarray(d["ring.num_filled"]))
         next_slot = int(np.asarray(d["ring.next_slot"]))
         total = int(np.asarray(d["ring.total_added"]))
@@ -475,6 +533,10 @@ class EpisodeReplay:
                 f"replay state_dict ring counters are inconsistent: num_filled={n}, "
                 f"next_slot={next_slot}, total_added={total}, n_slots={self._n_slots_}"
             )
+        return n, next_slot, total
+
+    def _check_state_shapes(self, d: Mapping[str, np.ndarray], n: int) -> None:
+        """Check the shapes and dtypes of a state's observation, action and length arrays."""
         checks = {f"obs.{k}": (v.shape[1:], v.dtype) for k, v in self._obs.items()}
         checks["action"] = (self._action.shape[1:], self._action.dtype)
         checks["length"] = ((), self._length.dtype)
@@ -485,26 +547,25 @@ class EpisodeReplay:
                     f"replay state_dict[{key!r}] has shape {tuple(arr.shape)} dtype {arr.dtype}, "
                     f"expected {(n, *tail)} {dtype}"
                 )
+
+    @staticmethod
+    def _checked_state_demo(d: Mapping[str, np.ndarray], n: int) -> np.ndarray:
+        """A state's demo flags (all False when it has none), checked to be bool ``(n,)``."""
         demo = np.asarray(d["demo"]) if "demo" in d else np.zeros((n,), dtype=bool)
         if demo.shape != (n,) or demo.dtype != np.bool_:
             raise ValueError(f"replay state_dict['demo'] has shape {demo.shape} dtype {demo.dtype}, "
                              f"expected {(n,)} bool")
+        return demo
+
+    def _checked_state_lengths(self, d: Mapping[str, np.ndarray], n: int) -> np.ndarray:
+        """A state's episode lengths, checked to lie in ``[1, max_episode_steps]``."""
         lengths = np.asarray(d["length"])
         if n and (lengths.min() < 1 or lengths.max() > self._max_steps):
             raise ValueError(
                 f"replay state_dict lengths must lie in [1, {self._max_steps}], got "
                 f"[{lengths.min()}, {lengths.max()}]"
             )
-        for k, v in self._obs.items():
-            _copy_into(v[:n], d[f"obs.{k}"])
-        _copy_into(self._action[:n], d["action"])
-        self._length[:] = 0
-        self._length[:n] = lengths
-        self._demo[:] = False
-        self._demo[:n] = demo
-        self._num_filled = n
-        self._next_slot = next_slot
-        self._total_added = total
+        return lengths
 
     def save(self, path: str | Path) -> Path:
         """Write :meth:`state_dict` to an ``.npz`` file atomically (write, fsync, rename)."""

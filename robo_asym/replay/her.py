@@ -109,58 +109,13 @@ def relabel(
         ValueError: on an unknown strategy, bad ``k``, a non-Generator ``rng``, or a
             ``reward_fn`` that does not return shape ``(B, S)``.
     """
-    if strategy not in HER_STRATEGIES:
-        raise ValueError(f"unknown HER strategy {strategy!r}; valid choices: {HER_STRATEGIES}")
-    p = relabel_probability(k)
-    if strategy != "none" and not isinstance(rng, np.random.Generator):
-        raise ValueError(
-            f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got "
-            f"{type(rng).__name__}"
-        )
+    p = _check_relabel_args(strategy, k, rng)
     desired = np.asarray(sample.obs[DESIRED_GOAL])
     achieved = np.asarray(sample.obs[ACHIEVED_GOAL])
     b, s_plus_1 = desired.shape[:2]
-    s = s_plus_1 - 1
-    train_mask = np.asarray(sample.train_mask)
-    if train_mask.shape != (b, s):
-        raise ValueError(
-            f"sample.train_mask must have shape (B, S) = {(b, s)}, got {train_mask.shape}"
-        )
-    start = np.asarray(sample.start, dtype=np.int64)
-    length = np.asarray(sample.length, dtype=np.int64)
-    future_ag = np.asarray(sample.future_achieved_goal)
-
-    goal = desired[:, -1].astype(np.float32, copy=True)
-    relabelled = np.zeros((b,), dtype=bool)
-    if strategy != "none" and p > 0.0:
-        relabelled = rng.random(b) < p
-        if strategy == "future":
-            seq_len = train_mask.sum(axis=1).astype(np.int64)
-            low = start + seq_len  # index of the window's last next-observation
-            if np.any(low > length):
-                raise ValueError(
-                    "sample windows end after their episode (start + seq_len > length); "
-                    "was the sample built by EpisodeReplay.sample?"
-                )
-            g_idx = rng.integers(low, length + 1)
-        elif strategy == "final":
-            g_idx = length
-        else:  # "episode"
-            g_idx = rng.integers(0, length + 1)
-        hindsight = future_ag[np.arange(b), g_idx].astype(np.float32, copy=False)
-        goal[relabelled] = hindsight[relabelled]
-
-    next_achieved = achieved[:, 1:]
-    goal_steps = np.broadcast_to(goal[:, None, :], next_achieved.shape)
-    reward = np.asarray(reward_fn(next_achieved, goal_steps), dtype=np.float32)
-    if reward.shape != (b, s):
-        raise ValueError(
-            f"reward_fn must return one reward per transition, shape (B, S) = {(b, s)}, got "
-            f"{reward.shape}"
-        )
-    # Transition i is padding exactly when the frame it starts from is padding.
-    reward = np.where(np.asarray(sample.valid)[:, :-1], reward, np.float32(0.0)).astype(np.float32)
-
+    train_mask = _checked_train_mask(sample, b, s_plus_1 - 1)
+    goal, relabelled = _choose_goals(sample, desired, train_mask, strategy, p, rng)
+    reward = _window_rewards(sample, achieved, goal, reward_fn, (b, s_plus_1 - 1))
     obs = dict(sample.obs)
     obs[DESIRED_GOAL] = np.repeat(goal[:, None, :], s_plus_1, axis=1)
     return HerBatch(
@@ -174,3 +129,91 @@ def relabel(
         relabelled=relabelled,
         demo=np.asarray(sample.demo, dtype=bool),
     )
+
+
+def _check_relabel_args(strategy: str, k: int, rng: np.random.Generator) -> float:
+    """Validate :func:`relabel`'s strategy, ``k`` and ``rng``; return the relabel probability."""
+    if strategy not in HER_STRATEGIES:
+        raise ValueError(f"unknown HER strategy {strategy!r}; valid choices: {HER_STRATEGIES}")
+    p = relabel_probability(k)
+    if strategy != "none" and not isinstance(rng, np.random.Generator):
+        raise ValueError(
+            f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got "
+            f"{type(rng).__name__}"
+        )
+    return p
+
+
+def _checked_train_mask(sample: SequenceSample, b: int, s: int) -> np.ndarray:
+    """``sample.train_mask`` as an array, checked to have shape ``(b, s)``."""
+    train_mask = np.asarray(sample.train_mask)
+    if train_mask.shape != (b, s):
+        raise ValueError(
+            f"sample.train_mask must have shape (B, S) = {(b, s)}, got {train_mask.shape}"
+        )
+    return train_mask
+
+
+def _choose_goals(
+    sample: SequenceSample,
+    desired: np.ndarray,
+    train_mask: np.ndarray,
+    strategy: str,
+    p: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """float32 ``(B, 3)`` goal per sequence and bool ``(B,)`` flags of the relabelled ones."""
+    start = np.asarray(sample.start, dtype=np.int64)
+    length = np.asarray(sample.length, dtype=np.int64)
+    future_ag = np.asarray(sample.future_achieved_goal)
+    b = desired.shape[0]
+    goal = desired[:, -1].astype(np.float32, copy=True)
+    relabelled = np.zeros((b,), dtype=bool)
+    if strategy != "none" and p > 0.0:
+        relabelled = rng.random(b) < p
+        g_idx = _goal_index(strategy, start, length, train_mask, rng)
+        hindsight = future_ag[np.arange(b), g_idx].astype(np.float32, copy=False)
+        goal[relabelled] = hindsight[relabelled]
+    return goal, relabelled
+
+
+def _goal_index(
+    strategy: str,
+    start: np.ndarray,
+    length: np.ndarray,
+    train_mask: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Index into ``future_achieved_goal`` of each sequence's hindsight goal (see :func:`relabel`)."""
+    if strategy == "future":
+        seq_len = train_mask.sum(axis=1).astype(np.int64)
+        low = start + seq_len  # index of the window's last next-observation
+        if np.any(low > length):
+            raise ValueError(
+                "sample windows end after their episode (start + seq_len > length); "
+                "was the sample built by EpisodeReplay.sample?"
+            )
+        return rng.integers(low, length + 1)
+    if strategy == "final":
+        return length
+    return rng.integers(0, length + 1)  # "episode"
+
+
+def _window_rewards(
+    sample: SequenceSample,
+    achieved: np.ndarray,
+    goal: np.ndarray,
+    reward_fn: RewardFn,
+    shape: tuple[int, int],
+) -> np.ndarray:
+    """float32 ``shape = (B, S)`` ``reward_fn(achieved[:, i + 1], goal)``, 0 on padding transitions."""
+    next_achieved = achieved[:, 1:]
+    goal_steps = np.broadcast_to(goal[:, None, :], next_achieved.shape)
+    reward = np.asarray(reward_fn(next_achieved, goal_steps), dtype=np.float32)
+    if reward.shape != shape:
+        raise ValueError(
+            f"reward_fn must return one reward per transition, shape (B, S) = {shape}, got "
+            f"{reward.shape}"
+        )
+    # Transition i is padding exactly when the frame it starts from is padding.
+    return np.where(np.asarray(sample.valid)[:, :-1], reward, np.float32(0.0)).astype(np.float32)
