@@ -13,12 +13,12 @@ split at every env-step count any run evaluated, and writes the same as JSON (an
 from __future__ import annotations
 
 import argparse
-import io
 import json
 from pathlib import Path
 from typing import Any
 
-from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
+from robo_asym.evaluation.report import curve_chart, run_label, task_label
+from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.train.loop import read_metrics
 
 
@@ -26,6 +26,11 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
     """Config kinds, in-run evaluations and (if any) the benchmark's final evaluation of one run:
     a run directory, or the JSON that ``learning_benchmark.py`` wrote for it (``eval/results/``),
     which outlives the run directory."""
+    return load_run(run_dir)[0]
+
+
+def load_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any], str | None]:
+    """``run_summary``'s summary, the run's config (``TrainConfig.to_dict()``) and its preset where known."""
     if run_dir.is_file():
         try:
             report = json.loads(run_dir.read_text())
@@ -33,8 +38,9 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
             raise ValueError(f"{run_dir} is not readable JSON: {exc}") from exc
         if not isinstance(report, dict) or report.get("benchmark") != "learning" or "curve" not in report:
             raise ValueError(f"{run_dir} is not a learning_benchmark.py result (no 'benchmark': 'learning' curve)")
-        return _summary(run_dir, report["config"], report["curve"], _final_evals(report), report.get("env_steps"),
-                        report.get("updates"))
+        summary = _summary(run_dir, report["config"], report["curve"], _final_evals(report), report.get("env_steps"),
+                           report.get("updates"))
+        return summary, report["config"], report.get("preset")
     cfg_path = run_dir / "config.json"
     if not cfg_path.is_file():
         raise ValueError(f"{run_dir} is not a run directory (no config.json) nor a benchmark JSON")
@@ -42,11 +48,12 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
     cfg = cfg.get("config", cfg)
     rows = read_metrics(run_dir)
     bench = run_dir / "benchmark.json"
-    final = None
+    final, preset = None, None
     if bench.is_file():
-        final = _final_evals(json.loads(bench.read_text()))
+        report = json.loads(bench.read_text())
+        final, preset = _final_evals(report), report.get("preset")
     last = rows[-1] if rows else {}
-    return _summary(run_dir, cfg, rows, final, last.get("env_steps", 0), last.get("updates", 0))
+    return _summary(run_dir, cfg, rows, final, last.get("env_steps", 0), last.get("updates", 0)), cfg, preset
 
 
 def _final_evals(report: dict[str, Any]) -> dict[str, Any]:
@@ -67,13 +74,49 @@ def _summary(run: Path, cfg: dict[str, Any], rows: list[dict[str, Any]], final: 
             "env_steps": env_steps or 0, "updates": updates or 0, "evals": evals, "final_eval_by_weights": final}
 
 
+def run_labels(configs: list[dict[str, Any]], runs: list[str]) -> list[str]:
+    """A legend label per run from its config (critic, recipe, seed; the actor too where the runs' actors
+    differ). Runs whose labels would be the same get their file or directory name added."""
+    actors = {(c.get("agent") or {}).get("actor") for c in configs}
+    labels = [run_label(c, actor=len(actors) > 1) for c in configs]
+    return [f"{lab} [{Path(r).stem}]" if labels.count(lab) > 1 else lab for lab, r in zip(labels, runs)]
+
+
+def comparison_lines(loaded: list[tuple[dict[str, Any], dict[str, Any], str | None]]) -> list[dict[str, Any]]:
+    """``curve_chart`` lines: one colour per run, one line style per split; split-major, so that a
+    two-column legend has a column per split."""
+    labels = run_labels([c for _, c, _ in loaded], [s["run"] for s, _, _ in loaded])
+    splits = sorted({sp for s, _, _ in loaded for sp in s["evals"]}, key=lambda sp: (sp != "train", sp))
+    return [{"label": f"{lab}, {split}", "points": list(s["evals"][split].items()),
+             "episodes": cfg.get("eval_episodes"), "color": f"C{i % 10}", "style": ("-", "--", ":", "-.")[j % 4],
+             "marker": ("o", "s", "^", "v")[j % 4]}
+            for j, split in enumerate(splits) for i, ((s, cfg, _), lab) in enumerate(zip(loaded, labels))
+            if split in s["evals"]]
+
+
+def comparison_title(loaded: list[tuple[dict[str, Any], dict[str, Any], str | None]]) -> str:
+    tasks = sorted({task_label(cfg, preset) for _, cfg, preset in loaded})
+    actors = sorted({(cfg.get("agent") or {}).get("actor", "?") for _, cfg, _ in loaded})
+    episodes = sorted({str(cfg.get("eval_episodes", "?")) for _, cfg, _ in loaded})
+    actor = f", {actors[0]} actor" if len(actors) == 1 else ""
+    return (f"{' / '.join(tasks)}{actor}: in-run evaluation success rate per run and split\n"
+            f"shaded: 95% Wilson interval ({' / '.join(episodes)} episodes per evaluation)")
+
+
+def plot_comparison(loaded: list[tuple[dict[str, Any], dict[str, Any], str | None]], png: Path) -> dict[str, Any]:
+    """The runs' in-run evaluation curves in one chart (``load_run``'s triples); returns its texts."""
+    splits = {sp for s, _, _ in loaded for sp in s["evals"]}
+    return curve_chart(comparison_lines(loaded), png, comparison_title(loaded), legend_cols=min(len(splits), 3))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", help="run directories or learning_benchmark.py JSON files")
     p.add_argument("--json", required=True, help="where to write the comparison")
     p.add_argument("--png", default=None, help="curve plot (default: the --json path with .png)")
     args = p.parse_args()
-    summaries = [run_summary(Path(r)) for r in args.runs]  # every run is checked before anything is written
+    loaded = [load_run(Path(r)) for r in args.runs]  # every run is checked before anything is written
+    summaries = [s for s, _, _ in loaded]
     names = [f"{Path(s['run']).name} ({s['critic']})" for s in summaries]
     splits = sorted({sp for s in summaries for sp in s["evals"]})
     steps = sorted({st for s in summaries for sp in s["evals"].values() for st in sp})
@@ -92,26 +135,7 @@ def main() -> None:
     atomic_write_json(args.json, {"benchmark": "compare_runs", "runs": summaries, "revision": git_revision(),
                                   "machine": machine_info()})
     png = Path(args.png) if args.png else Path(args.json).with_suffix(".png")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    styles = ("-", "--", ":", "-.")
-    for i, (n, s) in enumerate(zip(names, summaries)):
-        for j, split in enumerate(splits):
-            style = styles[j % len(styles)]
-            pts = sorted(s["evals"].get(split, {}).items())
-            ax.plot([a for a, _ in pts], [b for _, b in pts], style, marker="o", ms=3, color=f"C{i}",
-                    label=f"{n} {split}")
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("success rate (in-run evaluation)")
-    ax.set_ylim(0, 1.05)
-    ax.legend(fontsize=6)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    atomic_write(png, lambda f: f.write(buf.getvalue()))
+    plot_comparison(loaded, png)
     print(f"wrote {args.json}, {png}")
 
 

@@ -18,7 +18,6 @@ eval/results/<name>.json.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import time
 from pathlib import Path
@@ -26,31 +25,35 @@ from pathlib import Path
 import robo_asym  # noqa: F401
 from robo_asym.config import TrainConfig, load_preset
 from robo_asym.evaluation import AgentPolicy, evaluate
-from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
+from robo_asym.evaluation.report import curve_chart, run_label, task_label
+from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.train.cli import parse as parse_train_args
 from robo_asym.train.loop import Trainer, read_metrics
 
 
-def curve_png(rows: list[dict], path: Path, title: str) -> None:
-    import matplotlib
+def curve_lines(rows: list[dict], config: dict) -> list[dict]:
+    """The lines of a run's learning curve (for ``curve_chart``): the in-run evaluation per split, with
+    the run's ``eval_episodes`` for its Wilson band, and the training episodes' success (exploration noise on)."""
+    episodes = config.get("eval_episodes")
+    lines = []
+    keys = sorted({k for r in rows for k in r if k.startswith("eval/") and k.endswith("/success_rate")},
+                  key=lambda k: (k != "eval/train/success_rate", k))
+    for i, key in enumerate(keys):
+        lines.append({"label": f"{key.split('/')[1]} split: in-run evaluation ({episodes} episodes)",
+                      "points": [(r["env_steps"], r[key]) for r in rows if key in r], "episodes": episodes,
+                      "color": f"C{i}", "style": ("-", "--", ":", "-.")[i % 4]})
+    train = [(r["env_steps"], r["rollout/success_rate"]) for r in rows if r.get("rollout/success_rate") is not None]
+    if train:
+        lines.append({"label": "training episodes (exploration noise on; mean of the last 100)", "points": train,
+                      "color": "grey", "marker": None, "alpha": 0.6})
+    return lines
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    for key in sorted({k for r in rows for k in r if k.startswith("eval/") and k.endswith("success_rate")}):
-        pts = [(r["env_steps"], r[key]) for r in rows if key in r]
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=key.split("/")[1])
-    pts = [(r["env_steps"], r["rollout/success_rate"]) for r in rows if r.get("rollout/success_rate") is not None]
-    ax.plot([p[0] for p in pts], [p[1] for p in pts], alpha=0.5, label="training episodes (with noise)")
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(0, 1.05)
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    atomic_write(path, lambda f: f.write(buf.getvalue()))
+def curve_png(rows: list[dict], path: Path, config: dict, preset: str | None = None) -> dict:
+    """A run's learning curve: ``rows`` from its metrics.jsonl, ``config`` its ``TrainConfig.to_dict()``."""
+    title = (f"{task_label(config, preset)}: {run_label(config, actor=True)}\n"
+             f"success rate during training (shaded: 95% Wilson interval of each evaluation)")
+    return curve_chart(curve_lines(rows, config), path, title)
 
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, TrainConfig | None, argparse.Namespace]:
@@ -149,8 +152,8 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     }
     atomic_write_json(out / "benchmark.json", report)
     atomic_write_json(Path("eval/results") / f"{name}.json", report)
-    curve_png(rows, out / "curve.png", name)
-    curve_png(rows, Path("eval/results") / f"{name}.png", name)
+    curve_png(rows, out / "curve.png", report["config"], args.preset)
+    curve_png(rows, Path("eval/results") / f"{name}.png", report["config"], args.preset)
     finals = "; ".join(f"{w}: " + ", ".join(f"{s} {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
                                             for s, r in res.items()) for w, res in by_weights.items())
     print(f"{name}: {trainer.env_steps} of {cfg.total_steps} steps ({summary['stopped_by']}) in "

@@ -45,12 +45,13 @@ def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int =
         summary["episodes"].append(
             {"success": info["is_success"], "return": float(np.sum(rewards)), "domain": info["domain"]}
         )
-        sheets.append(np.concatenate(frames[::5][:10], axis=1))
+        sheets.append(frames)
         frames_log.append((np.stack(frames), np.stack(actions), np.array(rewards)))
         print(f"episode {ep}: success={info['is_success']:.0f} return={np.sum(rewards):.0f} "
               f"table texture={info['domain'].get('texture/table/family')}")
     env.close()
-    sheet = cv2.cvtColor(np.concatenate(sheets, axis=0), cv2.COLOR_RGB2BGR)
+    sheet = cv2.cvtColor(contact_sheet(sheets, [episode_label(i, e) for i, e in enumerate(summary["episodes"])]),
+                         cv2.COLOR_RGB2BGR)
     ok, png = cv2.imencode(".png", sheet)
     atomic_write(out / "rollouts.png", lambda f: f.write(png.tobytes()))
     _write_rerun(out / "rollouts.rrd", frames_log)
@@ -59,6 +60,37 @@ def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int =
     if train:
         _train_eval_export(out, task, seed)
     return summary
+
+
+SHEET_EVERY, SHEET_COLUMNS = 5, 10  # rollouts.png: every 5th frame, 10 columns (steps 0-45)
+SHEET_HEADER, SHEET_MARGIN = 18, 100  # pixels above the columns (step labels) and left of the rows (episode labels)
+
+
+def episode_label(index: int, episode: dict) -> list[str]:
+    """The lines at the left of an episode's row: index, success, the table's texture family."""
+    family = (episode.get("domain") or {}).get("texture/table/family", "?")
+    return [f"episode {index}", "success" if episode.get("success") else "failure", f"table: {family}"]
+
+
+def contact_sheet(episodes: list[list[np.ndarray]], labels: list[list[str]], every: int = SHEET_EVERY,
+                  columns: int = SHEET_COLUMNS) -> np.ndarray:
+    """RGB contact sheet: a row per episode (its ``labels`` lines at the left), a column per ``every``-th
+    frame (step numbers above); columns an episode did not reach stay blank."""
+    import cv2
+
+    h, w = episodes[0][0].shape[:2]
+    sheet = np.full((SHEET_HEADER + h * len(episodes), SHEET_MARGIN + w * columns, 3), 255, np.uint8)
+    font, scale, ink = cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0)
+    for j in range(columns):
+        cv2.putText(sheet, f"step {j * every}", (SHEET_MARGIN + j * w + 6, SHEET_HEADER - 5), font, scale, ink, 1,
+                    cv2.LINE_AA)
+    for i, (frames, lines) in enumerate(zip(episodes, labels)):
+        top = SHEET_HEADER + i * h
+        for j, frame in enumerate(frames[::every][:columns]):
+            sheet[top:top + h, SHEET_MARGIN + j * w:SHEET_MARGIN + (j + 1) * w] = frame
+        for k, line in enumerate(lines):
+            cv2.putText(sheet, line, (4, top + 18 + 16 * k), font, scale, ink, 1, cv2.LINE_AA)
+    return sheet
 
 
 def _train_eval_export(out: Path, task: str, seed: int) -> None:

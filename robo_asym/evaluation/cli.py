@@ -411,7 +411,7 @@ def _write_report(plan: EvalPlan, report: dict[str, Any]) -> None:
     atomic_write_json(plan.out / "eval.json", report)
     write_markdown(plan.out / "eval.md", f"# Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)\n\n"
                    + markdown_table(table))
-    bar_chart(table, plan.out / "eval.png")
+    bar_chart(table, plan.out / "eval.png", title=f"Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)")
 
 
 def _sweep_env(base: EnvConfig, factor: str, level: float) -> EnvConfig:

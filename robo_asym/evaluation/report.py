@@ -1,17 +1,24 @@
-"""Evaluation reports: eval.json, eval.md (Markdown table) and bar/sweep charts (matplotlib, Agg)."""
+"""Evaluation reports: eval.json, eval.md (Markdown table) and charts (matplotlib, Agg): per-split bars, sweep
+curves and learning curves (``eval/learning_benchmark.py``, ``eval/compare_runs.py``), each with 95% Wilson
+intervals and labels made from the runs' configs."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from robo_asym.io import atomic_write, atomic_write_text
 
 
+def _split_key(s: str) -> tuple[bool, bool, str]:
+    return (s != "none", s != "train", s)
+
+
 def markdown_table(runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
     """runs: name -> split -> result."""
-    splits = sorted({s for r in runs.values() for s in r}, key=lambda s: (s != "none", s != "train", s))
+    splits = sorted({s for r in runs.values() for s in r}, key=_split_key)
     head = "| run | " + " | ".join(f"{s} success (95% CI)" for s in splits) + " | " + " | ".join(
         f"{s} final dist (m)" for s in splits) + " |"
     sep = "|" + "---|" * (1 + 2 * len(splits))
@@ -29,6 +36,63 @@ def markdown_table(runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
     return "\n".join(rows) + "\n"
 
 
+# ---------------------------------------------------------------------------------------------- labels
+def recipe_label(cfg: Mapping[str, Any]) -> str:
+    """The training recipe of a run's config (``TrainConfig.to_dict()``), in the words of the benchmark
+    names: ``"demos100 bc8"``, ``"demos100 bc8 nofilter"`` (no Q-filter on the BC term), ``"no demos"``."""
+    agent = cfg.get("agent") or {}
+    parts = [f"demos{cfg['demo_episodes']}"] if cfg.get("demo_episodes") else []
+    if agent.get("bc_weight"):
+        parts.append(f"bc{agent['bc_weight']:g}")
+        if not agent.get("bc_q_filter", True):
+            parts.append("nofilter")
+    if agent.get("encoder_precision") == "bfloat16":
+        parts.append("bf16")
+    if agent.get("random_conv"):
+        parts.append(f"rconv{agent['random_conv']:g}")
+    return " ".join(parts) or "no demos"
+
+
+def run_label(cfg: Mapping[str, Any], actor: bool = False) -> str:
+    """A run's legend label from its config: ``"state critic, demos100 bc8, seed 1"`` (with
+    ``"recurrent actor, "`` after the critic when ``actor``)."""
+    agent = cfg.get("agent") or {}
+    parts = [f"{agent.get('critic', '?')} critic"]
+    if actor:
+        parts.append(f"{agent.get('actor', '?')} actor")
+    parts.append(recipe_label(cfg))
+    if cfg.get("seed") is not None:
+        parts.append(f"seed {cfg['seed']}")
+    return ", ".join(parts)
+
+
+def task_label(cfg: Mapping[str, Any], preset: str | None = None) -> str:
+    """The preset's name where known, else the config's task (flat configs, or the nested ``env``)."""
+    return preset or (cfg.get("env") or {}).get("task") or cfg.get("task") or "?"
+
+
+def wilson_band(rates: Sequence[float], episodes: int) -> tuple[list[float], list[float]]:
+    """95% Wilson interval around each success rate measured on ``episodes`` episodes."""
+    from robo_asym.evaluation.core import wilson_interval
+
+    bounds = [wilson_interval(round(r * episodes), episodes) for r in rates]
+    return [lo for lo, _ in bounds], [hi for _, hi in bounds]
+
+
+def _episodes_text(counts: set) -> str:
+    return f"{counts.pop()} episodes" if len(counts) == 1 else "each run's eval_episodes"
+
+
+# ---------------------------------------------------------------------------------------------- charts
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _save_fig(fig, path: Path) -> None:
     import io
 
@@ -37,49 +101,128 @@ def _save_fig(fig, path: Path) -> None:
     atomic_write(path, lambda f: f.write(buf.getvalue()))
 
 
-def bar_chart(runs: Mapping[str, Mapping[str, Mapping[str, Any]]], path: Path) -> None:
-    import matplotlib
+def _texts(ax, legend) -> dict[str, Any]:
+    """What a reader sees of a chart, for callers and tests (``bands``: the shaded intervals drawn)."""
+    from matplotlib.collections import PolyCollection
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return {"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
+            "xticklabels": [t.get_text() for t in ax.get_xticklabels()], "values": [t.get_text() for t in ax.texts],
+            "bands": sum(isinstance(c, PolyCollection) for c in ax.collections),
+            "legend": [t.get_text() for t in legend.get_texts()] if legend else []}
+
+
+def _legend_below(ax, ncol: int, offset: float = 0.16):
+    """A legend under the axes (never over the data)."""
+    return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -offset), ncol=max(1, ncol), fontsize=7,
+                     frameon=False, columnspacing=1.5)
+
+
+def _bar_value(ax, x: float, value: float, colour: str) -> None:
+    """The bar's value as text above its top (inside it near 1), readable for a zero-height bar too."""
+    inside = value > 0.9
+    ax.text(x, value - 0.02 if inside else value + 0.02, f"{value:.2f}", ha="center", va="top" if inside else "bottom",
+            fontsize=7, zorder=5, bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": colour, "lw": 0.8,
+                                        "alpha": 0.9})
+
+
+def _default_bar_title(runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
+    episodes = {r.get("episodes") for res in runs.values() for r in res.values()}
+    seeds = {r.get("seed") for res in runs.values() for r in res.values()}
+    parts = [_episodes_text(episodes) + " per split"] if None not in episodes else []
+    if len(seeds) == 1 and None not in seeds:
+        parts.append(f"seed {seeds.pop()}")
+    return "Evaluation: success rate per split" + (f" ({', '.join(parts)})" if parts else "")
+
+
+def bar_chart(runs: Mapping[str, Mapping[str, Mapping[str, Any]]], path: Path,
+              title: str | None = None) -> dict[str, Any]:
+    """Success per split (x) and run (one colour each), its value written on each bar and the 95% Wilson
+    interval (``ci95``) as error bars. ``title``: what was evaluated (default: from the results' episodes
+    and seed). Returns the chart's texts (title, axis labels, split ticks, legend)."""
+    plt = _pyplot()
     import numpy as np
 
-    splits = sorted({s for r in runs.values() for s in r}, key=lambda s: (s != "none", s != "train", s))
-    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(splits) * max(1, len(runs)) / 2, 3.2))
+    splits = sorted({s for r in runs.values() for s in r}, key=_split_key)
+    fig, ax = plt.subplots(figsize=(2.4 + 1.6 * len(splits) * max(1, len(runs)) / 2, 3.4))
     width = 0.8 / max(1, len(runs))
     x = np.arange(len(splits))
     for i, (name, res) in enumerate(runs.items()):
+        colour, xs = f"C{i % 10}", x + (i - (len(runs) - 1) / 2) * width
         vals = [res[s]["success_rate"] if s in res else np.nan for s in splits]
         lo = [max(0.0, res[s]["success_rate"] - res[s]["ci95"][0]) if s in res else 0 for s in splits]
         hi = [max(0.0, res[s]["ci95"][1] - res[s]["success_rate"]) if s in res else 0 for s in splits]
-        ax.bar(x + (i - (len(runs) - 1) / 2) * width, vals, width, yerr=[lo, hi], capsize=3, label=name)
+        ax.bar(xs, vals, width * 0.92, yerr=[lo, hi], capsize=3, color=colour, label=name,
+               error_kw={"elinewidth": 1, "ecolor": "black"})
+        for xi, v in zip(xs, vals):
+            if not math.isnan(v):
+                _bar_value(ax, xi, v, colour)
     ax.set_xticks(x, splits)
+    ax.set_xlabel("randomisation split")
     ax.set_ylim(0, 1.05)
-    ax.set_ylabel("success rate (95% Wilson CI)")
-    ax.legend(fontsize=7, loc="lower left")
+    ax.set_ylabel("success rate")
+    ax.set_title((title or _default_bar_title(runs)) + "\nerror bars: 95% Wilson interval", fontsize=9)
+    legend = _legend_below(ax, min(len(runs), 3), offset=0.2)
+    texts = _texts(ax, legend)
     _save_fig(fig, path)
     plt.close(fig)
+    return texts
 
 
-def sweep_chart(factor: str, curves: Mapping[str, list[tuple[float, Mapping[str, Any]]]], path: Path) -> None:
-    import matplotlib
+def sweep_chart(factor: str, curves: Mapping[str, list[tuple[float, Mapping[str, Any]]]], path: Path,
+                title: str | None = None) -> dict[str, Any]:
+    """Success against the strength of ``factor`` per run, 95% Wilson intervals shaded. Returns the texts."""
+    plt = _pyplot()
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    for name, pts in curves.items():
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for i, (name, pts) in enumerate(curves.items()):
         xs = [p[0] for p in pts]
-        ys = [p[1]["success_rate"] for p in pts]
-        ax.plot(xs, ys, marker="o", label=name)
-        ax.fill_between(xs, [p[1]["ci95"][0] for p in pts], [p[1]["ci95"][1] for p in pts], alpha=0.2)
+        ax.plot(xs, [p[1]["success_rate"] for p in pts], marker="o", ms=4, color=f"C{i % 10}", label=name,
+                clip_on=False, zorder=3)
+        ax.fill_between(xs, [p[1]["ci95"][0] for p in pts], [p[1]["ci95"][1] for p in pts], color=f"C{i % 10}",
+                        alpha=0.15, lw=0)
+    episodes = {p[1].get("episodes") for pts in curves.values() for p in pts}
+    n = f" ({_episodes_text(episodes)} per point)" if None not in episodes else ""
+    ax.set_title((title or f"Success rate against {factor} strength{n}") + "\nshaded: 95% Wilson interval",
+                 fontsize=9)
     ax.set_xlabel(f"{factor} strength (1 = train range)")
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
     ax.axvline(1.0, color="grey", lw=0.8, ls="--")
-    ax.legend(fontsize=7)
+    legend = _legend_below(ax, min(len(curves), 3))
+    texts = _texts(ax, legend)
     _save_fig(fig, path)
     plt.close(fig)
+    return texts
+
+
+def curve_chart(lines: Sequence[Mapping[str, Any]], path: Path, title: str, legend_cols: int = 1) -> dict[str, Any]:
+    """Learning curves: success rate against env steps (shown in thousands). Each line: ``label``,
+    ``points`` [(env_steps, success_rate)], optional ``episodes`` (the evaluation size: a shaded 95% Wilson
+    band around the points), ``color``, ``style``, ``marker`` (None: no markers), ``alpha``. The legend goes
+    under the axes. Returns the chart's texts."""
+    plt = _pyplot()
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for line in lines:
+        pts = sorted((s, r) for s, r in line["points"] if r is not None and not math.isnan(r))
+        xs, ys = [s / 1000 for s, _ in pts], [r for _, r in pts]
+        colour = line.get("color")
+        ax.plot(xs, ys, ls=line.get("style", "-"), marker=line.get("marker", "o"), ms=3.5, lw=1.4, color=colour,
+                alpha=line.get("alpha", 1.0), label=line["label"], clip_on=False, zorder=3)
+        if line.get("episodes") and pts:
+            lo, hi = wilson_band(ys, line["episodes"])
+            ax.fill_between(xs, lo, hi, color=colour, alpha=0.13, lw=0)
+    ax.set_xlabel("env steps (thousands)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(0, 1.05)
+    ax.set_xlim(left=0)
+    ax.grid(alpha=0.3, lw=0.5)
+    ax.set_title(title, fontsize=9)
+    legend = _legend_below(ax, legend_cols)
+    texts = _texts(ax, legend)
+    _save_fig(fig, path)
+    plt.close(fig)
+    return texts
 
 
 def write_markdown(path: Path, text: str) -> None:

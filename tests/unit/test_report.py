@@ -1,0 +1,129 @@
+"""Figures: labels made from run configs, Wilson intervals, zero-success runs, the labelled contact sheet."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robo_asym.evaluation import wilson_interval
+from robo_asym.evaluation.report import bar_chart, recipe_label, run_label, sweep_chart, wilson_band
+
+ROOT = Path(__file__).resolve().parents[2]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _script(name: str):
+    """An eval/ script as a module (eval/ is not a package)."""
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "eval" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+def _config(critic="state", seed=1, demos=100, bc=8.0, q_filter=True, episodes=20) -> dict:
+    return {"task": "push", "seed": seed, "demo_episodes": demos, "eval_episodes": episodes,
+            "agent": {"critic": critic, "actor": "recurrent", "bc_weight": bc, "bc_q_filter": q_filter}}
+
+
+def _result(k: int, n: int) -> dict:
+    return {"success_rate": k / n, "ci95": list(wilson_interval(k, n)), "episodes": n, "successes": k,
+            "mean_final_distance": 0.1, "seed": 7}
+
+
+def _is_png(path: Path) -> bool:
+    return path.is_file() and path.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_run_label_names_critic_recipe_and_seed():
+    assert run_label(_config()) == "state critic, demos100 bc8, seed 1"
+    no_filter = _config(critic="history-state", q_filter=False)
+    assert run_label(no_filter) == "history-state critic, demos100 bc8 nofilter, seed 1"
+    assert run_label(_config(demos=0, bc=0.0, seed=0)) == "state critic, no demos, seed 0"
+    assert run_label(_config(), actor=True) == "state critic, recurrent actor, demos100 bc8, seed 1"
+    assert recipe_label({"env": {"task": "push"}, "agent": {}}) == "no demos"
+
+
+def test_wilson_band_is_the_wilson_interval_of_each_point():
+    lo, hi = wilson_band([0.0, 0.45], 20)
+    assert (lo[0], hi[0]) == pytest.approx(wilson_interval(0, 20)) and hi[0] > 0.1
+    assert (lo[1], hi[1]) == pytest.approx(wilson_interval(9, 20))
+
+
+def test_bar_chart_zero_success_has_values_title_splits_and_legend(tmp_path):
+    runs = {"run": {"train": _result(0, 4), "none": _result(0, 4)}, "expert:push": {"train": _result(3, 4)}}
+    texts = bar_chart(runs, tmp_path / "eval.png")
+    assert _is_png(tmp_path / "eval.png")
+    assert texts["xticklabels"] == ["none", "train"] and texts["legend"] == ["run", "expert:push"]
+    assert texts["values"].count("0.00") == 2 and "0.75" in texts["values"]
+    assert texts["ylabel"] == "success rate" and "Wilson" in texts["title"]
+    assert "4 episodes" in texts["title"] and "seed 7" in texts["title"]
+    titled = bar_chart(runs, tmp_path / "t.png", title="Evaluation (seed 0, 4 episodes per split)")
+    assert titled["title"].startswith("Evaluation (seed 0, 4 episodes per split)")
+
+
+def test_sweep_chart_title_and_bands(tmp_path):
+    curves = {"run": [(0.0, _result(0, 20)), (1.0, _result(0, 20))]}
+    texts = sweep_chart("lighting", curves, tmp_path / "sweep.png")
+    assert _is_png(tmp_path / "sweep.png")
+    assert "lighting" in texts["title"] and "20 episodes" in texts["title"] and texts["bands"] == 1
+    assert texts["legend"] == ["run"]
+
+
+def test_learning_curve_png_labels_and_bands_for_a_zero_success_run(tmp_path):
+    bench = _script("learning_benchmark")
+    rows = [{"env_steps": s, "eval/train/success_rate": 0.0, "eval/heldout/success_rate": 0.0} for s in (1000, 2000)]
+    rows.append({"env_steps": 1500, "rollout/success_rate": 0.0})
+    cfg = _config(q_filter=False)
+    texts = bench.curve_png(rows, tmp_path / "curve.png", cfg, "push-pixels")
+    assert _is_png(tmp_path / "curve.png")
+    assert texts["title"].startswith("push-pixels: state critic, recurrent actor, demos100 bc8 nofilter, seed 1")
+    assert texts["xlabel"] == "env steps (thousands)" and texts["ylabel"] == "success rate"
+    assert texts["legend"][:2] == ["train split: in-run evaluation (20 episodes)",
+                                   "heldout split: in-run evaluation (20 episodes)"]
+    assert texts["bands"] == 2  # one Wilson band per split, none for the training episodes
+
+
+def _benchmark_json(path: Path, cfg: dict, rates: list[float]) -> Path:
+    curve = [{"env_steps": 20000 * (i + 1), "eval/train/success_rate": r} for i, r in enumerate(rates)]
+    path.write_text(json.dumps({"benchmark": "learning", "preset": "push-pixels", "config": cfg, "curve": curve,
+                                "final_eval": {}, "env_steps": 20000 * len(rates), "updates": 10}))
+    return path
+
+
+def test_compare_runs_labels_from_configs_not_file_names(tmp_path):
+    compare = _script("compare_runs")
+    a = _benchmark_json(tmp_path / "a.json", _config(), [0.0, 0.5])
+    b = _benchmark_json(tmp_path / "b.json", _config(critic="history"), [0.0, 0.0])
+    c = _benchmark_json(tmp_path / "c-copy.json", _config(critic="history"), [0.0])
+    loaded = [compare.load_run(p) for p in (a, b, c)]
+    assert loaded[0][0] == compare.run_summary(a)  # the JSON summary is unchanged
+    texts = compare.plot_comparison(loaded, tmp_path / "cmp.png")
+    assert _is_png(tmp_path / "cmp.png")
+    assert texts["legend"] == ["state critic, demos100 bc8, seed 1, train",
+                               "history critic, demos100 bc8, seed 1 [b], train",
+                               "history critic, demos100 bc8, seed 1 [c-copy], train"]
+    assert texts["title"].startswith("push-pixels, recurrent actor: in-run evaluation success rate")
+    assert "20 episodes" in texts["title"] and texts["bands"] == 3
+    assert texts["xlabel"] == "env steps (thousands)"
+
+
+def test_contact_sheet_has_step_and_episode_labels():
+    from robo_asym.demo import SHEET_HEADER, SHEET_MARGIN, contact_sheet, episode_label
+
+    frames = [np.full((84, 84, 3), 100, np.uint8)] * 51
+    short = [np.full((84, 84, 3), 100, np.uint8)] * 12  # an episode that ended early: 3 columns
+    labels = [episode_label(0, {"success": 1.0, "domain": {"texture/table/family": "wood"}}),
+              episode_label(1, {"success": 0.0, "domain": {}})]
+    assert labels == [["episode 0", "success", "table: wood"], ["episode 1", "failure", "table: ?"]]
+    sheet = contact_sheet([frames, short], labels)
+    assert sheet.shape == (SHEET_HEADER + 2 * 84, SHEET_MARGIN + 10 * 84, 3) and SHEET_HEADER > 0 and SHEET_MARGIN > 0
+    assert (sheet[:SHEET_HEADER, SHEET_MARGIN:SHEET_MARGIN + 84] < 128).any()  # "step 0" above the first column
+    for row in range(2):  # each row's label at its left
+        assert (sheet[SHEET_HEADER + row * 84:SHEET_HEADER + (row + 1) * 84, :SHEET_MARGIN] < 128).any()
+    assert (sheet[SHEET_HEADER + 84:, SHEET_MARGIN + 3 * 84:] == 255).all()  # columns the short episode lacks
+    assert (sheet[SHEET_HEADER:SHEET_HEADER + 84, SHEET_MARGIN + 9 * 84:] == 100).all()
