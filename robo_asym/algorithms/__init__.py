@@ -10,6 +10,7 @@ from robo_asym.algorithms.config import (
     CORE_KINDS,
     CRITIC_KINDS,
     ENCODER_PRECISIONS,
+    STRONG_AUG_MODES,
     AgentConfig,
 )
 from robo_asym.algorithms.learner import Learner
@@ -29,6 +30,7 @@ __all__ = [
     "CORE_KINDS",
     "CRITIC_KINDS",
     "ENCODER_PRECISIONS",
+    "STRONG_AUG_MODES",
     "ActorPolicy",
     "AgentConfig",
     "AgentHidden",

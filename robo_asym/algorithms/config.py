@@ -7,8 +7,8 @@ observation spec (e.g. a pixel actor needs images) run in the agent's constructo
 
 The network kinds (:data:`ACTOR_KINDS`, :data:`CRITIC_KINDS`, :data:`CORE_KINDS`,
 :data:`ENCODER_PRECISIONS`) are defined once, as ``Literal`` types in :mod:`robo_asym.networks`,
-and re-exported here; the kinds of the update rule (:data:`ALGO_KINDS`) and of the acting
-weights (:data:`ACTOR_WEIGHTS`) are defined here.
+and re-exported here; the kinds of the update rule (:data:`ALGO_KINDS`), of the acting
+weights (:data:`ACTOR_WEIGHTS`) and of the strong augmentation (:data:`STRONG_AUG_MODES`) are defined here.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ __all__ = [
     "CORE_KINDS",
     "CRITIC_KINDS",
     "ENCODER_PRECISIONS",
+    "STRONG_AUG_MODES",
     "ActorKind",
     "ActorWeights",
     "AgentConfig",
@@ -37,6 +38,7 @@ __all__ = [
     "CoreKind",
     "CriticKind",
     "EncoderPrecision",
+    "StrongAugMode",
     "check_actor_weights",
 ]
 
@@ -47,6 +49,10 @@ ALGO_KINDS: tuple[AlgoKind, ...] = get_args(AlgoKind)
 #: TD3/DDPG target actor, rate ``tau``), which is smoother than the latest update.
 ActorWeights = Literal["online", "target"]
 ACTOR_WEIGHTS: tuple[ActorWeights, ...] = get_args(ActorWeights)
+#: Where the strong augmentation (the random convolution) goes: into every network's images, TD
+#: targets included, or, as SVEA (Hansen et al. 2021), only into a second view for the online networks.
+StrongAugMode = Literal["all", "svea"]
+STRONG_AUG_MODES: tuple[StrongAugMode, ...] = get_args(StrongAugMode)
 
 
 def check_actor_weights(weights: str) -> ActorWeights:
@@ -146,7 +152,21 @@ class AgentConfig:
     random_conv: float = 0.0
     """Probability per sampled sequence of passing its training images through a random 3x3 colour
     convolution (Lee et al. 2020; after the shift; never in act()). Aimed at unseen textures and
-    hues (0: off)."""
+    hues (0: off). Where the recoloured images go is `strong_aug_mode`."""
+    strong_aug_mode: StrongAugMode = "all"
+    """Where the random convolution applies. "all": to the batch's images before every network, online
+    and target (TD targets included). "svea" (Hansen, Su & Wang 2021, SVEA): TD targets come from the
+    target networks on the shift-only images; the online actor (and an online history critic) sees
+    both the shift-only view and its random-convolution copy, concatenated along the batch in one
+    forward pass, and its losses are `svea_alpha` * (shift-only loss) + `svea_beta` * (recoloured
+    loss), against the same shift-only targets. A state critic reads no image, so with it SVEA
+    changes only the actor's losses. The online CNNs encode twice the images. Needs random_conv > 0."""
+    svea_alpha: float = 0.5
+    """SVEA weight of the online losses on the shift-only view (SVEA: 0.5). Used only with
+    strong_aug_mode="svea"."""
+    svea_beta: float = 0.5
+    """SVEA weight of the online losses on the random-convolution view (SVEA: 0.5; must be > 0).
+    Used only with strong_aug_mode="svea"."""
 
     norm_clip: float = 5.0
     """Normalised proprio/goal/state are clipped to [-norm_clip, norm_clip] (HER: 5)."""
@@ -161,6 +181,7 @@ class AgentConfig:
         self._check_sizes()
         self._check_rates()
         self._check_encoder_sharing()
+        self._check_strong_aug()
 
     def _check_kinds(self) -> None:
         kinds: dict[str, tuple[str, ...]] = {
@@ -169,6 +190,7 @@ class AgentConfig:
             "algo": ALGO_KINDS,
             "core": CORE_KINDS,
             "encoder_precision": ENCODER_PRECISIONS,
+            "strong_aug_mode": STRONG_AUG_MODES,
         }
         for field, valid in kinds.items():
             value = getattr(self, field)
@@ -223,6 +245,24 @@ class AgentConfig:
                 "AgentConfig.critic_share_actor_encoder needs a pixel actor "
                 f"(actor in {PIXEL_ACTOR_KINDS}); actor {self.actor!r} has no CNN"
             )
+
+    def _check_strong_aug(self) -> None:
+        for name in ("svea_alpha", "svea_beta"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"AgentConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.strong_aug_mode != "svea":
+            return
+        if self.random_conv == 0:
+            raise ValueError("AgentConfig.strong_aug_mode='svea' needs a strong augmentation: set "
+                             "AgentConfig.random_conv > 0 (the probability of the random convolution), "
+                             "or use strong_aug_mode='all'")
+        if not self.svea_beta > 0:
+            raise ValueError("AgentConfig.strong_aug_mode='svea' needs AgentConfig.svea_beta > 0 (the weight "
+                             "of the random-convolution view); with 0 the second view costs compute for nothing")
+        if not (self.uses_pixel_actor or self.uses_history_critic):
+            raise ValueError(f"AgentConfig.strong_aug_mode='svea' needs a network that reads images "
+                             f"(actor in {PIXEL_ACTOR_KINDS} or critic in {HISTORY_CRITIC_KINDS}); "
+                             f"actor {self.actor!r} and critic {self.critic!r} read none")
 
     @property
     def uses_pixel_actor(self) -> bool:

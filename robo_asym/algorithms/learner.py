@@ -62,6 +62,24 @@ DrQ random shifts (Kostrikov et al. 2020) are applied once to the batch's images
 per sequence shared along time, and all networks (online and target) see the same shifted
 frames; ``act`` never augments.  Draws from the generator in one update, in order: the random
 shift, the random convolution, the target smoothing noise.
+
+Strong augmentation (``strong_aug_mode``)
+-----------------------------------------
+``"all"``: the random convolution (Lee et al. 2020) follows the shift in the batch every network
+reads, targets included.  ``"svea"`` (Hansen, Su & Wang 2021, SVEA): the targets read the
+shift-only frames ``x``; the online networks read ``[x; conv(x)]``, the frames ``0..S-1`` of both
+views concatenated along the batch (``2B`` rows, one forward pass), and each online loss is the
+weighted sum over the views with ``alpha = svea_alpha`` (shift only) and ``beta = svea_beta``
+(recoloured), against the same shift-only target ``y``::
+
+    L_mu^svea = alpha * L_mu(x) + beta * L_mu(conv(x))            (likewise L_aux, L_bc)
+    L_Q^svea  = alpha * L_Q(x)  + beta * L_Q(conv(x))             (history critics)
+
+implemented as the losses above over the ``2B`` rows with the mask ``[alpha m; beta m]`` and the
+one-view count ``sum_t m_t``.  A state critic reads no image: it trains on the ``B`` rows once,
+and only the actor's terms see both views (``Q_1(s_t, g, mu(x_t))`` and ``Q_1(s_t, g, mu(conv(x_t)))``).
+The convolution is drawn in every update, in the order above; it is computed only when an online
+network reads images (so not in a state critic's critic-only update).
 """
 
 from __future__ import annotations
@@ -83,6 +101,8 @@ from robo_asym.networks import (
     Critic,
     HistoryEncoder,
     SequenceInputs,
+    apply_random_conv,
+    draw_random_conv,
     init_weights_,
     random_conv,
     random_shift,
@@ -228,10 +248,13 @@ def actor_loss(q_pi: Tensor, pi: Tensor, mask: Tensor, count: Tensor, action_l2:
     return -masked_mean(q_pi, mask, count) + action_l2 * masked_mean(pi.pow(2).mean(dim=-1), mask, count)
 
 
-def aux_loss(prediction: Tensor, target: Tensor, mask: Tensor) -> Tensor:
-    """``L_aux = sum_t m'_t ||pred_t - target_t||^2 / (G sum_t m'_t)`` for ``(B, S, G)`` inputs."""
+def aux_loss(prediction: Tensor, target: Tensor, mask: Tensor, count: Tensor | None = None) -> Tensor:
+    """``L_aux = sum_t m'_t ||pred_t - target_t||^2 / (G sum_t m'_t)`` for ``(B, S, G)`` inputs.
+
+    ``count``: the denominator's ``sum_t m'_t`` if not ``mask``'s own (clamped to >= 1).
+    """
     err = (prediction - target).pow(2).mean(dim=-1)
-    return masked_mean(err, mask, mask.sum().clamp_min(1.0))
+    return masked_mean(err, mask, mask.sum().clamp_min(1.0) if count is None else count)
 
 
 def q_filter(demo_mask: Tensor, q_demo: Tensor, q_pi: Tensor) -> Tensor:
@@ -242,6 +265,10 @@ def q_filter(demo_mask: Tensor, q_demo: Tensor, q_pi: Tensor) -> Tensor:
 def bc_loss(pi: Tensor, demo_action: Tensor, keep: Tensor, demo_count: Tensor) -> Tensor:
     """``L_bc = sum_t keep_t ||pi_t - a_t||^2 / (A * demo_count)``, ``demo_count = sum_t m_t d_t``."""
     return masked_mean((pi - demo_action).pow(2).mean(dim=-1), keep, demo_count)
+
+
+def _same(x: Tensor) -> Tensor:
+    return x
 
 
 def check_finite(name: str, loss: Tensor) -> None:
@@ -257,11 +284,29 @@ class PreparedBatch(NamedTuple):
     """What every step of one update reads: the batch, its network inputs and its training mask."""
 
     batch: TorchBatch
-    seq: SequenceInputs  # (B, S+1) frames, images augmented
+    seq: SequenceInputs  # (B, S+1) frames, images augmented ("svea": shifted only); the targets read it
     mask: Tensor  # (B, S) float m_t
     count: Tensor  # sum_t m_t, clamped to >= 1
     burn_in: int
     steps: int  # S
+    # What the online networks read: ``seq``, or ("svea") (V*B, S) frames, one block of rows per view
+    # (None: not built, as no online network reads images in this update).
+    online: SequenceInputs | None
+    view_weights: tuple[float, ...] = ()  # "svea": (alpha, beta), each view's loss weight; () = the one view ``seq``
+
+    def online_inputs(self) -> SequenceInputs:
+        """:attr:`online`, which the update must have asked :meth:`Learner.prepare_batch` for."""
+        if self.online is None:
+            raise RuntimeError("prepare_batch(online_views=False) built no online inputs")
+        return self.online
+
+    def tile(self, x: Tensor) -> Tensor:
+        """``x`` ``(B, ...)`` repeated for every view of :attr:`online` (itself with one view)."""
+        return torch.cat([x] * len(self.view_weights)) if self.view_weights else x
+
+    def weigh(self, mask: Tensor) -> Tensor:
+        """A ``(B, ...)`` mask as the online rows' weights: one copy per view times its weight."""
+        return torch.cat([w * mask for w in self.view_weights]) if self.view_weights else mask
 
 
 class CriticInputs(NamedTuple):
@@ -332,7 +377,8 @@ class Learner:
         """The inputs every network reads over ``(B, T+1)`` frames given ``(B, T)`` actions.
 
         ``prev_action`` is ``a_{t-1}`` (zero at ``t = 0``) and column 0 is an episode start.
-        With ``augment``, images get the DrQ shift and the random convolution (in that order).
+        With ``augment``, images get the DrQ shift and, with ``strong_aug_mode="all"``, the random
+        convolution (in that order; "svea" convolves a copy in :meth:`svea_views`).
         """
         cfg = self.cfg
         picked = {PROPRIO: obs[PROPRIO], DESIRED_GOAL: obs[DESIRED_GOAL]}
@@ -342,7 +388,7 @@ class Learner:
                 raise ValueError("this agent's networks need obs['image'] (B, S+1, H, W, 3)")
             if augment and cfg.augment:
                 image = random_shift(image, cfg.aug_pad, self.policy.generator)
-            if augment and cfg.random_conv > 0:
+            if augment and cfg.random_conv > 0 and cfg.strong_aug_mode == "all":
                 image = random_conv(image, cfg.random_conv, self.policy.generator)
             picked[IMAGE] = image
         if self.needs_state:
@@ -355,13 +401,34 @@ class Learner:
         first[:, 0] = True
         return self.policy.sequence_inputs(picked, prev, first)
 
-    def prepare_batch(self, batch: Any) -> PreparedBatch:
-        """Validate a replay batch (``HerBatch`` or :class:`TorchBatch`), augment it, build its mask."""
+    def prepare_batch(self, batch: Any, online_views: bool = True) -> PreparedBatch:
+        """Validate a replay batch (``HerBatch`` or :class:`TorchBatch`), augment it, build its mask.
+
+        ``online_views=False``: an update whose online networks read no image ("svea" then skips
+        the random convolution's work, not its draws).
+        """
         tb = batch if isinstance(batch, TorchBatch) else batch_to_torch(batch, self.policy.device)
-        _, s, burn_in = validate_batch(tb, self.policy.obs_spec.action_dim)
+        b, s, burn_in = validate_batch(tb, self.policy.obs_spec.action_dim)
         seq = self.prepare_sequence(tb.obs, tb.action, tb.is_first, augment=True)
+        online: SequenceInputs | None = seq
+        weights: tuple[float, ...] = ()
+        if self.cfg.strong_aug_mode == "svea":
+            draws = draw_random_conv(b, self.cfg.random_conv, self.policy.generator)  # every update: same order
+            online = self.svea_views(seq, s, draws) if online_views else None
+            weights = (self.cfg.svea_alpha, self.cfg.svea_beta)
         mask = training_mask(tb.train_mask, tb.valid, tb.is_first)
-        return PreparedBatch(tb, seq, mask, mask.sum().clamp_min(1.0), burn_in, s)
+        return PreparedBatch(tb, seq, mask, mask.sum().clamp_min(1.0), burn_in, s, online, weights)
+
+    def svea_views(self, seq: SequenceInputs, steps: int, draws: tuple[Tensor, Tensor]) -> SequenceInputs:
+        """SVEA's online inputs: frames ``[0, steps)`` of ``seq`` (shifted only), then the same frames
+        through the random convolution of ``draws`` (:func:`~robo_asym.networks.draw_random_conv`),
+        concatenated along the batch: ``(2B, steps)``."""
+        clean = seq.window(0, steps)
+        if clean.image is None:
+            raise ValueError("strong_aug_mode='svea' needs obs['image']")
+        strong = apply_random_conv(clean.image, *draws)
+        views = {name: None if x is None else torch.cat([x, x]) for name, x in clean._asdict().items() if name != IMAGE}
+        return SequenceInputs(image=torch.cat([clean.image, strong]), **views)
 
     def _critic_pixels(self, seq: SequenceInputs, online: bool, actor_features: Tensor | None, stop: int) -> Tensor:
         """What the (online or target) history encoder reads: images, or shared actor features."""
@@ -417,26 +484,33 @@ class Learner:
         critic reads.
         """
         feats = None if actor_out is None else actor_out.features
-        inputs = self.critic_inputs(prep.seq, True, feats, stop=prep.steps, grad_from=prep.burn_in)
-        q = self.critic(*inputs, prep.batch.action)  # (B, S, num_q)
-        loss = critic_loss(q, target, prep.mask, prep.count)
+        reads_images = self.critic.history is not None  # "svea": an image critic trains on every view
+        seq = prep.online_inputs() if reads_images else prep.seq
+        inputs = self.critic_inputs(seq, True, feats, stop=prep.steps, grad_from=prep.burn_in)
+        tile = prep.tile if reads_images else _same
+        q = self.critic(*inputs, tile(prep.batch.action))  # (V*B, S, num_q)
+        loss = critic_loss(q, tile(target), prep.weigh(prep.mask) if reads_images else prep.mask, prep.count)
         check_finite("losses/critic", loss)
         self._step(self.critic_opt, loss)
+        b = prep.mask.shape[0]  # the values are reported on the first (shift-only) view
         metrics = {
             "losses/critic": float(loss.item()),
-            "values/q_mean": float(masked_mean(q[..., 0].detach(), prep.mask, prep.count).item()),
+            "values/q_mean": float(masked_mean(q[:b, :, 0].detach(), prep.mask, prep.count).item()),
             "values/target_mean": float(masked_mean(target, prep.mask, prep.count).item()),
         }
         history = None if inputs.history is None else inputs.history.detach()
-        return metrics, inputs._replace(history=history)
+        inputs = inputs._replace(history=history)
+        if not reads_images:  # the actor's loss reads the one-view state critic's inputs on every view
+            inputs = CriticInputs(*(None if x is None else prep.tile(x) for x in inputs))
+        return metrics, inputs
 
     def update_actor(self, prep: PreparedBatch, actor_out: ActorOutput, critic_in: CriticInputs) -> dict[str, float]:
         """One actor (+ auxiliary head) step on ``L_mu + aux_weight L_aux + bc_weight L_bc``, then
         the Polyak update of both targets."""
         cfg = self.cfg
-        pi = actor_out.action  # (B, S, A)
+        pi = actor_out.action  # (V*B, S, A)
         q_pi = self.critic(*critic_in, pi)[..., 0]
-        loss = actor_loss(q_pi, pi, prep.mask, prep.count, cfg.action_l2)
+        loss = actor_loss(q_pi, pi, prep.weigh(prep.mask), prep.count, cfg.action_l2)
         check_finite("losses/actor", loss)
         total = loss
         metrics: dict[str, float] = {}
@@ -460,24 +534,27 @@ class Learner:
         if ACHIEVED_GOAL not in tb.obs:
             raise ValueError("the auxiliary loss needs obs['achieved_goal']; set aux_weight=0 to disable")
         aux_mask = (tb.train_mask & tb.valid[:, :s]).float()
-        loss = aux_loss(head(features), self.policy.goal_norm(tb.obs[ACHIEVED_GOAL][:, :s]), aux_mask)
+        target = prep.tile(self.policy.goal_norm(tb.obs[ACHIEVED_GOAL][:, :s]))
+        loss = aux_loss(head(features), target, prep.weigh(aux_mask), aux_mask.sum().clamp_min(1.0))
         check_finite("losses/aux", loss)
         return loss
 
     def _bc_loss(
         self, prep: PreparedBatch, demo: Tensor, pi: Tensor, q_pi: Tensor, critic_in: CriticInputs
     ) -> tuple[Tensor, dict[str, float]]:
-        tb = prep.batch
-        demo_mask = prep.mask * demo[:, None].float()
-        demo_count = demo_mask.sum().clamp_min(1.0)
+        demo_steps = prep.mask * demo[:, None].float()
+        demo_count = demo_steps.sum().clamp_min(1.0)  # of one view
+        demo_mask = prep.weigh(demo_steps)
+        demo_action = prep.tile(prep.batch.action)
         keep = demo_mask
         metrics: dict[str, float] = {}
         if self.cfg.bc_q_filter:  # both values from the critic as it is now (after its step)
             with torch.no_grad():
-                q_demo = self.critic(*critic_in, tb.action)[..., 0]
+                q_demo = self.critic(*critic_in, demo_action)[..., 0]
             keep = q_filter(demo_mask, q_demo, q_pi.detach())
-            metrics["bc/q_filter_pass"] = float((keep.sum() / demo_count).item())
-        loss = bc_loss(pi, tb.action, keep, demo_count)
+            # The (view-weighted) share of demonstration steps kept; 0 where there are none.
+            metrics["bc/q_filter_pass"] = float((keep.sum() / demo_mask.sum().clamp_min(1e-12)).item())
+        loss = bc_loss(pi, demo_action, keep, demo_count)
         check_finite("losses/bc", loss)
         metrics["losses/bc"] = float(loss.item())
         return loss, metrics
@@ -503,12 +580,16 @@ class Learner:
         was updated, ``losses/actor`` and ``losses/aux`` (the latter for pixel actors with
         ``aux_weight > 0``), and ``losses/bc`` / ``bc/q_filter_pass`` when ``bc_weight > 0``
         and the batch holds demonstration steps; plus ``perf/encoder_images_fwd`` / ``perf/encoder_images_fwd_bwd``.
+        With ``strong_aug_mode="svea"`` the online losses are the views' weighted sums and
+        ``values/q_mean`` is the shift-only view's.
         Raises :class:`NonFiniteLossError` before stepping an optimiser on a NaN/inf loss.
         """
-        prep = self.prepare_batch(batch)
+        prep = self.prepare_batch(batch, online_views=update_actor or self.critic.history is not None)
         target = self.target_values(prep)
         # The online actor runs before the critic step: a shared-encoder critic reads its features.
-        actor_out = self.policy.unroll(self.policy.actor, prep.seq, prep.steps, prep.burn_in) if update_actor else None
+        actor_out = None
+        if update_actor:
+            actor_out = self.policy.unroll(self.policy.actor, prep.online_inputs(), prep.steps, prep.burn_in)
         metrics, critic_in = self.update_critic(prep, target, actor_out)
         if actor_out is not None:
             metrics.update(self.update_actor(prep, actor_out, critic_in))
@@ -548,21 +629,23 @@ class Learner:
 
         ``forward_only``: images encoded without gradient (targets, burn-in, frame-stack
         buffers); ``forward_backward``: images encoded with gradient.  Analytic, from the
-        networks' kinds and the unroll windows (:func:`robo_asym.algorithms.unroll.unroll_images`).
+        networks' kinds and the unroll windows (:func:`robo_asym.algorithms.unroll.unroll_images`);
+        with ``strong_aug_mode="svea"`` the online networks encode both views (``2 * batch_size`` rows).
         """
         b, t1 = batch_size, num_frames
         s = t1 - 1
+        online_b = b * (2 if self.cfg.strong_aug_mode == "svea" else 1)
         counts = [(0, 0)]
         actor = self.policy.actor
         if actor.reads_image:  # target actor over all frames, online actor with burn-in
             counts.append(unroll_images(b, t1, t1, False, actor.buffered_frames))
             if update_actor:
-                counts.append(unroll_images(b, s, burn_in, True, actor.buffered_frames))
+                counts.append(unroll_images(online_b, s, burn_in, True, actor.buffered_frames))
         history = self.critic.history
         if history is not None and history.owns_encoder:  # target critic CNN, online critic with burn-in
-            counts += [unroll_images(b, t1, t1, False), unroll_images(b, s, burn_in, True)]
+            counts += [unroll_images(b, t1, t1, False), unroll_images(online_b, s, burn_in, True)]
         elif history is not None and not update_actor:
-            counts.append((b * s, 0))  # the online actor's CNN, without gradient, for the critic
+            counts.append((online_b * s, 0))  # the online actor's CNN, without gradient, for the critic
         return {"forward_only": sum(f for f, _ in counts), "forward_backward": sum(g for _, g in counts)}
 
     # ------------------------------------------------------------------ precision / checkpoints

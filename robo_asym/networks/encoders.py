@@ -37,7 +37,9 @@ Random convolution
     own 3x3, 3 -> 3 channel kernel ``W ~ N(0, 2 / (fan_in + fan_out))`` (Glorot normal), shared by
     its frames (borders replicate-padded); the output is rescaled to the mean and standard
     deviation of the sequence's own pixels (so brightness and contrast stay in range), clipped to
-    [0, 1] and stored as uint8.  Only the chosen sequences are convolved.
+    [0, 1] and stored as uint8.  Only the chosen sequences are convolved.  :func:`draw_random_conv`
+    and :func:`apply_random_conv` split the draws from the work (SVEA draws every update and
+    convolves only when an online network reads the recoloured view).
 """
 
 from __future__ import annotations
@@ -177,18 +179,39 @@ def random_conv(images: Tensor, prob: float, generator: torch.Generator) -> Tens
 
     Each leading-batch element is transformed with probability ``prob`` by its own random 3x3
     kernel (shared along the other leading dims, e.g. a sequence's frames) and left bit-exact
-    otherwise.  Same shape and dtype; all randomness from ``generator``.
+    otherwise.  Same shape and dtype; all randomness from ``generator``.  The same as
+    :func:`apply_random_conv` of :func:`draw_random_conv` (which split the draws from the work).
     """
-    if not 0.0 <= prob <= 1.0:
-        raise ValueError(f"prob must be in [0, 1], got {prob}")
+    _check_rgb_uint8(images)
+    return apply_random_conv(images, *draw_random_conv(images.shape[0], prob, generator))
+
+
+def _check_rgb_uint8(images: Tensor) -> None:
     if images.dim() < 4 or images.shape[-1] != 3 or images.dtype != torch.uint8:
         raise ValueError(f"expected uint8 (B, ..., H, W, 3) images, got {tuple(images.shape)} {images.dtype}")
-    b, h, w = images.shape[0], images.shape[-3], images.shape[-2]
+
+
+def draw_random_conv(batch_size: int, prob: float, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+    """The draws of :func:`random_conv` for ``batch_size`` sequences, on the generator's device:
+    which sequences are recoloured (bool ``(B,)``, each with probability ``prob``) and every
+    sequence's kernel ``(B * 3, 3, 3, 3)`` (Glorot normal)."""
+    if not 0.0 <= prob <= 1.0:
+        raise ValueError(f"prob must be in [0, 1], got {prob}")
     dev = generator.device
-    chosen = (torch.rand(b, generator=generator, device=dev) < prob).to(images.device)
+    chosen = torch.rand(batch_size, generator=generator, device=dev) < prob
     std = (2.0 / (27 + 27)) ** 0.5
-    weight = (torch.randn(b * 3, 3, 3, 3, generator=generator, device=dev) * std).to(images.device)
-    idx = chosen.nonzero().flatten()
+    weight = torch.randn(batch_size * 3, 3, 3, 3, generator=generator, device=dev) * std
+    return chosen, weight
+
+
+def apply_random_conv(images: Tensor, chosen: Tensor, weight: Tensor) -> Tensor:
+    """:func:`random_conv` of uint8 ``(B, ..., H, W, 3)`` images with the draws of :func:`draw_random_conv`."""
+    _check_rgb_uint8(images)
+    b, h, w = images.shape[0], images.shape[-3], images.shape[-2]
+    if tuple(chosen.shape) != (b,) or tuple(weight.shape) != (b * 3, 3, 3, 3):
+        raise ValueError(f"draws for {tuple(chosen.shape)} sequences do not fit images {tuple(images.shape)}")
+    idx = chosen.to(images.device).nonzero().flatten()
+    weight = weight.to(images.device)
     n = int(idx.numel())
     if n == 0:
         return images

@@ -20,6 +20,7 @@ from robo_asym.algorithms import (
     CORE_KINDS,
     CRITIC_KINDS,
     ENCODER_PRECISIONS,
+    STRONG_AUG_MODES,
     ActorPolicy,
     AgentConfig,
     AsymmetricAgent,
@@ -28,11 +29,23 @@ from robo_asym.algorithms import (
     batch_to_torch,
 )
 from robo_asym.algorithms import learner as losses
+from robo_asym.algorithms.config import StrongAugMode
+from robo_asym.algorithms.policy import randn
 from robo_asym.algorithms.unroll import windows
 from robo_asym.networks import CORE_KINDS as NET_CORE_KINDS
 from robo_asym.networks import CRITIC_KINDS as NET_CRITIC_KINDS
 from robo_asym.networks import ENCODER_PRECISIONS as NET_ENCODER_PRECISIONS
-from robo_asym.networks import ConvEncoder, CoreKind, Critic, CriticKind, EncoderPrecision, HistoryEncoder
+from robo_asym.networks import (
+    ConvEncoder,
+    CoreKind,
+    Critic,
+    CriticKind,
+    EncoderPrecision,
+    HistoryEncoder,
+    apply_random_conv,
+    random_shift,
+)
+from robo_asym.networks import random_conv as real_random_conv
 from robo_asym.replay import HerBatch
 from robo_asym.specs import ACTOR_KEYS, ObsSpec
 
@@ -108,6 +121,13 @@ PIXEL_COMBOS = [
     for a, c in itertools.product(("recurrent", "frame-stack"), ("history-state", "history"))
 ]
 STATE_COMBOS = [dict(actor="state", critic="state", algo=g) for g in ALGO_KINDS]
+SVEA = dict(random_conv=0.5, strong_aug_mode="svea")
+SVEA_COMBOS = [
+    dict(actor="recurrent", critic="state", algo="td3", **SVEA),
+    dict(actor="frame-stack", critic="history", algo="ddpg", **SVEA),
+    dict(actor="state", critic="history-state", algo="td3", **SVEA),
+    dict(actor="recurrent", critic="history-state", algo="td3", critic_share_actor_encoder=True, **SVEA),
+]
 
 
 def combo_id(kw: dict[str, Any]) -> str:
@@ -119,8 +139,8 @@ def combo_id(kw: dict[str, Any]) -> str:
 
 @pytest.mark.parametrize(
     "kw,spec",
-    [(kw, SPEC) for kw in PIXEL_COMBOS] + [(kw, STATE_SPEC) for kw in STATE_COMBOS],
-    ids=[combo_id(kw) for kw in PIXEL_COMBOS] + ["stateonly-" + combo_id(kw) for kw in STATE_COMBOS],
+    [(kw, SPEC) for kw in PIXEL_COMBOS + SVEA_COMBOS] + [(kw, STATE_SPEC) for kw in STATE_COMBOS],
+    ids=[combo_id(kw) for kw in PIXEL_COMBOS + SVEA_COMBOS] + ["stateonly-" + combo_id(kw) for kw in STATE_COMBOS],
 )
 def test_update_every_valid_combination(kw: dict[str, Any], spec: ObsSpec) -> None:
     agent = make_agent(spec=spec, **kw)
@@ -246,6 +266,7 @@ def test_encoder_image_counts_match_what_runs() -> None:
         dict(actor="recurrent", critic="history-state"),
         dict(actor="frame-stack", critic="history"),
         dict(actor="recurrent", critic="history-state", critic_share_actor_encoder=True),
+        *SVEA_COMBOS,
     ):
         agent = make_agent(**kw)
         counts = {"fwd": 0, "bwd": 0}
@@ -267,6 +288,8 @@ def test_encoder_image_counts_match_what_runs() -> None:
             assert (counts["fwd"], counts["bwd"]) == (want["forward_only"], want["forward_backward"]), kw
     cheap = make_agent(actor="recurrent", critic="state").encoder_images_per_update(32, 9, 0, False)
     assert cheap == {"forward_only": 32 * 9, "forward_backward": 0}
+    svea = make_agent(actor="recurrent", critic="state", **SVEA).encoder_images_per_update(32, 9, 0, True)
+    assert svea == {"forward_only": 32 * 9, "forward_backward": 2 * 32 * 8}  # both views of the online frames
 
 
 def test_random_conv_recolours_the_training_images_only() -> None:
@@ -292,6 +315,134 @@ def test_random_conv_recolours_the_training_images_only() -> None:
         assert torch.equal(seen[0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
     with pytest.raises(ValueError, match="random_conv must be a probability"):
         AgentConfig(random_conv=2.0)
+
+
+# ----------------------------------------------------------------------------- SVEA (Hansen, Su & Wang 2021)
+
+
+def _record_images(modules: dict[str, nn.Module]) -> dict[str, list[torch.Tensor]]:
+    seen: dict[str, list[torch.Tensor]] = {name: [] for name in modules}
+    for name, module in modules.items():
+        module.register_forward_hook(lambda m, args, out, name=name: seen[name].append(args[0].clone()))
+    return seen
+
+
+@pytest.mark.parametrize("mode", STRONG_AUG_MODES)
+def test_strong_aug_mode_routes_the_views_and_keeps_the_draws(mode: StrongAugMode) -> None:
+    """"all": every CNN, targets included, sees conv(shift(x)); "svea": the targets see shift(x) and the
+    online networks [shift(x); conv(shift(x))] over frames 0..S-1. The same draws, in the documented order."""
+    assert AgentConfig().strong_aug_mode == "all"
+    agent = make_agent(actor="recurrent", critic="history-state", random_conv=0.5, strong_aug_mode=mode)
+    history, history_target = agent.critic.history, agent.critic_target.history
+    assert history is not None and history_target is not None
+    seen = _record_images({"actor": agent.actor.encoder, "actor_target": agent.actor_target.encoder,
+                           "critic": history.encoder, "critic_target": history_target.encoder})
+    batch = make_batch(b=4, burn_in=1, seq_len=3)
+    g = torch.Generator()
+    g.set_state(agent.generator.get_state())
+    agent.update(batch, update_actor=True)
+    raw = torch.from_numpy(batch.obs["image"])
+    s = raw.shape[1] - 1
+    shifted = random_shift(raw, agent.cfg.aug_pad, g)
+    if mode == "all":
+        conv = real_random_conv(shifted, 0.5, g)
+        want_target, want_online = conv, conv[:, :s]
+        assert not torch.equal(conv, shifted)
+    else:
+        conv = real_random_conv(shifted[:, :s], 0.5, g)
+        want_target, want_online = shifted, torch.cat([shifted[:, :s], conv])
+        assert not torch.equal(conv, shifted[:, :s])
+    randn(g, (4, s, 4), CPU)  # the target smoothing noise
+    assert torch.equal(g.get_state(), agent.generator.get_state()), "the generator draws changed"
+    for name, want in (("actor_target", want_target), ("critic_target", want_target),
+                       ("actor", want_online), ("critic", want_online)):
+        assert torch.equal(torch.cat(seen[name], dim=1), want), name
+
+
+@pytest.mark.parametrize("critic,update_actor,convolved", [("state", False, False), ("state", True, True),
+                                                           ("history", False, True)])
+def test_svea_draws_every_update_and_convolves_only_for_online_image_networks(
+    critic: str, update_actor: bool, convolved: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A state critic's critic-only update reads no recoloured image: the convolution is skipped, not its draws."""
+    calls: list[tuple[int, ...]] = []
+
+    def spy(images: torch.Tensor, chosen: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        calls.append(tuple(images.shape))
+        return apply_random_conv(images, chosen, weight)
+
+    monkeypatch.setattr(losses, "apply_random_conv", spy)
+    agent = make_agent(critic=critic, **SVEA)
+    batch = make_batch()
+    g = torch.Generator()
+    g.set_state(agent.generator.get_state())
+    agent.update(batch, update_actor=update_actor)
+    raw = torch.from_numpy(batch.obs["image"])
+    s = raw.shape[1] - 1
+    assert calls == ([(3, s, H, H, 3)] if convolved else [])
+    real_random_conv(random_shift(raw, agent.cfg.aug_pad, g), 0.5, g)
+    randn(g, (3, s, 4), CPU)
+    assert torch.equal(g.get_state(), agent.generator.get_state())
+
+
+def _garbled(images: torch.Tensor, chosen: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """The random convolution of the same draws, then every pixel inverted: a different strong view."""
+    return 255 - apply_random_conv(images, chosen, weight)
+
+
+@pytest.mark.parametrize("critic", ["state", "history-state"])
+def test_svea_td_target_ignores_the_strong_augmentation(critic: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    batch = make_batch()
+
+    def run(mode: str, garble: bool) -> tuple[list[dict[str, float]], list[torch.Tensor], list[torch.Tensor]]:
+        with monkeypatch.context() as patch:
+            if garble:
+                patch.setattr(losses, "apply_random_conv", _garbled)
+                patch.setattr(losses, "random_conv", lambda images, prob, g: 255 - real_random_conv(images, prob, g))
+            agent = make_agent(seed=2, critic=critic, random_conv=1.0, strong_aug_mode=mode)
+            agent.update_normalizers(batch.obs)
+            metrics = [agent.update(batch, update_actor=i == 1) for i in range(2)]
+        return metrics, params(agent.actor), params(agent.critic)
+
+    m_all, m_all_garbled = run("all", False)[0], run("all", True)[0]
+    assert m_all[0]["values/target_mean"] != m_all_garbled[0]["values/target_mean"]  # "all": targets read it
+    (m, actor, critic_p), (m_g, actor_g, critic_g) = run("svea", False), run("svea", True)
+    assert [x["values/target_mean"] for x in m] == [x["values/target_mean"] for x in m_g]
+    assert not same(actor, actor_g), "the actor must train on the strong view"
+    if critic == "state":  # it reads no image: its whole update ignores the strong view
+        assert m[1]["losses/critic"] == m_g[1]["losses/critic"] and same(critic_p, critic_g)
+    else:  # an image critic trains on both views, against the same target
+        assert m[0]["losses/critic"] != m_g[0]["losses/critic"] and not same(critic_p, critic_g)
+
+
+def test_svea_online_losses_weigh_the_views(monkeypatch: pytest.MonkeyPatch) -> None:
+    """L = alpha L(shift(x)) + beta L(conv(shift(x))) for the actor, aux and BC terms; with conv = identity
+    and alpha + beta = 1 the update is the shift-only (DrQ) one."""
+    batch = make_batch(demo=[True, False, True])
+
+    def run(**kw: Any) -> tuple[dict[str, float], AsymmetricAgent]:
+        agent = make_agent(seed=5, target_noise=0.0, **{"bc_weight": 1.0, "bc_q_filter": False, **kw})
+        agent.update_normalizers(batch.obs)
+        return agent.update(batch, update_actor=True), agent
+
+    svea = dict(random_conv=1.0, strong_aug_mode="svea")
+    plain = run()[0]  # random_conv 0: the shift-only view alone
+    strong = run(**svea, svea_alpha=0.0, svea_beta=1.0)[0]
+    both = run(**svea, svea_alpha=1.0, svea_beta=1.0)[0]
+    half = run(**svea)[0]
+    for key in ("losses/actor", "losses/aux", "losses/bc"):
+        assert both[key] - strong[key] == pytest.approx(plain[key], rel=1e-4, abs=1e-6), key
+        assert half[key] == pytest.approx(0.5 * both[key], rel=1e-5), key
+        assert strong[key] != pytest.approx(plain[key], rel=1e-3), key
+    monkeypatch.setattr(losses, "apply_random_conv", lambda images, chosen, weight: images)
+    for q_filter in (False, True):
+        want, base = run(bc_q_filter=q_filter)
+        got, agent = run(**svea, svea_alpha=0.25, svea_beta=0.75, bc_q_filter=q_filter)
+        for key, value in want.items():
+            if not key.startswith("perf/"):  # the image counts double
+                assert got[key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
+        for p, q in zip(params(agent.actor) + params(agent.critic), params(base.actor) + params(base.critic)):
+            torch.testing.assert_close(p, q)
 
 
 # ----------------------------------------------------------------------------- information flow
@@ -683,6 +834,7 @@ def test_kind_tuples_agree_between_config_and_networks() -> None:
     # defined once: the config re-exports the networks' tuples, each derived from its Literal type
     assert CRITIC_KINDS is NET_CRITIC_KINDS and CORE_KINDS is NET_CORE_KINDS
     assert ENCODER_PRECISIONS is NET_ENCODER_PRECISIONS
+    assert STRONG_AUG_MODES == typing.get_args(StrongAugMode) == ("all", "svea")
     for kinds, literal in ((CRITIC_KINDS, CriticKind), (CORE_KINDS, CoreKind), (ENCODER_PRECISIONS, EncoderPrecision)):
         assert kinds == typing.get_args(literal)
 
@@ -719,6 +871,11 @@ def test_config_roundtrip_and_every_field_documented() -> None:
         (dict(bc_weight=-1.0), "bc_weight"),
         (dict(critic="state", critic_share_actor_encoder=True), "history critics only"),
         (dict(actor="state", critic="history", critic_share_actor_encoder=True), "pixel actor"),
+        (dict(strong_aug_mode="drac"), r"choose one of \('all', 'svea'\)"),
+        (dict(strong_aug_mode="svea"), r"strong_aug_mode='svea' needs .*random_conv > 0"),
+        (dict(strong_aug_mode="svea", random_conv=0.5, svea_beta=0.0), r"svea_beta > 0"),
+        (dict(strong_aug_mode="svea", random_conv=0.5, actor="state", critic="state"), "reads images"),
+        (dict(svea_alpha=-0.5), "svea_alpha must be >= 0"),
     ],
 )
 def test_bad_config_values_raise(kw: dict[str, Any], match: str) -> None:

@@ -27,7 +27,9 @@ from robo_asym.networks import (
     SequenceActor,
     SequenceInputs,
     StateActor,
+    apply_random_conv,
     conv_output_hw,
+    draw_random_conv,
     init_weights_,
     mlp,
     random_conv,
@@ -183,6 +185,22 @@ def test_random_conv_recolours_whole_sequences_and_keeps_the_rest_exact() -> Non
         random_conv(x, 1.5, gen())
     with pytest.raises(ValueError, match="uint8"):
         random_conv(x.float(), 0.5, gen())
+
+
+def test_random_conv_is_its_draws_then_their_application() -> None:
+    x = images((5, 3, 12, 10, 3))
+    g = gen(7)
+    chosen, weight = draw_random_conv(5, 0.5, g)
+    assert chosen.shape == (5,) and chosen.dtype == torch.bool and weight.shape == (15, 3, 3, 3)
+    g_ref = gen(7)
+    assert torch.equal(apply_random_conv(x, chosen, weight), random_conv(x, 0.5, g_ref))
+    assert torch.equal(g.get_state(), g_ref.get_state())  # the same draws, nothing else
+    # the draws do not depend on the images: a sequence's first frames get what the whole sequence gets
+    assert torch.equal(apply_random_conv(x[:, :2], chosen, weight)[~chosen], x[~chosen, :2])
+    with pytest.raises(ValueError, match="do not fit"):
+        apply_random_conv(x[:4], chosen, weight)
+    with pytest.raises(ValueError, match="prob"):
+        draw_random_conv(5, -0.1, gen())
 
 
 def test_mlp_and_init_weights_are_deterministic_and_complete() -> None:
