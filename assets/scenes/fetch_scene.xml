@@ -3,7 +3,8 @@
   gymnasium-robotics (so kinematics, control and task semantics match published HER results);
   everything around it is ours: table, object, floor, lights, the actor's cameras and one
   texture slot per randomisable surface. The builder fills in {FETCH_DIR} (gymnasium-robotics'
-  fetch asset folder) and {OBJECT} (the object body, or nothing for reach).
+  fetch asset folder), {OBJECT} (the object body, or nothing for reach) and {DISTRACTORS} (the parked
+  distractor slots, distractor_slot.xml once per slot).
   No goal marker is drawn: the goal reaches the actor as a vector.
 -->
 <mujoco model="robo_asym_fetch">
@@ -98,5 +99,6 @@
     <!-- A second fixed view from the robot's left. -->
     <camera name="side" pos="1.3 -0.05 1.05" xyaxes="1 0 0 0 0.6 0.8" fovy="55"/>
   </worldbody>
+  {DISTRACTORS}
   {ACTUATORS}
 </mujoco>

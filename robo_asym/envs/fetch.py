@@ -9,7 +9,10 @@ Observation (``obs_mode="pixels"``; ``"state"`` drops ``image``)::
     state          float32 (25,)     privileged simulator state (10 for reach), layout in specs.py
 
 Every reset draws a :class:`~robo_asym.randomisation.DomainSample` from the env's own
-``np_random`` and applies it (restoring the canonical model first). This module never imports torch.
+``np_random`` and applies it (restoring the canonical model first), then draws the layout (block,
+goal) and places the episode's distractors clear of it. With the dynamics group's latency, ``step``
+applies the previous step's action (a zero action on an episode's first step). This module never
+imports torch.
 """
 
 from __future__ import annotations
@@ -35,6 +38,18 @@ ACTION_SCALE = 0.05  # metres of gripper displacement per unit action (gymnasium
 _GRIPPER_QUAT_DELTA = np.array([1.0, 0.0, 1.0, 0.0])
 
 
+def _config_from(task: str | EnvConfig, options: Mapping[str, Any]) -> EnvConfig:
+    if isinstance(task, EnvConfig):
+        if options:
+            raise ValueError(f"pass either an EnvConfig or options, not both (got {sorted(options)})")
+        return task
+    valid = [f.name for f in dataclasses.fields(EnvConfig) if f.name != "task"]
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown option(s) {unknown}; valid: {sorted([*valid, 'seed', 'render_mode'])}")
+    return EnvConfig(task=task, **options)
+
+
 class FetchEnv(gym.Env):
     """Randomised Fetch task. Build it with :func:`robo_asym.make`."""
 
@@ -51,28 +66,35 @@ class FetchEnv(gym.Env):
         """``task``: an :class:`EnvConfig`, or a task name with the EnvConfig fields as keywords."""
         if render_mode not in RENDER_MODES:
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: {list(RENDER_MODES)}")
-        if isinstance(task, EnvConfig):
-            if options:
-                raise ValueError(f"pass either an EnvConfig or options, not both (got {sorted(options)})")
-            config = task
-        else:
-            valid = [f.name for f in dataclasses.fields(EnvConfig) if f.name != "task"]
-            unknown = sorted(set(options) - set(valid))
-            if unknown:
-                raise ValueError(f"unknown option(s) {unknown}; valid: {sorted([*valid, 'seed', 'render_mode'])}")
-            config = EnvConfig(task=task, **options)
+        config = _config_from(task, options)
         self.config = config
         self.task, self.split, self.strengths = get_task(config.task), config.split, config.strengths()
-        obs_mode, image_size, camera = config.obs_mode, config.image_size, config.camera
         from robo_asym.scenes import build_model
 
-        self.obs_mode = obs_mode
-        self.image_size = int(image_size)
+        self.obs_mode = config.obs_mode
+        self.image_size = int(config.image_size)
         self.flicker = config.flicker
-        self.camera = camera
+        self.camera = config.camera
         self.render_mode = render_mode
         self.model = build_model(has_object=self.task.has_object, gripper_actuated=self.task.gripper_actuated)
         self.data = mujoco.MjData(self.model)
+        self._bind_model()
+        self._env_setup()
+        self._build_spaces()
+
+        self.goal = np.zeros(3)
+        self.domain: DomainSample | None = None
+        self._steps = 0
+        self._last_image: np.ndarray | None = None
+        self._domain_rng = np.random.default_rng(0)
+        self._noise: ImageNoise | None = None
+        self._latency = False
+        self._pending_action = np.zeros(specs.ACTION_DIM)
+        if seed is not None:
+            self.np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
+
+    def _bind_model(self) -> None:
+        """Look up the ids the env uses and bind the renderer and the randomisation groups to the model."""
         m = self.model
         self._dt = self.task.n_substeps * m.opt.timestep
         self._grip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "robot0:grip")
@@ -87,10 +109,10 @@ class FetchEnv(gym.Env):
             else -1
         )
         self.renderer: OffscreenRenderer | None = None
-        if obs_mode == "pixels" or render_mode == "rgb_array":
+        if self.obs_mode == "pixels" or self.render_mode == "rgb_array":
             # Created lazily on first render: vector-env parents build an env only to read its spaces.
-            self.renderer = OffscreenRenderer(m, self.image_size, self.image_size, camera)
-        cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[camera])
+            self.renderer = OffscreenRenderer(m, self.image_size, self.image_size, self.camera)
+        cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[self.camera])
         self.modder = DomainModder(
             m,
             camera_id=cam_id,
@@ -98,29 +120,19 @@ class FetchEnv(gym.Env):
             friction_geoms=("object0", "table0", "robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link"),
             uploader=self.renderer,
         )
-        self._env_setup()
 
-        self.obs_spec = specs.obs_spec_for(self.task.has_object, self.image_size if obs_mode == "pixels" else None)
-        state_dim = self.obs_spec.state_dim
+    def _build_spaces(self) -> None:
+        self.obs_spec = specs.obs_spec_for(self.task.has_object, self.image_size if self.obs_mode == "pixels" else None)
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
         obs_spaces: dict[str, spaces.Space] = {}
-        if obs_mode == "pixels":
+        if self.obs_mode == "pixels":
             obs_spaces[specs.IMAGE] = spaces.Box(0, 255, shape=self.obs_spec.image_shape, dtype=np.uint8)
         obs_spaces[specs.PROPRIO] = box(specs.PROPRIO_DIM)
         obs_spaces[specs.DESIRED_GOAL] = box(3)
         obs_spaces[specs.ACHIEVED_GOAL] = box(3)
-        obs_spaces[specs.STATE] = box(state_dim)
+        obs_spaces[specs.STATE] = box(self.obs_spec.state_dim)
         self.observation_space = spaces.Dict(obs_spaces)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(specs.ACTION_DIM,), dtype=np.float32)
-
-        self.goal = np.zeros(3)
-        self.domain: DomainSample | None = None
-        self._steps = 0
-        self._last_image: np.ndarray | None = None
-        self._domain_rng = np.random.default_rng(0)
-        self._noise: ImageNoise | None = None
-        if seed is not None:
-            self.np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
 
     # ------------------------------------------------------------------ setup
     def _env_setup(self) -> None:
@@ -159,6 +171,9 @@ class FetchEnv(gym.Env):
             if self.domain.noise and self.obs_mode == "pixels"
             else None
         )
+        dynamics = self.domain.params.get("dynamics")
+        self._latency = bool(getattr(dynamics, "latency", False))
+        self._pending_action = np.zeros(specs.ACTION_DIM)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         t, qpos, qvel, mpos, mquat = self._initial
@@ -167,16 +182,29 @@ class FetchEnv(gym.Env):
         d.qvel[:] = qvel
         d.mocap_pos[:] = mpos
         d.mocap_quat[:] = mquat
+        block_xy = None
         if self.task.has_object:
             xy = self.initial_gripper_xpos[:2]
             while np.linalg.norm(xy - self.initial_gripper_xpos[:2]) < 0.1:
                 xy = self.initial_gripper_xpos[:2] + rng.uniform(-self.task.obj_range, self.task.obj_range, size=2)
             d.qpos[self._obj_qpos : self._obj_qpos + 2] = xy
-        mujoco.mj_forward(m, d)
+            block_xy = xy
         self.goal = self._sample_goal(rng)
+        self._place_distractors(block_xy)
+        mujoco.mj_forward(m, d)
         self._steps = 0
         obs = self._observe()
         return obs, {"is_success": self._success(obs), "domain": dict(self.domain.summary), "flicker": self._flickered}
+
+    def _place_distractors(self, block_xy: np.ndarray | None) -> None:
+        """Put this episode's distractors on the table, clear of the block, the goal and the gripper."""
+        params = self.domain.params.get("distractors")
+        if params is None:
+            return
+        placed = self.modder.groups["distractors"].place(
+            params, self.data, gripper_xy=self.initial_gripper_xpos[:2], goal_xy=self.goal[:2], block_xy=block_xy
+        )
+        self.domain.summary["distractors/placed"] = float(placed)
 
     def _sample_goal(self, rng: np.random.Generator) -> np.ndarray:
         t = self.task
@@ -195,6 +223,8 @@ class FetchEnv(gym.Env):
         if a.shape != (specs.ACTION_DIM,):
             raise ValueError(f"action must have shape ({specs.ACTION_DIM},), got {np.shape(action)}")
         a = np.clip(a, -1.0, 1.0)
+        if self._latency:  # apply the previous step's action (zero on the first step)
+            a, self._pending_action = self._pending_action, a
         m, d = self.model, self.data
         if self.task.gripper_actuated:
             d.ctrl[:] = d.qpos[self._finger_qpos] + a[3]

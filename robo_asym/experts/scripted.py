@@ -3,6 +3,12 @@
 They read the privileged ``state`` (object pose) and the goal: they are references and demo
 sources, not policies a real robot could run. Actions follow the env's convention: xyz gripper
 displacement in units of 5 cm (clipped to [-1, 1]) and a finger command (+1 open, -1 close).
+
+Control latency (the env may apply each action one step late) turns the experts' one-step
+proportional corrections (gain 1: the whole error in one step) into an oscillation, since a
+proportional gain k with one step of delay is stable only for k < 1. The push expert, whose travel
+height over the block leaves little margin, detects latency (:class:`LatencyDetector`) and then halves
+its approach gain (:attr:`PushExpert.latency_gain`).
 """
 
 from __future__ import annotations
@@ -18,8 +24,43 @@ _OBJ = slice(*specs.OBJECT_STATE_LAYOUT["object_pos"])
 _FINGERS = slice(*specs.OBJECT_STATE_LAYOUT["finger_pos"])
 
 
+_ACTION_SCALE = 0.05  # metres of commanded gripper displacement per unit action (the env's)
+
+
 def _towards(current: np.ndarray, target: np.ndarray, gain: float = 1.0) -> np.ndarray:
-    return np.clip((target - current) / 0.05 * gain, -1.0, 1.0)
+    return np.clip((target - current) / _ACTION_SCALE * gain, -1.0, 1.0)
+
+
+class LatencyDetector:
+    """Tells whether the env applies actions one step late, from the first clear command.
+
+    An episode with latency applies a zero action on its first step, so the gripper then moves less
+    than a quarter of what it was told to; without latency it covers most of it. The first step whose
+    command was clear (some xyz axis >= :attr:`min_command`) decides; until then :attr:`latency` is None.
+    """
+
+    min_command = 0.2
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.latency: bool | None = None
+        self._prev_grip: np.ndarray | None = None
+        self._prev_action = np.zeros(3)
+
+    def observe(self, grip: np.ndarray) -> bool:
+        """Update from this step's observed gripper position; True once latency has been seen."""
+        commanded = float(np.abs(self._prev_action).max())
+        if self.latency is None and self._prev_grip is not None and commanded >= self.min_command:
+            moved = float(np.abs(grip - self._prev_grip).max())
+            self.latency = moved < 0.25 * commanded * _ACTION_SCALE
+        return bool(self.latency)
+
+    def record(self, grip: np.ndarray, action: np.ndarray) -> None:
+        """Remember this step's observed gripper position and the xyz action sent."""
+        self._prev_grip = np.array(grip, dtype=np.float64)
+        self._prev_action = np.array(action[:3], dtype=np.float64)
 
 
 class ReachExpert:
@@ -37,25 +78,35 @@ class ReachExpert:
 
 class PushExpert:
     """Get behind the block (opposite the goal), lower, push along the block-goal line; re-approach
-    when the block drifts off the line."""
+    when the block drifts off the line. Under control latency the approach gain drops to
+    :attr:`latency_gain` (the push itself already uses 0.6)."""
+
+    #: Proportional gain of the approach moves once latency has been detected (1 without it).
+    latency_gain = 0.5
 
     def __init__(self, behind: float = 0.055, lateral_tolerance: float = 0.012) -> None:
         self.behind = behind
         self.lateral_tolerance = lateral_tolerance
         self.pushing = False
+        self.latency = LatencyDetector()
 
     def reset(self) -> None:
         self.pushing = False
+        self.latency.reset()
 
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         s = obs[specs.STATE].astype(np.float64)
-        grip, obj = s[_GRIP], s[_OBJ]
-        goal = obs[specs.DESIRED_GOAL].astype(np.float64)
+        gain = self.latency_gain if self.latency.observe(s[_GRIP]) else 1.0
+        out = self._act(s[_GRIP], s[_OBJ], obs[specs.DESIRED_GOAL].astype(np.float64), gain)
+        self.latency.record(s[_GRIP], out)
+        return out.astype(np.float32)
+
+    def _act(self, grip: np.ndarray, obj: np.ndarray, goal: np.ndarray, gain: float) -> np.ndarray:
         to_goal = goal[:2] - obj[:2]
         dist = float(np.linalg.norm(to_goal))
         out = np.zeros(4)
         if dist < 0.01:
-            return out.astype(np.float32)  # hold still: the block is on the goal
+            return out  # hold still: the block is on the goal
         u = to_goal / dist
         behind_xy = obj[:2] - u * self.behind
         rel = grip[:2] - obj[:2]
@@ -71,11 +122,11 @@ class PushExpert:
                 # Travel high when the block is between us and the target spot.
                 target_z = high if (grip[2] < high - 0.02 and along > -self.behind * 0.6) or xy_err > 0.04 else low
                 if grip[2] < high - 0.02 and along > -self.behind * 0.6:
-                    out[:3] = _towards(grip, np.array([*grip[:2], high]))
+                    out[:3] = _towards(grip, np.array([*grip[:2], high]), gain)
                 else:
-                    out[:3] = _towards(grip, np.array([*behind_xy, target_z]))
+                    out[:3] = _towards(grip, np.array([*behind_xy, target_z]), gain)
             else:
-                out[:3] = _towards(grip, np.array([*behind_xy, low]))
+                out[:3] = _towards(grip, np.array([*behind_xy, low]), gain)
                 if abs(grip[2] - low) < 0.01:
                     self.pushing = True
         if self.pushing:
@@ -85,7 +136,7 @@ class PushExpert:
             # Slow down near the goal so a light, slippery block does not slide past it.
             cap = float(np.clip(dist / 0.1, 0.2, 0.6))
             out[:2] = np.clip(out[:2], -cap, cap)
-        return out.astype(np.float32)
+        return out
 
 
 class PickAndPlaceExpert:

@@ -8,7 +8,7 @@ its own module under ``groups/`` and listed once in :mod:`~robo_asym.randomisati
 from robo_asym.randomisation.group import Binding, RandomisationGroup
 from robo_asym.randomisation.groups.texture import TEXTURE_SLOTS
 from robo_asym.randomisation.modder import DomainModder, DomainSample, ImageNoise
-from robo_asym.randomisation.params import Choices, Hues, IntRange, Names, Range
+from robo_asym.randomisation.params import Choices, Hues, IntRange, Names, Number, PhotoFolder, Photos, Range
 from robo_asym.randomisation.registry import (
     GROUPS,
     get_group,
@@ -25,12 +25,16 @@ from robo_asym.randomisation.splits import (
     get_split,
     load_splits,
     register_split,
+    shipped_splits,
     swap_groups,
+    unregister_split,
 )
-from robo_asym.randomisation.textures import TEXTURE_FAMILIES
+from robo_asym.randomisation.textures import PHOTO_DIR, PROCEDURAL_FAMILIES, TEXTURE_FAMILIES, shipped_photos
 
 __all__ = [
     "GROUPS",
+    "PHOTO_DIR",
+    "PROCEDURAL_FAMILIES",
     "SPLITS_FILE",
     "TEXTURE_FAMILIES",
     "TEXTURE_SLOTS",
@@ -42,6 +46,9 @@ __all__ = [
     "ImageNoise",
     "IntRange",
     "Names",
+    "Number",
+    "PhotoFolder",
+    "Photos",
     "RandomisationGroup",
     "Range",
     "Split",
@@ -53,7 +60,10 @@ __all__ = [
     "register_group",
     "register_split",
     "registered_groups",
+    "shipped_photos",
+    "shipped_splits",
     "swap_groups",
     "sweep_factors",
     "unregister_group",
+    "unregister_split",
 ]

@@ -49,6 +49,9 @@ class RandomisationGroup(ABC):
     sweep_factor: ClassVar[str | None]
     #: Model fields the group may write: snapshotted when bound, written back by :meth:`restore`.
     fields: ClassVar[tuple[str, ...]] = ()
+    #: Parameters a split's entry may leave out (they then stay out of the cleaned entry, so a group can
+    #: draw for them only when given and older entries keep their draws).
+    optional: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, model: mujoco.MjModel, binding: Binding) -> None:
         """Bind to ``model``: snapshot the defaults of :attr:`fields`."""
@@ -65,10 +68,11 @@ class RandomisationGroup(ABC):
         unknown = set(entry) - set(cls.params)
         if unknown:
             raise ValueError(f"{where}: unknown parameter(s) {sorted(unknown)}; valid: {sorted(cls.params)}")
-        missing = set(cls.params) - set(entry)
+        missing = set(cls.params) - set(entry) - set(cls.optional)
         if missing:
             raise ValueError(f"{where}: missing parameter(s) {sorted(missing)}")
-        return {k: kind.validate(entry[k], f"split {split!r}, {cls.name}.{k}") for k, kind in cls.params.items()}
+        return {k: kind.validate(entry[k], f"split {split!r}, {cls.name}.{k}")
+                for k, kind in cls.params.items() if k in entry}
 
     @classmethod
     def log_scale_params(cls) -> tuple[str, ...]:

@@ -3,6 +3,8 @@
 A group declares ``params: {name: kind}``; :meth:`RandomisationGroup.validate` checks a split's entry for the
 group against it, and the group's ``sample`` draws numeric ranges through :meth:`Range.draw` so that the
 declared scale (``"magnitude"``, ``"signed"`` or ``"log"``) is what decides how a range is used.
+Kinds with ``is_path = True`` (:class:`PhotoFolder`) hold a file-system path; a relative one in a splits
+file is resolved against that file's folder before validation (:func:`~robo_asym.randomisation.load_splits`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+
+from robo_asym.randomisation.textures import load_photo_dir, load_shipped_photos, shipped_photos
 
 #: How a :class:`Range` magnitude ``m ~ U(lo, hi) * strength`` is used.
 SCALES: tuple[str, ...] = ("magnitude", "signed", "log")
@@ -92,6 +96,20 @@ class IntRange:
 
 
 @dataclass(frozen=True)
+class Number:
+    """One number in ``[minimum, maximum]``."""
+
+    minimum: float
+    maximum: float
+
+    def validate(self, value: Any, where: str) -> float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if not ok or not self.minimum <= value <= self.maximum:
+            raise ValueError(f"{where}: expected a number in [{self.minimum}, {self.maximum}], got {value!r}")
+        return value
+
+
+@dataclass(frozen=True)
 class Hues:
     """A non-empty list of ``[lo, hi]`` hue intervals in [0, 1]."""
 
@@ -130,3 +148,33 @@ class Names:
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
             raise ValueError(f"{where}: expected a list of {self.what} names")
         return list(value)
+
+
+@dataclass(frozen=True)
+class Photos:
+    """A non-empty list of shipped photograph names (``assets/textures/photos/``); validating loads them."""
+
+    def validate(self, value: Any, where: str) -> list[str]:
+        if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) for v in value):
+            raise ValueError(f"{where}: expected a non-empty list of photo names; valid: {list(shipped_photos())}")
+        try:
+            load_shipped_photos(value)
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        return list(value)
+
+
+@dataclass(frozen=True)
+class PhotoFolder:
+    """A folder of the user's own PNG/JPEG images; validating reads them (once per process and path)."""
+
+    is_path = True
+
+    def validate(self, value: Any, where: str) -> str:
+        if not isinstance(value, str) or not value:
+            raise ValueError(f"{where}: expected the path of a folder of PNG/JPEG images, got {value!r}")
+        try:
+            load_photo_dir(value)
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        return value

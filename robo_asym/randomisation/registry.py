@@ -14,6 +14,7 @@ from typing import Any, overload
 from robo_asym.randomisation.group import RandomisationGroup
 from robo_asym.randomisation.groups.camera import CameraGroup
 from robo_asym.randomisation.groups.colour import ColourGroup
+from robo_asym.randomisation.groups.distractors import DistractorsGroup
 from robo_asym.randomisation.groups.dynamics import DynamicsGroup
 from robo_asym.randomisation.groups.lighting import LightingGroup
 from robo_asym.randomisation.groups.noise import NoiseGroup
@@ -29,6 +30,7 @@ _BUILTIN: tuple[type[RandomisationGroup], ...] = (
     CameraGroup,
     DynamicsGroup,
     NoiseGroup,
+    DistractorsGroup,
 )
 _TABLE: dict[str, type[RandomisationGroup]] = {g.name: g for g in _BUILTIN}
 

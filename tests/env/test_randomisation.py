@@ -28,7 +28,7 @@ from robo_asym.randomisation import (
 from robo_asym.randomisation.groups.dynamics import DynamicsParams
 from robo_asym.scenes import build_model
 
-BUILTIN_GROUPS = ("texture", "colour", "lighting", "camera", "dynamics", "noise")
+BUILTIN_GROUPS = ("texture", "colour", "lighting", "camera", "dynamics", "noise", "distractors")
 
 
 def canonical_image(env, seed=0):
@@ -42,17 +42,16 @@ def sample_with(env, **dynamics) -> DomainSample:
     return DomainSample(split="test", strengths=strengths, params={"dynamics": DynamicsParams(**dynamics)})
 
 
-def test_splits_are_data_and_heldout_is_disjoint_from_train():
+def test_splits_are_data_and_heldout_lies_beyond_train():
+    """(tests/env/test_splits.py checks every shipped split's role in detail.)"""
     names = available_splits()
-    assert {"none", "train", "heldout"} <= set(names)
+    assert {"none", "train", "val", "heldout", "heldout-photo"} <= set(names)
     train, held = get_split("train").groups, get_split("heldout").groups
     assert not set(train["texture"]["families"]) & set(held["texture"]["families"])
-    for lo, hi in held["texture"]["hues"]:
-        for tlo, thi in train["texture"]["hues"]:
-            assert hi <= tlo or lo >= thi  # hue intervals do not overlap
-    assert held["camera"]["position"][0] >= train["camera"]["position"][1]
-    assert held["camera"]["rotation_deg"][0] >= train["camera"]["rotation_deg"][1]
-    assert held["lighting"]["position"][0] >= train["lighting"]["position"][1]
+    assert train["texture"]["hues"] == [[0.0, 1.0]]  # hues may overlap: train covers the whole circle
+    for group, param in [("camera", "position"), ("camera", "rotation_deg"), ("camera", "fovy_deg"),
+                         ("lighting", "position"), ("lighting", "direction_deg")]:
+        assert held[group][param][0] >= train[group][param][1], (group, param)
     assert get_split("none").groups == {}
 
 
@@ -66,7 +65,8 @@ def test_user_defined_split():
 
 
 def test_swap_groups_takes_exactly_the_named_group_from_the_donor():
-    assert differing_groups("train", "heldout") == ["texture", "colour", "lighting", "camera"]
+    assert differing_groups("train", "heldout") == ["texture", "lighting", "camera", "dynamics", "distractors"]
+    assert differing_groups("train", "heldout-photo") == ["texture", "distractors"]  # photos on both
     assert differing_groups("train", "train") == []
     mixed = swap_groups("train", "heldout", ["camera"])
     train, held = get_split("train").groups, get_split("heldout").groups
@@ -235,8 +235,9 @@ def test_every_group_validates_its_shipped_split_entries(group):
     cls = get_group(group)
     shipped = {name: spec["groups"][group] for name, spec in _shipped_splits().items() if group in spec["groups"]}
     assert {"train", "heldout"} <= set(shipped)
+    optional = set(getattr(cls, "optional", ()))  # parameters an entry may leave out (texture: photos, ...)
     for split, entry in shipped.items():
-        assert set(entry) == set(cls.params), split
+        assert set(cls.params) - optional <= set(entry) <= set(cls.params), split
         assert cls.validate(entry, split) == entry  # lossless: numbers stay numbers, lists stay lists
         assert get_split(split).groups[group] == entry
         broken = {**entry, next(iter(entry)): "not a value"}
@@ -263,7 +264,8 @@ def test_unknown_group_or_parameter_names_the_valid_choices():
 def test_log_scale_is_declared_per_parameter_and_decides_the_draw():
     assert {g: get_group(g).log_scale_params() for g in BUILTIN_GROUPS} == {
         "texture": (), "colour": (), "lighting": ("diffuse", "ambient", "specular"), "camera": (),
-        "dynamics": ("object_mass", "friction", "damping", "action_gain"), "noise": ("contrast", "colour")}
+        "dynamics": ("object_mass", "friction", "damping", "action_gain"), "noise": ("contrast", "colour"),
+        "distractors": ()}
     draws = {scale: {Range(scale).draw(np.random.default_rng(i), [0.5, 0.5], 2.0) for i in range(20)}
              for scale in ("magnitude", "signed", "log")}
     assert draws == {"magnitude": {1.0}, "signed": {1.0, -1.0}, "log": {float(np.exp(1.0)), float(np.exp(-1.0))}}
@@ -276,6 +278,7 @@ def test_sweep_factors_come_from_the_groups():
         "texture": ("texture", "colour"),
         "dynamics": ("dynamics",),
         "noise": ("noise",),
+        "distractors": ("distractors",),
         "strength": (),
     }
 

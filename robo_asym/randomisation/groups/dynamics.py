@@ -1,4 +1,5 @@
-"""Dynamics group: object mass, contact friction, joint damping and the action gain, each a log factor.
+"""Dynamics group: object mass, contact friction, joint damping and the action gain, each a log factor;
+optionally control latency.
 
 - Mass and inertia: the block is a "simple" body whose mass matrix MuJoCo precomputes, so after
   writing ``body_mass`` / ``body_inertia`` the group calls ``mj_setConst``; without it gravity sees
@@ -6,6 +7,10 @@
 - Friction: a contact uses the larger of its two geoms' friction, so the object, the table and the
   fingers are scaled together (scaling the object alone would do nothing where the table is higher).
 - Damping and friction take effect at the next step; the action gain is read by the env's ``step``.
+- Latency (optional ``latency_prob`` ``[lo, hi]`` in [0, 1]): per episode, with probability
+  ``p ~ U(lo, hi) * strength`` (capped at 1) the env applies each action one step late (the previous
+  step's action; a zero action on an episode's first step). Its two draws come after the four factors
+  and only when the entry names it, so entries without it draw exactly what they drew before.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ class DynamicsParams:
     friction_scale: float = 1.0  # sliding friction of the friction geoms
     damping_scale: float = 1.0  # every dof's damping
     action_gain: float = 1.0  # multiplies the env's action scale
+    latency: bool = False  # the env applies the previous step's action
 
 
 class DynamicsGroup(RandomisationGroup):
@@ -37,7 +43,10 @@ class DynamicsGroup(RandomisationGroup):
         "friction": Range("log"),
         "damping": Range("log"),
         "action_gain": Range("log"),
+        "latency_prob": Range(unit=True),
     }
+    #: Parameters an entry may leave out (their draws are then skipped).
+    optional = ("latency_prob",)
     fields = ("body_mass", "body_inertia", "geom_friction", "dof_damping")
 
     def __init__(self, model: mujoco.MjModel, binding: Binding) -> None:
@@ -49,14 +58,19 @@ class DynamicsGroup(RandomisationGroup):
         self._mass_dirty = False
         self._scratch: mujoco.MjData | None = None
 
+
     def sample(self, spec: Mapping[str, Any], strength: float, rng: np.random.Generator) -> DynamicsParams:
         p = self.params
-        return DynamicsParams(  # drawn in this order
+        out = DynamicsParams(  # drawn in this order
             object_mass_scale=p["object_mass"].draw(rng, spec["object_mass"], strength),
             friction_scale=p["friction"].draw(rng, spec["friction"], strength),
             damping_scale=p["damping"].draw(rng, spec["damping"], strength),
             action_gain=p["action_gain"].draw(rng, spec["action_gain"], strength),
         )
+        if "latency_prob" in spec:  # after the others, and only when asked for
+            prob = min(1.0, p["latency_prob"].draw(rng, spec["latency_prob"], strength))
+            out.latency = bool(rng.random() < prob)
+        return out
 
     def apply(self, params: DynamicsParams) -> None:
         m, d = self.model, self.defaults
@@ -92,4 +106,5 @@ class DynamicsGroup(RandomisationGroup):
             "dynamics/friction_scale": params.friction_scale,
             "dynamics/damping_scale": params.damping_scale,
             "dynamics/action_gain": params.action_gain,
+            "dynamics/latency": float(params.latency),
         }
