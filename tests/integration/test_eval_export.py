@@ -72,7 +72,7 @@ def test_attribution_swaps_one_group_at_a_time(tmp_path):
     assert eval_main(["--expert", "push", "--attribute", "heldout", "--episodes", "1", "--splits", "train",
                       "--out", str(tmp_path)]) == 0
     att = json.loads((tmp_path / "attribute_heldout.json").read_text())["runs"]["expert:push"]
-    assert att["base"] == "train" and att["groups"] == ["texture", "colour", "lighting", "camera"]
+    assert att["base"] == "train" and att["groups"] == ["texture", "lighting", "camera", "dynamics", "distractors"]
     assert list(att["rows"]) == ["train", *(f"{g} from heldout" for g in att["groups"]), "heldout"]
     assert all(r["episodes"] == 1 for r in att["rows"].values())
     assert "| camera from heldout |" in (tmp_path / "attribute_heldout.md").read_text()

@@ -413,3 +413,45 @@ def test_resume_takes_its_own_time_limit(tmp_path, capsys):
     # Throughput counts this process's updates against this process's update time, not the run's total.
     assert final["throughput/updates_per_s"] == pytest.approx(
         (final["updates"] - second["updates"]) / final["charts/update_s"])
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "robo_asym.cli", *args], capture_output=True, text=True, cwd=cwd,
+                          env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}, timeout=600)
+
+
+@pytest.mark.slow
+def test_splits_file_through_train_eval_and_resume(tmp_path):
+    """A user's splits file: its names train and evaluate; the run stores the specs, so a resume in a
+    fresh process (no --splits-file) still knows them; a bad file is refused before anything is written."""
+    from robo_asym.randomisation import get_split
+
+    train_groups = get_split("train").to_dict()["groups"]
+    mine = {"bench": {"description": "our bench", "groups": {k: train_groups[k] for k in ("camera", "lighting")}},
+            "bench-test": {"description": "our bench, test", "groups": {"camera": train_groups["camera"]}}}
+    splits_file = tmp_path / "mine.json"
+    splits_file.write_text(json.dumps(mine))
+    run = tmp_path / "run"
+    r = _cli("train", "--preset", "debug", "--splits-file", str(splits_file), "--randomization", "bench",
+             "--eval-splits", "bench-test", "train", "--total-steps", "100", "--eval-every", "50",
+             "--save-replay", "--out", str(run), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    saved = json.loads((run / "config.json").read_text())["config"]
+    assert saved["env"]["randomization"] == {"name": "bench", **mine["bench"]}
+    assert saved["eval_split_specs"]["bench-test"] == {"name": "bench-test", **mine["bench-test"]}
+    r = _cli("train", "--resume", str(run), "--total-steps", "200", "--no-progress")  # no --splits-file
+    assert r.returncode == 0, r.stderr
+    evals = json.loads((run / "summary.json").read_text())["evals"]
+    assert [e["env_steps"] for e in evals] == [50, 100, 150, 200] and "eval/bench-test/success_rate" in evals[-1]
+    r = _cli("eval", str(run), "--splits-file", str(splits_file), "--splits", "bench-test,heldout",
+             "--episodes", "1", "--out", str(tmp_path / "eval"))
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "eval" / "eval.json").read_text())
+    assert set(report["splits"]) == {"bench-test", "heldout"}
+    r = _cli("eval", str(run), "--splits", "bench-test", "--episodes", "1", "--out", str(tmp_path / "e2"))
+    assert r.returncode == 2 and "unknown split(s) ['bench-test']" in r.stderr  # eval names need the file
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"x": {"groups": {"camera": {**train_groups["camera"], "position": [0.1, 0.0]}}}}))
+    r = _cli("train", "--preset", "debug", "--splits-file", str(bad), "--out", str(tmp_path / "never"))
+    assert r.returncode == 2 and "'x'" in r.stderr and "camera.position" in r.stderr and "lo <= hi" in r.stderr
+    assert not (tmp_path / "never").exists()
