@@ -19,16 +19,17 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--json", default="eval/results/experts.json")
+    p.add_argument("--splits", default="none,train,val,heldout,heldout-photo", help="comma-separated splits")
     args = p.parse_args()
     rows = {}
-    print(f"{'task':>16} {'split':>8} {'success':>8} {'95% CI':>16} {'final dist':>10}")
+    print(f"{'task':>16} {'split':>13} {'success':>8} {'95% CI':>16} {'final dist':>10}")
     t0 = time.time()
     for task in ("reach", "push", "pick_and_place"):
-        for split in ("train", "heldout"):
+        for split in [s.strip() for s in args.splits.split(",") if s.strip()]:
             r = evaluate(ExpertPolicy(task), EnvConfig(task=task, randomization=split, obs_mode="state"),
                          episodes=args.episodes, seed=args.seed)
             rows[f"{task}/{split}"] = r
-            print(f"{task:>16} {split:>8} {r['success_rate']:>8.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
+            print(f"{task:>16} {split:>13} {r['success_rate']:>8.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
                   f" {r['mean_final_distance']:>10.3f}")
     atomic_write_json(args.json, {"benchmark": "experts", "episodes": args.episodes, "seed": args.seed,
                                   "revision": git_revision(), "machine": machine_info(), "results": rows,

@@ -123,10 +123,11 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
            revision: str) -> None:
     """Final evaluation with both actor weights; benchmark.json, the curve, and a printed line."""
     cfg, agent = trainer.cfg, trainer.cfg.agent
-    # Both actor weights on the same episodes; "final_eval" is the run's own eval_weights.
+    # Both actor weights on the same episodes, on the run's own eval_splits (choose recipes on val: heldout
+    # splits are for the final report only); "final_eval" is the run's own eval_weights.
     by_weights = {w: {split: evaluate(AgentPolicy(trainer.agent, w), cfg.eval_env(split),
                                       episodes=args.final_episodes, seed=50_000_000 + cfg.seed)
-                      for split in ("train", "heldout")}
+                      for split in cfg.eval_splits}
                   for w in ("online", "target")}
     final = by_weights[cfg.eval_weights]
     rows = read_metrics(out)
