@@ -27,7 +27,13 @@ def _export(args: argparse.Namespace) -> int:
     from robo_asym.deploy.export import export_policy
 
     try:
-        path = export_policy(args.target, args.out, fmt=args.format, weights=args.weights)
+        crop = None
+        if args.crop:
+            try:
+                crop = [int(v) for v in args.crop.split(",")]
+            except ValueError as exc:
+                raise ValueError(f"--crop must be X,Y,W,H in whole pixels, got {args.crop!r}") from exc
+        path = export_policy(args.target, args.out, fmt=args.format, weights=args.weights, crop=crop)
     except ValueError as exc:
         print(f"robo-asym export: error: {exc}", file=sys.stderr)
         return 2
@@ -94,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     x = sub.add_parser("export", help="write a self-contained deployable actor")
     x.add_argument("target", help="run directory or checkpoint")
     x.add_argument("--out", required=True, help="policy file to write (e.g. policy.pt)")
+    x.add_argument("--crop", default=None, metavar="X,Y,W,H",
+                   help="square box of the real camera's frame that matches the training view (pixels); "
+                        "default: the centre square of whatever frame Policy.act gets")
     x.add_argument("--format", default="torchscript", choices=["torchscript", "onnx"])
     x.add_argument("--weights", default=None, choices=["online", "target"],
                    help="actor weights: the trained ones or their Polyak average (default: the run's eval_weights)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +39,13 @@ def load_agent(run_or_checkpoint: str | Path, device: str = "cpu") -> tuple[Any,
 
 
 def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "torchscript",
-                  weights: str | None = None) -> Path:
-    """Write the run's actor; ``weights`` (online or target) defaults to the run's ``eval_weights``."""
+                  weights: str | None = None, crop: Sequence[int] | None = None) -> Path:
+    """Write the run's actor; ``weights`` (online or target) defaults to the run's ``eval_weights``;
+    ``crop`` (x, y, width, height) is the camera-frame box ``Policy`` takes (default: the centre square)."""
     from robo_asym.algorithms.config import check_actor_weights
+    from robo_asym.deploy.policy import check_crop
+
+    crop = check_crop(crop)
 
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; valid: {list(EXPORT_FORMATS)}")
@@ -67,7 +72,7 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
         goal_dim=spec.goal_dim, action_dim=spec.action_dim,
         hidden=[[list(h.shape[1:]), str(h.dtype).replace("torch.", "")] for h in hidden],
         version=robo_asym.__version__, source_checkpoint=str(ckpt["path"]), weights=weights,
-        env=cfg.env.replace(randomization=cfg.env.split).to_dict(),
+        env=cfg.env.replace(randomization=cfg.env.split).to_dict(), crop=None if crop is None else list(crop),
     )
     out = Path(out)
     if fmt == "onnx":

@@ -4,16 +4,26 @@
     policy.reset()                      # at every episode start
     action = policy.act(frame, proprio, goal, color="bgr")   # frame straight from OpenCV
 
-``frame`` may have any size: it is resized to the training resolution with OpenCV (INTER_AREA)
-and converted to RGB as in training. ``proprio`` follows robo_asym.specs.PROPRIO_LAYOUT
-(gripper position, gripper velocity * dt, finger positions, finger velocities * dt), the goal is
-the 3-D target. Depends on torch, numpy and OpenCV only.
+``frame`` may have any size and aspect. The training camera is square, so the frame is first cropped
+to a square: by default the centre square (the largest one in the middle of the frame), or the
+crop box ``(x, y, width, height)`` in pixels given to ``Policy.load(path, crop=...)`` or recorded at
+export (``robo-asym export --crop X,Y,W,H``), which should match the real camera's calibration to
+the training view. The crop is then resized to the training resolution with OpenCV (INTER_AREA)
+and converted to RGB as in training; it is never squashed.
+
+Bad input raises ``ValueError`` naming it before the network runs: a frame of the wrong shape or
+dtype, proprio or goal with the wrong number of values, a non-numeric dtype, or NaN / inf anywhere
+in them. A non-finite action is never returned (``RuntimeError``): a NaN never reaches a robot.
+
+``proprio`` follows robo_asym.specs.PROPRIO_LAYOUT (gripper position, gripper velocity * dt,
+finger positions, finger velocities * dt), the goal is the 3-D target. Depends on torch, numpy and OpenCV only.
 """
 
 from __future__ import annotations
 
 import json
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,9 +54,38 @@ class PolicyMetadata:
     resize_interpolation: str = "area"
     weights: str = "online"  # which actor weights were exported: online or target (Polyak average)
     env: dict | None = None  # the training world (EnvConfig dict, split spec included); None before 0.1.0's env config
+    crop: list | None = None  # [x, y, width, height] of a camera frame, or None: the centre square
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__)
+
+
+def check_crop(crop: Sequence[int] | None) -> tuple[int, int, int, int] | None:
+    """A crop box (x, y, width, height) of whole pixels with a square, positive size; None: the centre square."""
+    if crop is None:
+        return None
+    box = tuple(crop)
+    if len(box) != 4 or not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in box):
+        raise ValueError(f"crop must be 4 whole numbers (x, y, width, height), got {crop!r}")
+    x, y, w, h = (int(v) for v in box)
+    if x < 0 or y < 0 or w < 1 or h < 1 or w != h:
+        raise ValueError(f"crop (x, y, width, height) needs x, y >= 0 and a square width == height >= 1 (the "
+                         f"training camera is square), got {list(box)}")
+    return x, y, w, h
+
+
+def _finite_vector(name: str, value: Any, size: int) -> np.ndarray:
+    """``value`` as float32 (size,), or ValueError naming ``name`` (wrong count, non-numeric, NaN or inf)."""
+    arr = np.asarray(value)
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
+        raise ValueError(f"{name} must be numbers, got dtype {arr.dtype}")
+    arr = arr.astype(np.float32).reshape(-1)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have {size} values, got shape {np.shape(value)}")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise ValueError(f"{name} contains NaN or inf at index {bad.tolist()}: refusing to act on it")
+    return arr
 
 
 def _archive_names(path: Path) -> list[str]:
@@ -70,16 +109,18 @@ def _is_training_checkpoint(path: Path) -> bool:
 class Policy:
     """A loaded actor with its recurrent (or frame-stack) memory. Not thread-safe; batch size 1."""
 
-    def __init__(self, module: torch.jit.ScriptModule, meta: PolicyMetadata) -> None:
+    def __init__(self, module: torch.jit.ScriptModule, meta: PolicyMetadata, crop: Sequence[int] | None = None) -> None:
         self.module = module
         self.meta = meta
+        self.crop = check_crop(crop if crop is not None else meta.crop)
         self._hidden: tuple[torch.Tensor, ...] = ()
         self._prev = torch.zeros(1, meta.action_dim)
         self._first = True
         self.reset()
 
     @classmethod
-    def load(cls, path: str | Path) -> Policy:
+    def load(cls, path: str | Path, crop: Sequence[int] | None = None) -> Policy:
+        """Load an exported policy; ``crop`` (x, y, width, height) overrides the crop box it was exported with."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"policy file {path} does not exist")
@@ -97,7 +138,7 @@ class Policy:
         if raw.get("format") != FORMAT:
             raise ValueError(f"{path} has policy format {raw.get('format')!r}; this robo_asym reads {FORMAT!r}")
         module.eval()
-        return cls(module, PolicyMetadata(**raw))
+        return cls(module, PolicyMetadata(**raw), crop=crop)
 
     def reset(self) -> None:
         """Forget the episode so far (call at every episode start)."""
@@ -115,6 +156,8 @@ class Policy:
             raise ValueError(f"image must be (H, W, 3) with 3 colour channels, got shape {image.shape}")
         if image.dtype != np.uint8:
             raise ValueError(f"image must be uint8, got {image.dtype}")
+        x, y, w, h = self.crop_box(image.shape[1], image.shape[0])
+        image = image[y : y + h, x : x + w]
         s = self.meta.image_size
         if image.shape[:2] != (s, s):
             image = cv2.resize(image, (s, s), interpolation=cv2.INTER_AREA)
@@ -122,21 +165,30 @@ class Policy:
             image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
         return np.ascontiguousarray(image)
 
+    def crop_box(self, width: int, height: int) -> tuple[int, int, int, int]:
+        """The (x, y, w, h) square taken from a ``width`` x ``height`` frame."""
+        if self.crop is None:
+            side = min(width, height)
+            return (width - side) // 2, (height - side) // 2, side, side
+        x, y, w, h = self.crop
+        if x + w > width or y + h > height:
+            raise ValueError(f"crop box {list(self.crop)} (x, y, width, height) does not fit a {width}x{height} frame")
+        return x, y, w, h
+
     @torch.no_grad()
     def act(self, image: np.ndarray, proprio: np.ndarray, desired_goal: np.ndarray, color: str = "rgb") -> np.ndarray:
         """One control step -> action (4,) in [-1, 1]: gripper displacement (x 5 cm) and finger command."""
         img = self.preprocess(image, color)
-        proprio = np.asarray(proprio, dtype=np.float32).reshape(-1)
-        goal = np.asarray(desired_goal, dtype=np.float32).reshape(-1)
-        if proprio.shape != (self.meta.proprio_dim,):
-            raise ValueError(f"proprio must have {self.meta.proprio_dim} values, got {proprio.shape}")
-        if goal.shape != (self.meta.goal_dim,):
-            raise ValueError(f"desired_goal must have {self.meta.goal_dim} values, got {goal.shape}")
+        proprio = _finite_vector("proprio", proprio, self.meta.proprio_dim)
+        goal = _finite_vector("desired_goal", desired_goal, self.meta.goal_dim)
         first = torch.tensor([self._first])
         action, hidden = self.module(
             torch.from_numpy(img)[None], torch.from_numpy(proprio)[None], torch.from_numpy(goal)[None],
             self._prev, self._hidden, first,
         )
+        if not bool(torch.isfinite(action).all()):
+            raise RuntimeError(f"the policy produced a non-finite action {action[0].tolist()}; not returned "
+                               "(the memory is kept as it was: call reset() before the next episode)")
         self._hidden = tuple(hidden)
         self._prev = action.clone()
         self._first = False

@@ -222,6 +222,10 @@ class FetchEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (specs.ACTION_DIM,):
             raise ValueError(f"action must have shape ({specs.ACTION_DIM},), got {np.shape(action)}")
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:  # MuJoCo would only warn about QACC and go on with a broken state
+            raise ValueError(f"action contains NaN or inf at index {bad.tolist()}: {a.tolist()}; "
+                             "the env was not stepped")
         a = np.clip(a, -1.0, 1.0)
         if self._latency:  # apply the previous step's action (zero on the first step)
             a, self._pending_action = self._pending_action, a

@@ -208,3 +208,15 @@ def test_pick_and_place_fingers_move_push_fingers_blocked():
     for _ in range(5):
         obs, *_ = env.step(np.array([0, 0, 0, 1.0], dtype=np.float32))
     np.testing.assert_allclose(obs["proprio"][6:8], 0.0, atol=1e-9)
+
+
+def test_non_finite_action_is_refused_before_stepping():
+    env = robo_asym.make("push", obs_mode="state", randomization="none")
+    obs, _ = env.reset(seed=0)
+    qpos = env.data.qpos.copy()
+    for action, index in (([0.0, np.nan, 0.0, 0.0], [1]), ([np.inf, 0.0, 0.0, -np.inf], [0, 3])):
+        with pytest.raises(ValueError, match=rf"action contains NaN or inf at index \{index}.*not stepped"):
+            env.step(np.array(action, np.float32))
+    np.testing.assert_array_equal(env.data.qpos, qpos)  # nothing moved
+    env.step(np.zeros(4, np.float32))  # and the env still works
+    env.close()

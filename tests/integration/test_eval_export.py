@@ -413,3 +413,58 @@ def test_policy_load_names_a_training_checkpoint(run_dir):
     with pytest.raises(ValueError, match=r"is a training checkpoint, not an exported policy; make one with "
                                          r"`robo-asym export RUN_DIR --out policy.pt`"):
         Policy.load(run_dir / "checkpoints" / "final.pt")
+
+
+def test_policy_refuses_non_finite_and_malformed_inputs_naming_them(run_dir, tmp_path):
+    policy = Policy.load(export_policy(run_dir, tmp_path / "p.pt"))
+    frame, proprio, goal = np.zeros((48, 48, 3), np.uint8), np.zeros(10), np.zeros(3)
+    cases = [
+        (dict(proprio=np.r_[np.zeros(9), np.nan]), "proprio contains NaN or inf at index [9]: refusing to act on it"),
+        (dict(proprio=np.r_[np.inf, np.zeros(9)]), "proprio contains NaN or inf at index [0]"),
+        (dict(desired_goal=[0.0, np.nan, 0.0]), "desired_goal contains NaN or inf at index [1]"),
+        (dict(desired_goal=np.zeros(4)), "desired_goal must have 3 values, got shape (4,)"),
+        (dict(proprio=np.array(["a"] * 10)), "proprio must be numbers, got dtype <U1"),
+        (dict(image=np.zeros((48, 48, 3), np.float32)), "image must be uint8, got float32"),
+    ]
+    for change, message in cases:
+        args = {"image": frame, "proprio": proprio, "desired_goal": goal, **change}
+        with pytest.raises(ValueError) as err:
+            policy.act(**args)
+        assert message in str(err.value)
+    # a non-finite action is never returned: here the network's own output is made NaN
+    bad = Policy.load(tmp_path / "p.pt")
+    real = bad.module
+    bad.module = lambda *a: (real(*a)[0] * float("nan"), real(*a)[1])
+    with pytest.raises(RuntimeError, match="non-finite action"):
+        bad.act(frame, proprio, goal)
+
+
+def test_policy_centre_crop_is_exact_and_the_crop_box_is_configurable(run_dir, tmp_path):
+    """A 640x480 frame whose centre square is the training image (upscaled x15) acts exactly as the
+    training image: the frame is cropped to the training aspect, not squashed."""
+    import cv2
+
+    policy = Policy.load(export_policy(run_dir, tmp_path / "p.pt"))
+    s = policy.meta.image_size  # 32 in the debug preset: 480 = 15 x 32
+    rng = np.random.default_rng(0)
+    train_image = rng.integers(0, 255, (s, s, 3), dtype=np.uint8)
+    frame = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    frame[:, 80:560] = cv2.resize(train_image, (480, 480), interpolation=cv2.INTER_NEAREST)
+    proprio, goal = rng.normal(size=10), rng.normal(size=3)
+    policy.reset()
+    ref = policy.act(train_image, proprio, goal)
+    policy.reset()
+    np.testing.assert_array_equal(policy.act(frame, proprio, goal), ref)
+    squashed = cv2.resize(frame, (s, s), interpolation=cv2.INTER_AREA)
+    policy.reset()
+    assert not np.array_equal(policy.act(squashed, proprio, goal), ref)  # what the old squash gave
+    # a calibrated crop box, given at export (recorded in the metadata) or at load
+    shifted = np.zeros((480, 640, 3), np.uint8)
+    shifted[0:480, 0:480] = frame[:, 80:560]
+    boxed = Policy.load(export_policy(run_dir, tmp_path / "c.pt", crop=(0, 0, 480, 480)))
+    assert boxed.meta.crop == [0, 0, 480, 480]
+    np.testing.assert_array_equal(boxed.act(shifted, proprio, goal), ref)
+    with pytest.raises(ValueError, match="does not fit a 320x240 frame"):
+        boxed.act(np.zeros((240, 320, 3), np.uint8), proprio, goal)
+    with pytest.raises(ValueError, match="square width == height"):
+        Policy.load(tmp_path / "p.pt", crop=(0, 0, 640, 480))
