@@ -3,7 +3,10 @@
 1. a randomised rollout of the scripted expert: ``rollouts.png`` (contact sheet), ``rollouts.rrd``;
 2. a short training run (the ``debug`` preset moved to push; seconds, not a trained policy): ``run/``;
 3. ``robo-asym eval`` of that run beside the expert on none/train/heldout, with a rerun recording: ``eval/``;
-4. ``robo-asym export`` of its actor: ``policy.pt``.
+4. ``robo-asym export`` of its actor: ``policy.pt``;
+5. every shipped policy (``assets/policies/*.pt``, trained policies with model cards) evaluated on
+   train, heldout and heldout-photo through ``robo_asym.Policy``, two episodes of each recorded:
+   ``shipped/<name>/``.
 """
 
 from __future__ import annotations
@@ -59,7 +62,32 @@ def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int =
     print(f"wrote {out / 'rollouts.png'}, {out / 'rollouts.rrd'}, {out / 'summary.json'}")
     if train:
         _train_eval_export(out, task, seed)
+        evaluate_shipped_policies(out / "shipped", seed)
     return summary
+
+
+POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
+
+
+def evaluate_shipped_policies(out: Path, seed: int = 0, policy_dir: Path | None = None,
+                              episodes: int = 10) -> list[Path]:
+    """``robo-asym eval`` of each shipped policy on train, heldout and heldout-photo, with a recording of
+    its first two episodes on each; returns the eval folders (none when no policy is shipped)."""
+    from robo_asym.evaluation.cli import eval_main
+
+    policies = sorted(Path(policy_dir or POLICY_DIR).glob("*.pt"))
+    if not policies:
+        print(f"no trained policy is shipped in {policy_dir or POLICY_DIR} yet")
+    done = []
+    for policy in policies:
+        where = out / policy.stem
+        print(f"evaluating the shipped policy {policy.name} (its model card: {policy.with_suffix('.md').name})")
+        if eval_main([str(policy), "--splits", "train,heldout,heldout-photo", "--episodes", str(episodes),
+                      "--seed", str(seed), "--rerun", str(where / "rollouts.rrd"), "--rerun-episodes", "2",
+                      "--out", str(where)]) != 0:
+            raise RuntimeError(f"demo evaluation of {policy} failed")
+        done.append(where)
+    return done
 
 
 SHEET_EVERY, SHEET_COLUMNS = 5, 10  # rollouts.png: every 5th frame, 10 columns (steps 0-45)

@@ -468,3 +468,39 @@ def test_policy_centre_crop_is_exact_and_the_crop_box_is_configurable(run_dir, t
         boxed.act(np.zeros((240, 320, 3), np.uint8), proprio, goal)
     with pytest.raises(ValueError, match="square width == height"):
         Policy.load(tmp_path / "p.pt", crop=(0, 0, 640, 480))
+
+
+@pytest.mark.slow
+def test_ship_policy_exports_evaluates_and_writes_the_model_card(run_dir, tmp_path):
+    """eval/ship_policy.py: the shipped file is the export, its card's numbers are that file's own eval."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("ship_policy", Path(__file__).parents[2] / "eval" / "ship_policy.py")
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    card = ship.main([str(run_dir), "--name", "debug-smoke", "--episodes", "2", "--splits", "train,heldout",
+                      "--out-dir", str(tmp_path)])
+    policy = Policy.load(tmp_path / "debug-smoke.pt")
+    assert policy.meta.weights == card["config"]["eval_weights"] and (tmp_path / "debug-smoke.pt").stat().st_size < 5e6
+    saved = json.loads((tmp_path / "debug-smoke.json").read_text())
+    assert set(saved["results"]) == {"train", "heldout"} and saved["env_steps"] == card["env_steps"] > 0
+    agent, cfg, _ = load_agent(run_dir)
+    ref = evaluate(AgentPolicy(agent, cfg.eval_weights), cfg.eval_env("heldout"), episodes=2, seed=0)
+    assert saved["results"]["heldout"]["successes"] == ref["successes"]
+    text = (tmp_path / "debug-smoke.md").read_text()
+    assert "| heldout |" in text and "| seed | 0 |" in text and "95% Wilson" in text
+    with pytest.raises(SystemExit):
+        ship.main([str(tmp_path / "missing"), "--name", "x", "--out-dir", str(tmp_path)])
+
+
+def test_demo_evaluates_every_shipped_policy(run_dir, tmp_path):
+    from robo_asym.demo import evaluate_shipped_policies
+
+    assert evaluate_shipped_policies(tmp_path / "none", policy_dir=tmp_path / "empty") == []
+    (tmp_path / "policies").mkdir()
+    export_policy(run_dir, tmp_path / "policies" / "mine.pt")
+    [where] = evaluate_shipped_policies(tmp_path / "shipped", policy_dir=tmp_path / "policies", episodes=1)
+    report = json.loads((where / "eval.json").read_text())
+    assert set(report["splits"]) == {"train", "heldout", "heldout-photo"}
+    assert (where / "rollouts.rrd").stat().st_size > 0

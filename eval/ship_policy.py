@@ -1,0 +1,118 @@
+"""Ship a trained policy: export its actor to ``assets/policies/NAME.pt`` and write its model card.
+
+    .venv/bin/python eval/ship_policy.py runs/bench/pp-broad-state-s1 --name push-pixels \
+        [--episodes 100] [--seed 0] [--num-envs 2] [--splits none,train,val,heldout,heldout-photo]
+
+1. ``robo-asym export`` of the run's final checkpoint with the run's own ``eval_weights``;
+2. ``robo-asym eval`` of the exported file itself (through ``robo_asym.Policy``, as on the robot) on
+   every split, ``--episodes`` each, in the training world the export records;
+3. ``NAME.json`` (everything below, machine-readable) and ``NAME.md`` (the model card): recipe,
+   preset, revision, seed, env steps, updates, wall time (from the run's benchmark.json when it was
+   trained with eval/learning_benchmark.py), machine, and success with a 95% Wilson interval per split.
+
+The policy and card are product assets and belong in git; the run directory does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+POLICY_DIR = Path(__file__).resolve().parents[1] / "assets" / "policies"
+SPLITS = "none,train,val,heldout,heldout-photo"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("run", help="run directory (its checkpoints/final.pt is shipped)")
+    p.add_argument("--name", required=True, help="file stem under assets/policies/, e.g. push-pixels")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument("--splits", default=SPLITS)
+    p.add_argument("--out-dir", default=str(POLICY_DIR), help="where the policy and its card go")
+    args = p.parse_args(argv)
+    if not (Path(args.run) / "checkpoints" / "final.pt").is_file():
+        p.error(f"{args.run} has no checkpoints/final.pt: ship a finished run (or resume it to its end first)")
+    if not args.name.replace("-", "").replace("_", "").isalnum():
+        p.error(f"--name must be letters, digits, '-' and '_', got {args.name!r}")
+    return args
+
+
+def _training_facts(run: Path, ckpt: dict[str, Any]) -> dict[str, Any]:
+    cfg = ckpt["config"]
+    facts: dict[str, Any] = {"env_steps": ckpt["env_steps"], "updates": ckpt["agent"]["num_updates"],
+                             "seed": cfg["seed"], "config": cfg}
+    config_json = json.loads((run / "config.json").read_text())
+    facts.update(revision=config_json.get("revision"), machine=config_json.get("machine"))
+    bench = run / "benchmark.json"
+    if bench.is_file():
+        b = json.loads(bench.read_text())
+        facts.update(preset=b.get("preset"), train_wall_s=b.get("train_wall_s"), segments=b.get("segments"))
+    return facts
+
+
+def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], episodes: int, seed: int) -> str:
+    cfg, agent = facts["config"], facts["config"]["agent"]
+    wall, sittings = facts.get("train_wall_s"), len(facts.get("segments") or [])
+    split = cfg["env"]["randomization"]
+    split = split["name"] if isinstance(split, dict) else split
+    machine = facts.get("machine") or {}
+    lines = [
+        f"# {name}: model card", "",
+        f"An exported {agent['actor']} actor for the {cfg['env']['task']} task, trained with the asymmetric learner "
+        f"({agent['critic']} critic, {agent['algo']}) from the front camera, proprioception and the goal. It runs "
+        "through `robo_asym.Policy` (torch, numpy and OpenCV only).", "",
+        "| | |", "|---|---|",
+        f"| preset | {facts.get('preset') or 'not recorded (trained without eval/learning_benchmark.py)'} |",
+        f"| training split | {split} |",
+        f"| weights | {cfg.get('eval_weights', 'online')} |",
+        f"| seed | {facts['seed']} |",
+        f"| env steps / updates | {facts['env_steps']:,} / {facts['updates']:,} |",
+        f"| wall time | {f'{wall / 3600:.1f} h over {sittings} sitting(s)' if wall else 'not recorded'} |",
+        f"| revision at start | {facts.get('revision')} |",
+        f"| machine | {machine.get('cpu_model', 'unknown')}, {machine.get('cpu_count', '?')} cores |",
+        "",
+        f"Success of this file, evaluated through `robo_asym.Policy` ({episodes} episodes per split, env seeds "
+        f"{seed}..{seed + episodes - 1}; 95% Wilson intervals):", "",
+        "| split | success | 95% CI | mean final distance (m) |", "|---|---|---|---|",
+    ]
+    for split, r in results.items():
+        lines.append(f"| {split} | {r['success_rate']:.2f} | [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] | "
+                     f"{r['mean_final_distance']:.3f} |")
+    lines += ["", "Reproduce: `.venv/bin/python eval/ship_policy.py RUN_DIR --name "
+              f"{name} --episodes {episodes} --seed {seed}`."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    from robo_asym.deploy.export import export_policy
+    from robo_asym.evaluation.cli import eval_main
+    from robo_asym.io import atomic_write_json, atomic_write_text
+    from robo_asym.train.checkpoint import load_checkpoint
+
+    args = parse_args(argv)
+    run, out_dir = Path(args.run), Path(args.out_dir)
+    ckpt = load_checkpoint(run / "checkpoints" / "final.pt")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    policy = export_policy(run / "checkpoints" / "final.pt", out_dir / f"{args.name}.pt")
+    eval_dir = run / f"ship_eval_{args.name}"
+    code = eval_main([str(policy), "--splits", args.splits, "--episodes", str(args.episodes), "--seed",
+                      str(args.seed), "--num-envs", str(args.num_envs), "--out", str(eval_dir)])
+    if code != 0:
+        raise SystemExit(f"evaluation of {policy} failed (exit {code})")
+    results = json.loads((eval_dir / "eval.json").read_text())["splits"]
+    facts = _training_facts(run, ckpt)
+    card = {"name": args.name, "policy": policy.name, "episodes": args.episodes, "eval_seed": args.seed,
+            "results": results, **{k: v for k, v in facts.items() if k != "config"}, "config": facts["config"]}
+    atomic_write_json(out_dir / f"{args.name}.json", card)
+    atomic_write_text(out_dir / f"{args.name}.md", card_markdown(args.name, facts, results, args.episodes, args.seed))
+    print(f"wrote {policy} ({policy.stat().st_size / 2**20:.1f} MiB), {out_dir / (args.name + '.md')}, "
+          f"{out_dir / (args.name + '.json')}")
+    return card
+
+
+if __name__ == "__main__":
+    main()
