@@ -75,26 +75,43 @@ def make_logger(run_dir: str | Path) -> MultiSink:
     return MultiSink(*sinks)
 
 
-class ProgressLine:
-    """One status line: env steps, steps/s, recent success, losses. Rewrites itself on a terminal,
-    prints a line per update otherwise (logs, CI)."""
+def _clock(seconds: float) -> str:
+    s = int(max(seconds, 0))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
-    def __init__(self, total: int, stream=sys.stderr, min_interval: float = 0.5) -> None:
+
+class ProgressLine:
+    """One status line: env steps, elapsed time and ETA, steps/s, recent success, losses. Rewrites itself
+    on a terminal; otherwise (a log file, CI) writes one line every ``every_steps`` env steps."""
+
+    def __init__(self, total: int, stream=sys.stderr, min_interval: float = 0.5, every_steps: int = 1000) -> None:
         self.total = total
         self.stream = stream
         self.tty = hasattr(stream, "isatty") and stream.isatty()
         self.min_interval = min_interval
+        self.every_steps = max(1, every_steps)
         self._last = 0.0
+        self._last_steps: int | None = None
+        self._start = time.monotonic()
+        self._start_steps: int | None = None
 
     def update(self, steps: int, fields: Mapping[str, float], force: bool = False) -> None:
         now = time.monotonic()
-        if not force and now - self._last < self.min_interval:
+        if self._start_steps is None:
+            self._start_steps = steps
+        if not force and self.tty and now - self._last < self.min_interval:
             return
-        self._last = now
+        if not force and not self.tty and self._last_steps is not None \
+                and steps // self.every_steps == self._last_steps // self.every_steps:
+            return
+        self._last, self._last_steps = now, steps
         frac = min(1.0, steps / max(self.total, 1))
         bar = "#" * int(24 * frac) + "-" * (24 - int(24 * frac))
+        elapsed = now - self._start
+        done = steps - self._start_steps
+        eta = _clock(elapsed / done * (self.total - steps)) if done > 0 else "?"
         text = " ".join(f"{k}={v:.3g}" for k, v in fields.items() if isinstance(v, (int, float)))
-        line = f"[{bar}] {steps}/{self.total} {text}"
+        line = f"[{bar}] {steps}/{self.total} elapsed {_clock(elapsed)} eta {eta} {text}"
         if self.tty:
             self.stream.write("\r" + line[:200].ljust(120))
         else:

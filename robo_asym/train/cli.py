@@ -111,6 +111,10 @@ def train_main(argv: Sequence[str]) -> int:
                               time_limit_minutes=run.time_limit_minutes, device=run.device,
                               progress=not run.no_progress)
         else:
+            if not run.preset:
+                print(f"robo-asym train: no --preset given: the TrainConfig defaults (task {cfg.task}, "
+                      f"{cfg.total_steps} steps, critic {cfg.agent.critic}); presets: {available_presets()}",
+                      file=sys.stderr)
             trainer = Trainer(cfg, Path(run.out), overwrite=run.overwrite, progress=not run.no_progress)
     except ValueError as exc:
         print(f"robo-asym train: error: {exc}", file=sys.stderr)

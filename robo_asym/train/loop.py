@@ -114,13 +114,18 @@ def _derive_seeds(seed: int) -> dict[str, int]:
     return {n: int(c.generate_state(1, dtype=np.uint32)[0]) for n, c in zip(names, children)}
 
 
+def check_run_dir(run_dir: Path, overwrite: bool) -> None:
+    """Refuse a non-empty ``run_dir`` unless ``overwrite`` (checked before anything else is said or done)."""
+    if run_dir.exists() and any(run_dir.iterdir()) and not overwrite:
+        raise ValueError(
+            f"run directory {run_dir} already exists and is not empty; pass --resume to continue it, "
+            "--overwrite to replace it, or choose another --out"
+        )
+
+
 def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
+    check_run_dir(run_dir, overwrite)
     if run_dir.exists() and any(run_dir.iterdir()):
-        if not overwrite:
-            raise ValueError(
-                f"run directory {run_dir} already exists and is not empty; pass --resume to continue it, "
-                "--overwrite to replace it, or choose another --out"
-            )
         shutil.rmtree(run_dir)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
 
@@ -169,6 +174,8 @@ class Trainer:
             cfg = _resumed_config(ckpt, total_steps, time_limit_minutes, device)
         elif cfg is None:
             raise ValueError("a TrainConfig is required unless resuming")
+        if not resume:
+            check_run_dir(self.run_dir, overwrite)
         self.cfg = cfg
         self.task = get_task(cfg.task)
         obs_spec = obs_spec_for(self.task.has_object, cfg.env.image_size if cfg.obs_mode == "pixels" else None)
@@ -206,7 +213,7 @@ class Trainer:
                 "device": str(self.device), "obs_spec": obs_spec.to_dict(),
             })
         self.logger = make_logger(self.run_dir)
-        self.progress = ProgressLine(cfg.total_steps) if progress else None
+        self.progress = ProgressLine(cfg.total_steps, every_steps=cfg.log_every) if progress else None
 
     # ------------------------------------------------------------------ checkpoints
     def _payload(self) -> dict[str, Any]:

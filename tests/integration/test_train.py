@@ -249,7 +249,8 @@ def test_existing_run_is_not_overwritten(tmp_path, capsys):
     run.mkdir()
     (run / "notes.txt").write_text("keep me")
     assert train_main(["--preset", "debug", "--out", str(run)]) == 2
-    assert "already exists" in capsys.readouterr().err
+    out = capsys.readouterr()
+    assert "already exists" in out.err and "replay:" not in out.out  # refused before anything else is said
     assert (run / "notes.txt").read_text() == "keep me"
 
 
@@ -455,3 +456,26 @@ def test_splits_file_through_train_eval_and_resume(tmp_path):
     r = _cli("train", "--preset", "debug", "--splits-file", str(bad), "--out", str(tmp_path / "never"))
     assert r.returncode == 2 and "'x'" in r.stderr and "camera.position" in r.stderr and "lo <= hi" in r.stderr
     assert not (tmp_path / "never").exists()
+
+
+def test_train_without_a_preset_says_so(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "x").write_text("")  # refused (exists), so nothing trains; the line comes first
+    assert train_main(["--out", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "no --preset given: the TrainConfig defaults (task push, 100000 steps, critic state); presets: [" in err
+
+
+def test_progress_without_a_terminal_writes_one_line_per_log_period():
+    import io
+
+    from robo_asym.logging import ProgressLine
+
+    stream = io.StringIO()
+    progress = ProgressLine(1000, stream=stream, every_steps=100)
+    for steps in range(0, 1001, 2):  # an update every 2 steps, as a fast loop would call it
+        progress.update(steps, {"sps": 50.0})
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 11  # steps 0, 100, ..., 1000: not one line per call
+    assert "elapsed 0:00:00" in lines[1] and " eta " in lines[1]
