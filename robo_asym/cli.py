@@ -96,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("train", help="train a policy (robo-asym train --help)", add_help=False)
     sub.add_parser("eval", help="transfer evaluation, sweeps, recordings (robo-asym eval --help)", add_help=False)
+    sub.add_parser("distill", help="DAgger from a privileged teacher (robo-asym distill --help)", add_help=False)
 
     x = sub.add_parser("export", help="write a self-contained deployable actor")
     x.add_argument("target", help="run directory or checkpoint")
@@ -120,6 +121,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from robo_asym.train.cli import train_main
 
         return train_main(argv[1:])
+    if argv and argv[0] == "distill":
+        from robo_asym.distill.cli import distill_main
+
+        return distill_main(argv[1:])
     if argv and argv[0] == "eval":
         from robo_asym.evaluation.cli import eval_main
 

@@ -13,7 +13,7 @@ import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import tyro
 
@@ -57,6 +57,16 @@ HEADER = (
 )
 
 
+def tyro_parse(cli_type: type, args: Sequence[str], default: Any, prog: str) -> Any:
+    """``tyro.cli`` whose usage errors become one ValueError (the caller prints it and exits 2)."""
+    try:
+        return tyro.cli(cli_type, args=list(args), default=default, prog=prog)
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            raise ValueError(f"invalid arguments: {' '.join(args)} (see {prog} --help)") from exc
+        raise
+
+
 def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
     run_args, rest = _split_run_args(argv)
     if run_args.splits_file:
@@ -89,13 +99,7 @@ def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
         return None, run_args
     if not run_args.out:
         raise ValueError("--out RUN_DIR is required (or --resume RUN_DIR)")
-    try:
-        cli = tyro.cli(_CliConfig, args=rest, default=_CliConfig(train=base), prog="robo-asym train")
-    except SystemExit as exc:
-        if exc.code not in (0, None):
-            raise ValueError(f"invalid arguments: {' '.join(rest)} (see robo-asym train --help)") from exc
-        raise
-    cfg = cli.train
+    cfg = tyro_parse(_CliConfig, rest, _CliConfig(train=base), "robo-asym train").train
     if not isinstance(cfg.agent, AgentConfig):
         raise ValueError("agent config did not parse")
     return cfg, run_args

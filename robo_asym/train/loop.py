@@ -108,6 +108,17 @@ def check_encoder_precision(precision: str, device: torch.device) -> None:
         )
 
 
+def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite: bool) -> torch.device:
+    """The run's device (refusing emulated bfloat16), a fresh run directory unless resuming, torch threads."""
+    device = resolve_device(cfg.device)
+    check_encoder_precision(cfg.agent.encoder_precision, device)
+    if not resume:
+        prepare_run_dir(run_dir, overwrite)
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    return device
+
+
 def _derive_seeds(seed: int) -> dict[str, int]:
     children = np.random.SeedSequence(seed).spawn(4)
     names = ("envs", "replay", "torch", "warmup")
@@ -135,7 +146,7 @@ def _next_multiple(steps: int, every: int) -> float:
     return (steps // every + 1) * every if every else math.inf
 
 
-def _check_replay_memory(cfg: TrainConfig, obs_spec: Any, max_steps: int) -> int:
+def check_replay_memory(cfg: TrainConfig, obs_spec: Any, max_steps: int) -> int:
     """The replay's size in bytes; refuses one that would not fit in the available memory."""
     need = EpisodeReplay.bytes_needed(obs_spec, cfg.replay_capacity, max_steps)
     avail = available_memory_bytes()
@@ -147,6 +158,19 @@ def _check_replay_memory(cfg: TrainConfig, obs_spec: Any, max_steps: int) -> int
             f"lower --replay-capacity (each 84x84 step costs ~{max(1, need // cfg.replay_capacity) // 1024} KiB)"
         )
     return need
+
+
+def evaluate_splits(agent: Any, cfg: TrainConfig) -> dict[str, float]:
+    """The in-run evaluation: ``cfg.eval_episodes`` episodes of ``agent``'s ``cfg.eval_weights`` actor on
+    each of ``cfg.eval_splits`` (the training world with that split), seeds from 10,000,000 + the run seed.
+    Returns ``eval/<split>/success_rate`` and ``eval/<split>/mean_final_distance``."""
+    out: dict[str, float] = {}
+    for split in cfg.eval_splits:
+        res = evaluate(AgentPolicy(agent, cfg.eval_weights), cfg.eval_env(split), episodes=cfg.eval_episodes,
+                       seed=10_000_000 + cfg.seed)
+        out[f"eval/{split}/success_rate"] = res["success_rate"]
+        out[f"eval/{split}/mean_final_distance"] = res["mean_final_distance"]
+    return out
 
 
 def _resumed_config(ckpt: dict[str, Any], total_steps: int | None, time_limit_minutes: float | None,
@@ -179,13 +203,8 @@ class Trainer:
         self.cfg = cfg
         self.task = get_task(cfg.task)
         obs_spec = obs_spec_for(self.task.has_object, cfg.env.image_size if cfg.obs_mode == "pixels" else None)
-        self.replay_bytes = _check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
-        self.device = resolve_device(cfg.device)
-        check_encoder_precision(cfg.agent.encoder_precision, self.device)
-        if not resume:
-            prepare_run_dir(self.run_dir, overwrite)
-        if cfg.torch_threads:
-            torch.set_num_threads(cfg.torch_threads)
+        self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
+        self.device = prepare_compute(cfg, self.run_dir, resume=resume, overwrite=overwrite)
         self.seeds = _derive_seeds(cfg.seed)
         self.generator = torch.Generator(device="cpu").manual_seed(self.seeds["torch"])
         self.rng = np.random.default_rng(self.seeds["replay"])
@@ -269,7 +288,7 @@ class Trainer:
         self.generator.set_state(ckpt["rng"]["torch"])
         self.pool.set_rng_states(ckpt["env_rng"])
         self.evals = list(ckpt["evals"])
-        _drop_rows_after(self.run_dir / "metrics.jsonl", self.env_steps)
+        drop_rows_after(self.run_dir / "metrics.jsonl", self.env_steps)
         if ckpt.get("has_replay"):
             self._replay_file = ckpt["replay_file"]
             replay_file = self.run_dir / "checkpoints" / self._replay_file
@@ -300,12 +319,7 @@ class Trainer:
 
     def evaluate(self) -> dict[str, Any]:
         """Success and final distance on each of ``eval_splits``, in the training world otherwise."""
-        out: dict[str, Any] = {}
-        for split in self.cfg.eval_splits:
-            res = evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), self.cfg.eval_env(split),
-                           episodes=self.cfg.eval_episodes, seed=10_000_000 + self.cfg.seed)
-            out[f"eval/{split}/success_rate"] = res["success_rate"]
-            out[f"eval/{split}/mean_final_distance"] = res["mean_final_distance"]
+        out = evaluate_splits(self.agent, self.cfg)
         self.evals.append({"env_steps": self.env_steps, **out})
         return out
 
@@ -531,7 +545,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, **kwargs: Any) -> dict[str, Any
     return Trainer(cfg, run_dir, **kwargs).run()
 
 
-def _drop_rows_after(path: Path, env_steps: int) -> None:
+def drop_rows_after(path: Path, env_steps: int) -> None:
     """Rewrite ``metrics.jsonl`` without the rows logged after the checkpoint being resumed (a crash
     or kill after the last checkpoint leaves rows that the resumed run will log again)."""
     if not path.is_file():

@@ -402,7 +402,7 @@ def test_resume_takes_its_own_time_limit(tmp_path, capsys):
     assert train_main(["--resume", str(run), "--device", "tpu"]) == 2
     assert "unknown device 'tpu'" in capsys.readouterr().err
     args = ["--resume", str(run), "--device", "cpu", "--total-steps", "300", "--no-progress", "--time-limit-minutes"]
-    assert train_main([*args, "1e-6"]) == 0  # this resume's limit stops it after an episode
+    assert train_main([*args, "1e-6"]) == 0  # this resume's limit stops it at its first episode boundary
     second = json.loads((run / "summary.json").read_text())["final"]
     assert second["stopped_by"] == "time_limit" and 200 <= second["env_steps"] < 300
     assert train_main([*args, "0"]) == 0  # and 0 (none) lets the next one finish
@@ -410,7 +410,8 @@ def test_resume_takes_its_own_time_limit(tmp_path, capsys):
     assert ckpt["env_steps"] == 300 and ckpt["config"]["time_limit_minutes"] == 0.0
     assert ckpt["config"]["device"] == "cpu"
     final = json.loads((run / "summary.json").read_text())["final"]
-    assert final["stopped_by"] == "total_steps" and final["updates"] > second["updates"] > first["updates"]
+    # (whether the time-limited sitting got one episode in before its limit depends on the machine's load)
+    assert final["stopped_by"] == "total_steps" and final["updates"] > second["updates"] >= first["updates"]
     # Throughput counts this process's updates against this process's update time, not the run's total.
     assert final["throughput/updates_per_s"] == pytest.approx(
         (final["updates"] - second["updates"]) / final["charts/update_s"])

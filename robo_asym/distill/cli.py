@@ -1,0 +1,117 @@
+"""``robo-asym distill``: DAgger from a privileged teacher into the image student.
+
+    robo-asym distill --teacher expert --task reach --out runs/reach-dagger [--preset NAME] [flags]
+    robo-asym distill --teacher runs/reach-state --task reach --out runs/reach-dagger   (a state-actor run)
+    robo-asym distill --resume runs/reach-dagger
+
+Every :class:`~robo_asym.distill.DistillConfig` field is a flag (``--iterations``, ``--beta0``,
+``--beta-decay``, ``--randomization``, ``--image-size``, the student's ``--actor``, ``--core`` ...).
+``--preset`` takes the world, the student's architecture, the batch shape, ``eval_episodes``,
+``eval_splits``, ``seed`` and ``device`` from a ``train/NAME.json`` preset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from robo_asym.config import available_presets, load_preset
+from robo_asym.distill.config import DistillConfig
+from robo_asym.train.cli import tyro_parse
+
+
+@dataclasses.dataclass(frozen=True)
+class _CliConfig:
+    """Options of `robo-asym distill` beyond --teacher, --out and --preset."""
+
+    distill: Annotated[DistillConfig, tyro.conf.OmitArgPrefixes]
+    """The distillation's configuration (defaults from --preset)."""
+
+
+HEADER = (
+    "robo-asym distill --teacher expert|RUN_DIR --task T --out RUN_DIR [--preset NAME] [flags]\n"
+    "  --teacher T      'expert' (the task's scripted controller) or the run directory of a trained state actor\n"
+    f"  --preset NAME    one of {available_presets()}: world, student architecture, batch shape, eval settings\n"
+    "  --out RUN_DIR    new run directory (refused if it exists and is not empty, unless --overwrite)\n"
+    "  --resume RUN_DIR continue a distillation from its last finished iteration (exactly)\n"
+    "  --overwrite      replace an existing --out directory\n"
+    "  --no-progress    no per-iteration line\n"
+    "  --splits-file F  add the randomisation splits of F (as in robo-asym train)\n"
+    "Every field below is a flag; the preset supplies the defaults shown.\n"
+)
+
+
+def _split_run_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
+    p = argparse.ArgumentParser(prog="robo-asym distill", add_help=False)
+    for flag in ("--teacher", "--preset", "--out", "--resume", "--splits-file"):
+        p.add_argument(flag, default=None)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("-h", "--help", action="store_true")
+    return p.parse_known_args(list(argv))
+
+
+def preset_base(name: str | None) -> DistillConfig:
+    """DistillConfig defaults, with a training preset's world, student, batch and eval settings."""
+    if name is None:
+        return DistillConfig()
+    p = load_preset(name)
+    return DistillConfig(env=p.env, agent=p.agent, batch_size=p.batch_size, seq_len=p.seq_len, burn_in=p.burn_in,
+                         eval_episodes=p.eval_episodes, eval_splits=p.eval_splits, seed=p.seed, device=p.device,
+                         torch_threads=p.torch_threads)
+
+
+def parse(argv: Sequence[str]) -> tuple[DistillConfig | None, argparse.Namespace]:
+    """The run's config and its run arguments; ``ValueError`` for any bad input (nothing is built yet)."""
+    run, rest = _split_run_args(argv)
+    if run.splits_file:
+        from robo_asym.randomisation import load_splits
+
+        load_splits(run.splits_file)
+    base = preset_base(run.preset)
+    if run.help:
+        print(HEADER)
+        tyro.cli(_CliConfig, args=["--help"], default=_CliConfig(distill=base), prog="robo-asym distill")
+    if run.resume:
+        if rest or run.preset or run.out:
+            raise ValueError("--resume continues a distillation with its own config; besides the run directory it "
+                             f"takes only --teacher (default: the run's own) and --no-progress, got {list(argv)}")
+        return None, run
+    if not run.teacher:
+        raise ValueError("--teacher is required: 'expert' or the run directory of a trained state actor")
+    if not run.out:
+        raise ValueError("--out RUN_DIR is required")
+    return tyro_parse(_CliConfig, rest, _CliConfig(distill=base), "robo-asym distill").distill, run
+
+
+def distill_main(argv: Sequence[str]) -> int:
+    from robo_asym.distill.dagger import Distiller
+
+    try:
+        cfg, run = parse(argv)
+        if run.resume:
+            distiller = Distiller(None, Path(run.resume), teacher=run.teacher, resume=True,
+                                  progress=not run.no_progress)
+        else:
+            distiller = Distiller(cfg, Path(run.out), teacher=run.teacher, overwrite=run.overwrite,
+                                  progress=not run.no_progress)
+    except ValueError as exc:
+        print(f"robo-asym distill: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        summary = distiller.run()
+    except KeyboardInterrupt:
+        print(f"robo-asym distill: stopped; the last finished iteration's checkpoint is "
+              f"{distiller.run_dir / 'checkpoints' / 'latest.pt'} (continue with --resume {distiller.run_dir})",
+              file=sys.stderr)
+        return 130
+    evals = {k: v for k, v in summary.items() if k.startswith("eval/") and k.endswith("success_rate")}
+    print(f"done: {summary['iterations']} iterations, {summary['env_steps']} env steps, {summary['updates']} "
+          "updates, " + ", ".join(f"{k}={v:.2f}" for k, v in evals.items()))
+    return 0

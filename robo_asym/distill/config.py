@@ -1,0 +1,151 @@
+"""``DistillConfig``: one DAgger distillation run (Ross, Gordon & Bagnell 2011), every field documented.
+
+Validated once, in ``__post_init__``; every check runs before any environment or network exists.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
+from robo_asym.envs.config import EnvConfig
+from robo_asym.networks import PIXEL_ACTOR_KINDS
+
+DEVICES = ("auto", "cpu", "cuda")
+#: Episodes never exceed this many steps (Fetch's time limit); seq_len + burn_in must fit in one.
+MAX_EPISODE_STEPS = 50
+
+
+def _student_agent() -> AgentConfig:
+    return AgentConfig(actor="recurrent")
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    """DAgger from a privileged teacher into an image student (the RL actor's exact architecture)."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    """The training world: task, camera, image size, randomisation split (--randomization) and strengths.
+    obs_mode is always pixels (the student reads the camera). Evaluation uses it with only the split changed."""
+    agent: AgentConfig = field(default_factory=_student_agent)
+    """The student's architecture: only the actor fields are read (actor, core, encoder, MLP sizes,
+    augment, aug_pad, random_conv, strong_aug_mode, svea_alpha/beta, grad_clip_norm, tau). The actor must
+    be a pixel kind (recurrent or frame-stack): the student never reads privileged state. critic is set
+    to "state" and bc_weight to 0: the saved agent's critic is an untrained stub."""
+    iterations: int = 8
+    """DAgger iterations i = 0 .. iterations-1: each collects, aggregates, then trains."""
+    episodes_per_iteration: int = 8
+    """Episodes rolled out by the mixture policy per iteration (rounded up to a multiple of num_envs)."""
+    updates_per_iteration: int = 100
+    """Gradient steps on the aggregated data after each iteration's collection."""
+    batch_size: int = 32
+    """Sequences per gradient step."""
+    seq_len: int = 8
+    """Labelled transitions per sampled sequence (the part the loss uses)."""
+    burn_in: int = 0
+    """Extra leading steps per sequence that only warm up the recurrent state (no gradient; R2D2)."""
+    beta0: float = 1.0
+    """Teacher probability of iteration 0 (DAgger: 1, i.e. iteration 0 is pure behaviour cloning)."""
+    beta_decay: float = 0.5
+    """beta_i = beta0 * beta_decay**i: the probability that the teacher drives an episode in iteration i."""
+    lr: float = 1e-3
+    """Adam learning rate of the student."""
+    num_envs: int = 1
+    """Parallel environments (each draws its own teacher/student choice per episode)."""
+    eval_every: int = 1
+    """Evaluate on eval_splits every N iterations (0: only at the end)."""
+    eval_episodes: int = 10
+    """Episodes per split and evaluation."""
+    eval_splits: tuple[str, ...] = ("train", "heldout")
+    """Randomisation splits to evaluate on."""
+    eval_weights: str = "online"
+    """Student weights that evaluation (and by default `eval` / `export`) use: online, or target (a Polyak
+    average of the online weights with rate agent.tau, updated after every gradient step)."""
+    seed: int = 0
+    """Run seed: every generator (envs, mixture draws, sampling, networks, augmentation) derives from it."""
+    device: str = "auto"
+    """auto (CUDA when available, else CPU), cpu or cuda."""
+    torch_threads: int = 0
+    """torch intra-op threads (0: leave torch's default)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.env, EnvConfig):
+            raise ValueError(f"env must be an EnvConfig, got {type(self.env).__name__}")
+        if not isinstance(self.agent, AgentConfig):
+            raise ValueError(f"agent must be an AgentConfig, got {type(self.agent).__name__}")
+        # The critic of the saved agent is a never-trained stub (see robo_asym.distill.dagger): the cheapest kind,
+        # and no RL-only loss that would ask for demonstrations.
+        object.__setattr__(self, "agent", dataclasses.replace(self.agent, critic="state", bc_weight=0.0,
+                                                              critic_share_actor_encoder=False))
+        if self.env.obs_mode != "pixels":
+            object.__setattr__(self, "env", self.env.replace(obs_mode="pixels"))
+        object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
+        self._check_counts()
+        self._check_rates()
+        self._check_choices()
+
+    def _check_counts(self) -> None:
+        for name, minimum in (("iterations", 1), ("episodes_per_iteration", 1), ("updates_per_iteration", 0),
+                              ("batch_size", 1), ("seq_len", 1), ("burn_in", 0), ("num_envs", 1),
+                              ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+                raise ValueError(f"{name} must be a whole number >= {minimum}, got {v!r}")
+        if self.seq_len + self.burn_in > MAX_EPISODE_STEPS:
+            raise ValueError(f"seq_len + burn_in must fit a {MAX_EPISODE_STEPS}-step episode, "
+                             f"got {self.seq_len + self.burn_in}")
+
+    def _check_rates(self) -> None:
+        if not (isinstance(self.beta0, (int, float)) and 0.0 <= self.beta0 <= 1.0):
+            raise ValueError(f"beta0 must be a probability in [0, 1], got {self.beta0!r}")
+        if not (isinstance(self.beta_decay, (int, float)) and 0.0 <= self.beta_decay <= 1.0):
+            raise ValueError(f"beta_decay must be in [0, 1] (beta_i = beta0 * beta_decay**i), got {self.beta_decay!r}")
+        if not (isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be > 0, got {self.lr!r}")
+
+    def _check_choices(self) -> None:
+        from robo_asym.randomisation import available_splits
+
+        if self.agent.actor not in PIXEL_ACTOR_KINDS:
+            raise ValueError(f"the student must be a pixel actor (one of {list(PIXEL_ACTOR_KINDS)}), got actor "
+                             f"{self.agent.actor!r}: a state actor reads privileged state and cannot be deployed")
+        splits = available_splits()
+        for s in self.eval_splits:
+            if s not in splits:
+                raise ValueError(f"unknown randomisation split {s!r}; valid: {splits}")
+        for name, valid in (("eval_weights", ACTOR_WEIGHTS), ("device", DEVICES)):
+            if getattr(self, name) not in valid:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: {list(valid)}")
+
+    @property
+    def task(self) -> str:
+        return self.env.task
+
+    def beta(self, iteration: int) -> float:
+        """``beta_i = beta0 * beta_decay**i``: the teacher's share of iteration ``i``'s episodes."""
+        return float(self.beta0 * self.beta_decay**iteration)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["eval_splits"] = list(self.eval_splits)
+        d["env"] = self.env.replace(randomization=self.env.split).to_dict()
+        d["agent"] = self.agent.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> DistillConfig:
+        d = dict(d)
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown DistillConfig field(s) {sorted(unknown)}; valid: {sorted(names)}")
+        agent = d.pop("agent", None)
+        env = d.pop("env", None)
+        if "eval_splits" in d:
+            d["eval_splits"] = tuple(d["eval_splits"])
+        return cls(agent=agent if isinstance(agent, AgentConfig) else AgentConfig.from_dict(agent or {}),
+                   env=env if isinstance(env, EnvConfig) else EnvConfig.from_dict(env or {}), **d)

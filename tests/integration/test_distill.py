@@ -1,0 +1,301 @@
+"""`robo-asym distill`: DAgger labels, the student's inputs, the run directory, learning, bad input."""
+
+import copy
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import robo_asym
+from robo_asym.algorithms.config import AgentConfig
+from robo_asym.algorithms.policy import ActorPolicy
+from robo_asym.algorithms.td3 import AsymmetricAgent
+from robo_asym.cli import main as cli_main
+from robo_asym.config import TrainConfig
+from robo_asym.deploy import Policy
+from robo_asym.deploy.export import load_agent
+from robo_asym.distill import DistillConfig, Distiller, LabelledReplay, load_teacher, student_loss
+from robo_asym.distill import dagger as dagger_mod
+from robo_asym.distill.cli import preset_base
+from robo_asym.envs.config import EnvConfig
+from robo_asym.evaluation import ExpertPolicy
+from robo_asym.evaluation.cli import eval_main
+from robo_asym.specs import ACHIEVED_GOAL, STATE, obs_spec_for
+from robo_asym.train.checkpoint import save_checkpoint
+from robo_asym.train.loop import read_metrics
+
+ITERATIONS = 6
+UPDATES = 160
+
+
+def tiny(**changes) -> DistillConfig:
+    """The debug preset's world and student (32 px reach), with a few-second DAgger schedule."""
+    base = preset_base("debug")
+    fields = dict(iterations=1, episodes_per_iteration=1, updates_per_iteration=0, batch_size=16, seq_len=8,
+                  eval_episodes=5, eval_splits=("train",), eval_every=0)
+    return dataclasses.replace(base, **{**fields, **changes})
+
+
+@pytest.fixture(scope="module")
+def distilled(tmp_path_factory):
+    d = tmp_path_factory.mktemp("distill") / "reach"
+    cfg = tiny(iterations=ITERATIONS, episodes_per_iteration=4, updates_per_iteration=UPDATES, eval_every=2,
+               torch_threads=1)  # one thread: the CI-sized budget, and no oversubscription on a busy machine
+    threads = torch.get_num_threads()
+    try:
+        summary = Distiller(cfg, d, progress=False).run()
+    finally:
+        torch.set_num_threads(threads)
+    return d, summary
+
+
+class SpyTeacher:
+    """The scripted expert, remembering every observation it was shown and every label it gave."""
+
+    def __init__(self, task: str) -> None:
+        self.expert = ExpertPolicy(task)
+        self.seen: list[dict[str, np.ndarray]] = []
+        self.labels: list[np.ndarray] = []
+
+    def reset(self, batch_size: int) -> None:
+        self.expert.reset(batch_size)
+
+    def act(self, obs, first):
+        action = self.expert.act(obs, first)
+        self.seen.append({k: np.array(v) for k, v in obs.items()})
+        self.labels.append(np.array(action))
+        return action
+
+
+def _episodes_of(d: Distiller, n: int) -> list[dict]:
+    return [d.data.episode(i) for i in range(n)]
+
+
+def test_labels_are_the_teachers_actions_at_the_states_the_mixture_visited(tmp_path):
+    spy = SpyTeacher("reach")
+    d = Distiller(tiny(iterations=2), tmp_path / "run", teacher=spy, progress=False)
+    at_rollout = copy.deepcopy(d.policy.normalizers.state_dict())  # the student's statistics while it drives
+    try:
+        d.collect(beta=0.0)  # the student drives; the teacher labels every step
+        d.collect(beta=1.0)  # the teacher drives
+    finally:
+        d.close()
+    student_ep, teacher_ep = _episodes_of(d, 2)
+    steps = student_ep["action"].shape[0]
+    assert steps == 50 and len(spy.labels) == 2 * steps
+    for ep, calls in ((student_ep, range(0, steps)), (teacher_ep, range(steps, 2 * steps))):
+        for t, call in enumerate(calls):
+            for key, value in ep["obs"].items():  # the teacher saw exactly the stored (visited) frame
+                np.testing.assert_array_equal(spy.seen[call][key][0], value[t])
+            np.testing.assert_allclose(ep["labels"][t], spy.labels[call][0])
+        assert STATE in spy.seen[calls[0]]  # the teacher's right: the privileged state
+    # stored actions are the executed ones: the student's own in its episode, the teacher's in the other
+    np.testing.assert_array_equal(teacher_ep["action"], teacher_ep["labels"])
+    assert np.abs(student_ep["action"] - student_ep["labels"]).max() > 0.1  # an untrained student
+    assert d.policy.state_norm.count.item() == 0  # no privileged key reaches the student, not even its statistics
+    assert d.policy.proprio_norm.count.item() == 2 * (steps + 1)
+    policy, hidden = d.policy, d.policy.initial_hidden(1)
+    policy.normalizers.load_state_dict(at_rollout)
+    for t in range(steps):  # ... and they are what the student outputs given the executed history
+        obs = {k: np.array(v[t][None]) for k, v in student_ep["obs"].items()}
+        a, hidden = policy.act(obs, hidden, np.array([t == 0]), explore=False)
+        np.testing.assert_allclose(a[0], student_ep["action"][t], rtol=1e-5, atol=1e-6)
+
+
+def _synthetic_replay(spec, episodes: int = 3) -> LabelledReplay:
+    rng = np.random.default_rng(0)
+    data = LabelledReplay(spec, episodes, 50)
+    for _ in range(episodes):
+        obs = {k: (rng.integers(0, 255, (51, *shape)) if dtype == np.uint8 else rng.normal(size=(51, *shape)))
+               .astype(dtype) for k, (shape, dtype) in spec.shapes().items()}
+        data.add({"obs": obs, "action": rng.uniform(-1, 1, (50, 4)).astype(np.float32)},
+                 rng.uniform(-1, 1, (50, 4)).astype(np.float32))
+    return data
+
+
+@pytest.mark.parametrize("aug", [{}, {"random_conv": 0.5, "strong_aug_mode": "svea"}])
+def test_the_student_never_receives_privileged_state(aug):
+    spec = obs_spec_for(False, 32)
+    cfg = dataclasses.replace(preset_base("debug").agent, **aug)
+    policy = ActorPolicy(cfg, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
+    data = _synthetic_replay(spec)
+    sample, labels = data.sample(4, 8, np.random.default_rng(1), burn_in=2)
+    poisoned = sample._replace(obs={**sample.obs, STATE: np.full_like(sample.obs[STATE], np.nan),
+                                    ACHIEVED_GOAL: np.full_like(sample.obs[ACHIEVED_GOAL], np.nan)})
+    seen_keys = []
+    inputs = policy.sequence_inputs
+    policy.sequence_inputs = lambda obs, *a: seen_keys.append(set(obs)) or inputs(obs, *a)  # spy
+    state = policy.generator.get_state()
+    clean_loss = student_loss(policy, sample, labels)
+    policy.generator.set_state(state)
+    poisoned_loss = student_loss(policy, poisoned, labels)
+    assert torch.isfinite(clean_loss) and clean_loss.item() == poisoned_loss.item()
+    assert seen_keys and all(keys <= {"image", "proprio", "desired_goal"} for keys in seen_keys)
+    clean_loss.backward()
+    assert all(p.grad is None or torch.isfinite(p.grad).all() for p in policy.actor.parameters())
+    # the labels matter: the loss is the regression to them over the trained steps only
+    assert student_loss(policy, sample, labels + 0.5).item() != pytest.approx(clean_loss.item())
+    burned = labels.copy()
+    burned[:, :2] = 9.0  # burn-in steps carry no loss
+    policy.generator.set_state(state)
+    assert student_loss(policy, sample, burned).item() == pytest.approx(clean_loss.item())
+    obs = {k: v[:, 0] for k, v in sample.obs.items()}
+    a, _ = policy.act(obs, policy.initial_hidden(4), np.ones(4, bool), explore=False)
+    b, _ = policy.act({k: v[:, 0] for k, v in poisoned.obs.items()}, policy.initial_hidden(4), np.ones(4, bool),
+                      explore=False)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_labels_follow_the_sampled_windows():
+    spec = obs_spec_for(False, 8)
+    data = _synthetic_replay(spec)
+    sample, labels = data.sample(6, 5, np.random.default_rng(3), burn_in=4)
+    for i in range(6):
+        ep = data.episode(int(sample.episode_index[i]))
+        for j in range(9):
+            step = int(sample.start[i]) - 4 + j
+            want = ep["labels"][step] if step >= 0 else np.zeros(4)
+            np.testing.assert_array_equal(labels[i, j], want)
+            if step >= 0:
+                np.testing.assert_array_equal(sample.action[i, j], ep["action"][step])
+
+
+def test_a_short_distillation_learns_reach_from_pixels(distilled):
+    run_dir, summary = distilled
+    assert summary["eval/train/success_rate"] >= 0.9
+    rows = read_metrics(run_dir)
+    assert [r["iteration"] for r in rows] == list(range(1, ITERATIONS + 1))
+    assert [r["distill/beta"] for r in rows] == [0.5**i for i in range(ITERATIONS)]
+    assert rows[0]["distill/teacher_episodes"] == 4  # beta_0 = 1: iteration 0 is the teacher's alone
+    assert [("eval/train/success_rate" in r) for r in rows] == [False, True] * 3  # every 2nd iteration
+    assert rows[-1]["updates"] == ITERATIONS * UPDATES and rows[-1]["env_steps"] == ITERATIONS * 4 * 50
+    cfg = json.loads((run_dir / "config.json").read_text())
+    assert cfg["distill"]["beta_decay"] == 0.5 and cfg["teacher"] == "expert"
+
+
+def test_a_distilled_run_evaluates_and_exports_like_a_trained_one(distilled, tmp_path):
+    run_dir, summary = distilled
+    assert {p.name for p in (run_dir / "checkpoints").iterdir()} == {"latest.pt", "final.pt",
+                                                                     f"aggregate-{ITERATIONS:04d}.npz"}
+    agent, cfg, _ = load_agent(run_dir)
+    assert cfg.agent.actor == "recurrent" and cfg.task == "reach"
+    assert eval_main([str(run_dir), "--splits", "train", "--episodes", "2", "--out", str(tmp_path / "ev")]) == 0
+    report = json.loads((tmp_path / "ev" / "eval.json").read_text())
+    assert report["runs"][run_dir.name]["splits"]["train"]["success_rate"] >= 0.5
+    assert cli_main(["export", str(run_dir), "--out", str(tmp_path / "policy.pt")]) == 0
+    policy = Policy.load(tmp_path / "policy.pt")
+    env = robo_asym.make(cfg.env)
+    obs, _ = env.reset(seed=7)
+    hidden, first = agent.initial_hidden(1), np.ones(1, dtype=bool)
+    for _ in range(6):
+        a_ref, hidden = agent.act({k: v[None] for k, v in obs.items()}, hidden, first, explore=False)
+        a = policy.act(obs["image"], obs["proprio"], obs["desired_goal"])
+        np.testing.assert_allclose(a, a_ref[0], rtol=1e-5, atol=1e-5)
+        obs, *_ = env.step(a)
+        first[:] = False
+    env.close()
+
+
+def _state_teacher_run(tmp_path, task: str):
+    """A (untrained) state-actor run checkpoint for ``task``, in the training checkpoint format."""
+    cfg = TrainConfig(env=EnvConfig(task=task, obs_mode="state"),
+                      agent=AgentConfig(actor="state", critic="state"))
+    spec = obs_spec_for(task != "reach", None)
+    agent = AsymmetricAgent(cfg.agent, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
+    run = tmp_path / f"teacher-{task}"
+    save_checkpoint(run / "checkpoints" / "final.pt", {"config": cfg.to_dict(), "obs_spec": spec.to_dict(),
+                                                       "agent": agent.state_dict(), "task": task})
+    return run
+
+
+@pytest.fixture
+def no_env(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("an environment was built before the input was checked")
+
+    monkeypatch.setattr(dagger_mod, "EnvPool", refuse)
+    monkeypatch.setattr(robo_asym, "make", refuse)
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"beta0": 1.5}, "beta0"), ({"beta0": -0.1}, "beta0"), ({"beta_decay": 1.2}, "beta_decay"),
+    ({"beta_decay": -1.0}, "beta_decay"), ({"iterations": 0}, "iterations"),
+    ({"episodes_per_iteration": 0}, "episodes_per_iteration"), ({"updates_per_iteration": -1}, "updates"),
+    ({"seq_len": 40, "burn_in": 20}, "50-step"), ({"lr": 0.0}, "lr"), ({"eval_splits": ("nope",)}, "nope"),
+])
+def test_bad_settings_are_refused(changes, match, no_env):
+    with pytest.raises(ValueError, match=match):
+        tiny(**changes)
+
+
+def test_bad_teachers_are_refused_before_any_env_work(distilled, tmp_path, no_env, capsys):
+    cfg = tiny()
+    with pytest.raises(ValueError, match="student must be a pixel actor"):
+        dataclasses.replace(cfg, agent=AgentConfig(actor="state"))
+    with pytest.raises(ValueError, match="state actor"):  # a recurrent (image) run cannot teach
+        Distiller(cfg, tmp_path / "a", teacher=str(distilled[0]))
+    with pytest.raises(ValueError, match="task 'push'"):
+        Distiller(cfg, tmp_path / "b", teacher=str(_state_teacher_run(tmp_path, "push")))
+    with pytest.raises(ValueError, match="does not exist"):
+        Distiller(cfg, tmp_path / "c", teacher=str(tmp_path / "missing"))
+    with pytest.raises(ValueError, match="no scripted expert"):
+        load_teacher("expert", "stack")
+    assert not any((tmp_path / n).exists() for n in "abc")
+    argv = ["distill", "--teacher", "expert", "--preset", "debug", "--out", str(tmp_path / "d")]
+    for extra, match in ((["--beta0", "2"], "beta0"), (["--resume", "x"], "takes only --teacher"),
+                         (["--beta-decay", "3"], "beta_decay")):
+        assert cli_main(argv + extra) == 2
+        assert match in capsys.readouterr().err
+    assert cli_main(["distill", "--out", str(tmp_path / "e")]) == 2
+    assert "--teacher is required" in capsys.readouterr().err
+    assert cli_main(["distill", "--resume", str(tmp_path / "none")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
+def test_a_state_actor_run_teaches(tmp_path):
+    teacher = load_teacher(str(_state_teacher_run(tmp_path, "reach")), "reach")
+    d = Distiller(tiny(), tmp_path / "run", teacher=teacher, progress=False)
+    try:
+        d.collect(beta=1.0)
+    finally:
+        d.close()
+    ep = d.data.episode(0)
+    teacher.reset(1)
+    a = teacher.act({k: np.array(v[:1]) for k, v in ep["obs"].items()}, np.ones(1, bool))
+    np.testing.assert_allclose(ep["labels"][0], a[0], rtol=1e-6)
+
+
+class InterruptingTeacher(ExpertPolicy):
+    """The scripted expert, until its ``stop_at``-th episode: there it is Ctrl-C."""
+
+    def __init__(self, task: str, stop_at: int) -> None:
+        super().__init__(task)
+        self.resets, self.stop_at = 0, stop_at
+
+    def reset(self, batch_size: int) -> None:
+        self.resets += 1
+        if self.resets == self.stop_at:
+            raise KeyboardInterrupt
+        super().reset(batch_size)
+
+
+def test_resume_after_an_interrupt_is_exact(tmp_path):
+    cfg = tiny(iterations=2, updates_per_iteration=3, batch_size=4, seq_len=4, eval_episodes=1)
+    Distiller(cfg, tmp_path / "full", teacher=ExpertPolicy("reach"), progress=False).run()
+    with pytest.raises(KeyboardInterrupt):  # in the second iteration's rollout: latest.pt is the first's
+        Distiller(cfg, tmp_path / "cut", teacher=InterruptingTeacher("reach", stop_at=2), progress=False).run()
+    assert sorted(p.name for p in (tmp_path / "cut" / "checkpoints").iterdir()) == ["aggregate-0001.npz", "latest.pt"]
+    Distiller(None, tmp_path / "cut", teacher=ExpertPolicy("reach"), resume=True, progress=False).run()
+    full, cut = (torch.load(tmp_path / n / "checkpoints" / "final.pt", weights_only=False) for n in ("full", "cut"))
+    for key in ("actor", "actor_target", "normalizers"):
+        for name, value in full["agent"][key].items():
+            assert torch.equal(value, cut["agent"][key][name]), (key, name)
+    assert full["evals"] == cut["evals"] and full["env_steps"] == cut["env_steps"] == 100
+
+    def rows(name):
+        return [{k: v for k, v in r.items() if k != "charts/elapsed_s"} for r in read_metrics(tmp_path / name)]
+
+    assert rows("full") == rows("cut") and len(rows("cut")) == 2
