@@ -62,6 +62,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, TrainConfig | None,
     p = argparse.ArgumentParser(prog="eval/learning_benchmark.py", add_help=False)
     p.add_argument("--final-episodes", type=int, default=50, help="final evaluation episodes per split and weights")
     p.add_argument("--preset", default=None)
+    p.add_argument("--result-name", default=None,
+                   help="name of eval/results/NAME.{json,png} (default: from preset, critic, recipe and seed; a "
+                        "resumed run keeps its own), so that runs on other splits do not overwrite older results")
     p.add_argument("-h", "--help", action="store_true")
     bench, rest = p.parse_known_args(argv)
     resuming = "--resume" in rest or any(a.startswith("--resume=") for a in rest)
@@ -90,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"learning_benchmark: error: {exc}", file=sys.stderr)
         return 2
     args = argparse.Namespace(preset=run.preset, final_episodes=bench.final_episodes, out=run.out,
-                              resume=run.resume)
+                              resume=run.resume, result_name=bench.result_name)
     out = Path(args.out or args.resume)
     revision = git_revision()  # the code the run starts with, not whatever is checked out when it ends
     trainer, summary, segments = train_segment(cfg, run, out, revision)
@@ -137,6 +140,11 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     demos += "-bf16" if agent.encoder_precision == "bfloat16" else ""
     demos += f"-rconv{agent.random_conv:g}" if agent.random_conv else ""
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"
+    previous = out / "benchmark.json"
+    if args.resume and previous.is_file():  # a resumed run keeps the name it was given
+        name = json.loads(previous.read_text()).get("name", name)
+    elif args.result_name:
+        name = args.result_name
     report = {
         "benchmark": "learning", "name": name, "preset": args.preset, "seed": cfg.seed,
         "critic": agent.critic, "actor": agent.actor, "total_steps": cfg.total_steps,
