@@ -193,12 +193,13 @@ def _parse_levels(args: argparse.Namespace) -> list[float]:
 
 
 def _parse_overrides(args: argparse.Namespace) -> dict[str, float]:
-    """--flicker / --strength as EnvConfig fields (only those given)."""
-    if args.flicker is not None and not 0.0 <= args.flicker <= 1.0:
-        raise ValueError(f"--flicker must be a probability in [0, 1], got {args.flicker}")
-    if args.strength is not None and not (math.isfinite(args.strength) and args.strength >= 0):
-        raise ValueError(f"--strength must be a finite number >= 0, got {args.strength}")
-    return {k: float(v) for k, v in (("flicker", args.flicker), ("strength", args.strength)) if v is not None}
+    """--flicker / --strength as EnvConfig fields (only those given), checked by EnvConfig itself."""
+    overrides = {k: float(v) for k, v in (("flicker", args.flicker), ("strength", args.strength)) if v is not None}
+    try:
+        EnvConfig(**overrides)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from None  # EnvConfig names the field: "--flicker must be ..."
+    return overrides
 
 
 def _parse_weights(args: argparse.Namespace) -> list[str] | None:
