@@ -74,18 +74,22 @@ def _summary(run: Path, cfg: dict[str, Any], rows: list[dict[str, Any]], final: 
             "env_steps": env_steps or 0, "updates": updates or 0, "evals": evals, "final_eval_by_weights": final}
 
 
-def run_labels(configs: list[dict[str, Any]], runs: list[str]) -> list[str]:
+def run_labels(configs: list[dict[str, Any]], runs: list[str], presets: list[str | None] | None = None) -> list[str]:
     """A legend label per run from its config (critic, recipe, seed; the actor too where the runs' actors
-    differ). Runs whose labels would be the same get their file or directory name added."""
+    differ; the preset, or else the task, first where those differ: the title names them when all share
+    one). Runs whose labels would be the same get their file or directory name added."""
     actors = {(c.get("agent") or {}).get("actor") for c in configs}
+    tasks = [task_label(c, p) for c, p in zip(configs, presets or [None] * len(configs))]
     labels = [run_label(c, actor=len(actors) > 1) for c in configs]
+    if len(set(tasks)) > 1:
+        labels = [f"{t}: {lab}" for t, lab in zip(tasks, labels)]
     return [f"{lab} [{Path(r).stem}]" if labels.count(lab) > 1 else lab for lab, r in zip(labels, runs)]
 
 
 def comparison_lines(loaded: list[tuple[dict[str, Any], dict[str, Any], str | None]]) -> list[dict[str, Any]]:
     """``curve_chart`` lines: one colour per run, one line style per split; split-major, so that a
     two-column legend has a column per split."""
-    labels = run_labels([c for _, c, _ in loaded], [s["run"] for s, _, _ in loaded])
+    labels = run_labels([c for _, c, _ in loaded], [s["run"] for s, _, _ in loaded], [p for _, _, p in loaded])
     splits = sorted({sp for s, _, _ in loaded for sp in s["evals"]}, key=lambda sp: (sp != "train", sp))
     return [{"label": f"{lab}, {split}", "points": list(s["evals"][split].items()),
              "episodes": cfg.get("eval_episodes"), "color": f"C{i % 10}", "style": ("-", "--", ":", "-.")[j % 4],

@@ -3,8 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Sequence
+
+#: Sphinx roles in docstrings (``:class:`~robo_asym.envs.EnvConfig```): shown as the name alone in --help.
+_ROLE = re.compile(r":[a-z]+:`(~?)([^`]+)`")
+
+
+def plain_help(doc: str | None) -> str:
+    """A docstring as --help text: no RST double backticks, Sphinx roles as their plain names."""
+    text = _ROLE.sub(lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1) else m.group(2), doc or "")
+    return text.replace("``", "")
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -74,7 +84,8 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="robo-asym", description=__doc__)
+    p = argparse.ArgumentParser(prog="robo-asym", description=plain_help(__doc__),
+                                epilog="robo-asym COMMAND --help shows a command's options and their defaults.")
     sub = p.add_subparsers(dest="command", required=True)
 
     from robo_asym.envs.tasks import TASKS

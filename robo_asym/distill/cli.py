@@ -23,7 +23,7 @@ import tyro
 
 from robo_asym.config import available_presets, load_preset
 from robo_asym.distill.config import DistillConfig
-from robo_asym.train.cli import tyro_parse
+from robo_asym.train.cli import defaults_shown, tyro_parse
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,13 +37,13 @@ class _CliConfig:
 HEADER = (
     "robo-asym distill --teacher expert|RUN_DIR --task T --out RUN_DIR [--preset NAME] [flags]\n"
     "  --teacher T      'expert' (the task's scripted controller) or the run directory of a trained state actor\n"
-    f"  --preset NAME    one of {available_presets()}: world, student architecture, batch shape, eval settings\n"
+    "  --preset NAME    world, student architecture, batch shape and eval settings of a training preset:\n"
+    "                   one of {presets} (train/NAME.json)\n"
     "  --out RUN_DIR    new run directory (refused if it exists and is not empty, unless --overwrite)\n"
     "  --resume RUN_DIR continue a distillation from its last finished iteration (exactly)\n"
     "  --overwrite      replace an existing --out directory\n"
     "  --no-progress    no per-iteration line\n"
     "  --splits-file F  add the randomisation splits of F (as in robo-asym train)\n"
-    "Every field below is a flag; the preset supplies the defaults shown.\n"
 )
 
 
@@ -76,8 +76,11 @@ def parse(argv: Sequence[str]) -> tuple[DistillConfig | None, argparse.Namespace
         load_splits(run.splits_file)
     base = preset_base(run.preset)
     if run.help:
-        print(HEADER)
-        tyro.cli(_CliConfig, args=["--help"], default=_CliConfig(distill=base), prog="robo-asym distill")
+        print(HEADER.format(presets=", ".join(available_presets())))
+        summary = (f"task {base.env.task}, {base.iterations} iterations of {base.episodes_per_iteration} episodes, "
+                   f"student actor {base.agent.actor}")
+        tyro_parse(_CliConfig, ["--help"], _CliConfig(distill=base), "robo-asym distill",
+                   description=defaults_shown(run.preset, summary, "robo-asym distill"))
     if run.resume:
         if rest or run.preset or run.out:
             raise ValueError("--resume continues a distillation with its own config; besides the run directory it "
@@ -91,10 +94,10 @@ def parse(argv: Sequence[str]) -> tuple[DistillConfig | None, argparse.Namespace
 
 
 def distill_main(argv: Sequence[str]) -> int:
-    from robo_asym.distill.dagger import Distiller
-
     try:
-        cfg, run = parse(argv)
+        cfg, run = parse(argv)  # --help exits here, before the distiller's imports
+        from robo_asym.distill.dagger import Distiller
+
         if run.resume:
             distiller = Distiller(None, Path(run.resume), teacher=run.teacher, resume=True,
                                   progress=not run.no_progress)

@@ -88,23 +88,35 @@ class EvalPlan(NamedTuple):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="robo-asym eval", description=__doc__)
+    from robo_asym.cli import plain_help
+    from robo_asym.envs.tasks import TASKS
+    from robo_asym.randomisation import available_splits
+
+    splits = ", ".join(available_splits())
+    p = argparse.ArgumentParser(prog="robo-asym eval", description=plain_help(__doc__),
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("targets", nargs="*",
                    help="run directories, checkpoint files or exported policies (policy.pt from robo-asym export; "
                         "evaluated through robo_asym.Policy, as on the robot); several: side by side")
-    p.add_argument("--expert", default=None, help="also evaluate the scripted expert of this task (reference row)")
-    p.add_argument("--splits", default="none,train,heldout", help="comma-separated randomisation splits")
-    p.add_argument("--episodes", type=int, default=50, help="episodes per split (and per sweep level)")
-    p.add_argument("--seed", type=int, default=0, help="episode i uses env seed seed+i (same layouts on every split)")
+    p.add_argument("--expert", default=None, metavar="TASK",
+                   help=f"also evaluate the scripted expert of TASK ({', '.join(sorted(TASKS))}) as a reference row")
+    p.add_argument("--splits", default="none,train,heldout",
+                   help=f"comma-separated randomisation splits, of: {splits} (default: %(default)s)")
+    p.add_argument("--episodes", type=int, default=50,
+                   help="episodes per split (and per sweep level) (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="episode i uses env seed seed+i, the same layouts on every split (default: %(default)s)")
     p.add_argument("--out", required=True, help="output folder: eval.json, eval.md, eval.png, sweep_*.png/json")
-    p.add_argument("--rerun", default=None, help="write a rollout recording here (.rrd)")
+    p.add_argument("--rerun", default=None, metavar="FILE.rrd", help="write a rollout recording here (.rrd)")
     p.add_argument("--rerun-episodes", type=int, default=2,
-                   help="episodes recorded per run row and split (each labelled in episodes/<i>/source)")
+                   help="episodes recorded per run row and split (each labelled in episodes/<i>/source) "
+                        "(default: %(default)s)")
     p.add_argument("--sweep", default=None, choices=sorted(SWEEP_FACTORS), help="transfer sweep factor")
-    p.add_argument("--levels", default="0,0.5,1,1.5,2", help="sweep strengths")
+    p.add_argument("--levels", default="0,0.5,1,1.5,2",
+                   help="sweep strengths, comma-separated (1: the train range) (default: %(default)s)")
     p.add_argument("--attribute", default=None, metavar="SPLIT",
                    help="evaluate the run's training split with one group at a time taken from SPLIT")
-    p.add_argument("--num-envs", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--num-envs", type=int, default=1, help="parallel worker processes (default: %(default)s)")
     p.add_argument("--weights", default=None,
                    help="actor weights: online, target or online,target (one row each); "
                         "default: the run's eval_weights")

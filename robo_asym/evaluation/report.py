@@ -84,6 +84,11 @@ def _episodes_text(counts: set) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- charts
+#: The gid of the line drawn along the axis for a zero-height bar (``bar_chart``'s texts count them).
+ZERO_MARKER = "zero-bar"
+SUCCESS_AXIS = "success rate (fraction of episodes)"
+
+
 def _pyplot():
     import matplotlib
 
@@ -108,6 +113,7 @@ def _texts(ax, legend) -> dict[str, Any]:
     return {"title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
             "xticklabels": [t.get_text() for t in ax.get_xticklabels()], "values": [t.get_text() for t in ax.texts],
             "bands": sum(isinstance(c, PolyCollection) for c in ax.collections),
+            "zero_markers": sum(c.get_gid() == ZERO_MARKER for c in ax.collections),
             "legend": [t.get_text() for t in legend.get_texts()] if legend else []}
 
 
@@ -117,12 +123,35 @@ def _legend_below(ax, ncol: int, offset: float = 0.16):
                      frameon=False, columnspacing=1.5)
 
 
-def _bar_value(ax, x: float, value: float, colour: str) -> None:
-    """The bar's value as text above its top (inside it near 1), readable for a zero-height bar too."""
+def _bar_value(ax, x: float, value: float, colour: str, width: float) -> None:
+    """The bar's value as text above its top (inside it near 1). A zero-height bar also gets a thick line
+    in its colour along the axis, so that it reads as a bar of height 0 and not as a missing one."""
+    if value == 0:
+        ax.hlines(0.0, x - width / 2, x + width / 2, colors=colour, lw=4, zorder=4, clip_on=False, gid=ZERO_MARKER)
     inside = value > 0.9
     ax.text(x, value - 0.02 if inside else value + 0.02, f"{value:.2f}", ha="center", va="top" if inside else "bottom",
             fontsize=7, zorder=5, bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": colour, "lw": 0.8,
                                         "alpha": 0.9})
+
+
+def _end_labels(ax, ends: Sequence[tuple[float, float, str]], min_gap: float = 0.05) -> None:
+    """Each line's last value as text right of its last point, in the line's colour; labels at the same x
+    closer than ``min_gap`` (y-axis units) are pushed apart so none hides another."""
+    if ends:  # room for the labels inside the axes
+        lo, hi = ax.get_xlim()
+        ax.set_xlim(lo, hi + 0.09 * (hi - lo))
+    placed: dict[float, float] = {}  # x -> the highest label there so far
+    for x, y, colour in sorted(ends, key=lambda e: (e[0], e[1])):
+        ty = max(y, placed[x] + min_gap) if x in placed else y
+        placed[x] = ty
+        ax.annotate(f"{y:.2f}", (x, y), xytext=(6, (ty - y) * _points_per_unit(ax)), textcoords="offset points",
+                    ha="left", va="center", fontsize=7, color=colour, annotation_clip=False)
+
+
+def _points_per_unit(ax) -> float:
+    """Typographic points per y-axis data unit (for offsets in points)."""
+    lo, hi = ax.get_ylim()
+    return ax.bbox.height * 72 / ax.figure.dpi / (hi - lo)
 
 
 def _default_bar_title(runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
@@ -155,11 +184,11 @@ def bar_chart(runs: Mapping[str, Mapping[str, Mapping[str, Any]]], path: Path,
                error_kw={"elinewidth": 1, "ecolor": "black"})
         for xi, v in zip(xs, vals):
             if not math.isnan(v):
-                _bar_value(ax, xi, v, colour)
+                _bar_value(ax, xi, v, colour, width * 0.92)
     ax.set_xticks(x, splits)
     ax.set_xlabel("randomisation split")
     ax.set_ylim(0, 1.05)
-    ax.set_ylabel("success rate")
+    ax.set_ylabel(SUCCESS_AXIS)
     ax.set_title((title or _default_bar_title(runs)) + "\nerror bars: 95% Wilson interval", fontsize=9)
     legend = _legend_below(ax, min(len(runs), 3), offset=0.2)
     texts = _texts(ax, legend)
@@ -174,19 +203,23 @@ def sweep_chart(factor: str, curves: Mapping[str, list[tuple[float, Mapping[str,
     plt = _pyplot()
 
     fig, ax = plt.subplots(figsize=(5, 3.4))
+    ax.set_ylim(0, 1.05)
+    ends = []
     for i, (name, pts) in enumerate(curves.items()):
         xs = [p[0] for p in pts]
-        ax.plot(xs, [p[1]["success_rate"] for p in pts], marker="o", ms=4, color=f"C{i % 10}", label=name,
-                clip_on=False, zorder=3)
+        ys = [p[1]["success_rate"] for p in pts]
+        ax.plot(xs, ys, marker="o", ms=4, color=f"C{i % 10}", label=name, clip_on=False, zorder=3)
         ax.fill_between(xs, [p[1]["ci95"][0] for p in pts], [p[1]["ci95"][1] for p in pts], color=f"C{i % 10}",
                         alpha=0.15, lw=0)
+        if pts:
+            ends.append((xs[-1], ys[-1], f"C{i % 10}"))
+    _end_labels(ax, ends)
     episodes = {p[1].get("episodes") for pts in curves.values() for p in pts}
     n = f" ({_episodes_text(episodes)} per point)" if None not in episodes else ""
     ax.set_title((title or f"Success rate against {factor} strength{n}") + "\nshaded: 95% Wilson interval",
                  fontsize=9)
-    ax.set_xlabel(f"{factor} strength (1 = train range)")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(0, 1.05)
+    ax.set_xlabel(f"{factor} strength (× the train range; dashed line: 1 = train)")
+    ax.set_ylabel(SUCCESS_AXIS)
     ax.axvline(1.0, color="grey", lw=0.8, ls="--")
     legend = _legend_below(ax, min(len(curves), 3))
     texts = _texts(ax, legend)
@@ -203,19 +236,22 @@ def curve_chart(lines: Sequence[Mapping[str, Any]], path: Path, title: str, lege
     plt = _pyplot()
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for line in lines:
+    ax.set_ylim(0, 1.05)
+    ends = []
+    for i, line in enumerate(lines):
         pts = sorted((s, r) for s, r in line["points"] if r is not None and not math.isnan(r))
         xs, ys = [s / 1000 for s, _ in pts], [r for _, r in pts]
-        colour = line.get("color")
+        colour = line.get("color") or f"C{i % 10}"
         ax.plot(xs, ys, ls=line.get("style", "-"), marker=line.get("marker", "o"), ms=3.5, lw=1.4, color=colour,
                 alpha=line.get("alpha", 1.0), label=line["label"], clip_on=False, zorder=3)
         if line.get("episodes") and pts:
             lo, hi = wilson_band(ys, line["episodes"])
             ax.fill_between(xs, lo, hi, color=colour, alpha=0.13, lw=0)
-    ax.set_xlabel("env steps (thousands)")
-    ax.set_ylabel("success rate")
-    ax.set_ylim(0, 1.05)
+            ends.append((xs[-1], ys[-1], colour))  # the evaluated lines' last values (not the rollout averages)
     ax.set_xlim(left=0)
+    _end_labels(ax, ends)
+    ax.set_xlabel("env steps (thousands)")
+    ax.set_ylabel(SUCCESS_AXIS)
     ax.grid(alpha=0.3, lw=0.5)
     ax.set_title(title, fontsize=9)
     legend = _legend_below(ax, legend_cols)

@@ -9,11 +9,14 @@ Agent fields are flags without a prefix (``--critic``, ``--actor``, ``--algo``, 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import difflib
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import tyro
 
@@ -43,7 +46,7 @@ def _split_run_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]
 
 HEADER = (
     "robo-asym train --preset NAME --out RUN_DIR [flags]   |   robo-asym train --resume RUN_DIR\n"
-    f"  --preset NAME     one of {available_presets()} (train/NAME.json)\n"
+    "  --preset NAME     one of {presets} (train/NAME.json)\n"
     "  --out RUN_DIR     new run directory (refused if it exists and is not empty, unless --overwrite)\n"
     "  --resume RUN_DIR  continue a run from RUN_DIR/checkpoints/latest.pt (only --total-steps,\n"
     "                    --time-limit-minutes and --device may change; the limit counts from this\n"
@@ -53,18 +56,176 @@ HEADER = (
     "  --splits-file F   add the randomisation splits of F (JSON, the schema of assets/splits/splits.json);\n"
     "                    their names become valid in --randomization and --eval-splits, and the run\n"
     "                    stores their specs, so eval and --resume need no file\n"
-    "Every field below is a flag; the preset supplies the defaults shown.\n"
 )
 
 
-def tyro_parse(cli_type: type, args: Sequence[str], default: Any, prog: str) -> Any:
-    """``tyro.cli`` whose usage errors become one ValueError (the caller prints it and exits 2)."""
+def defaults_shown(preset: str | None, summary: str, command: str = "robo-asym train") -> str:
+    """The help's description: which defaults the field list shows (``summary``: the main ones, for the
+    built-in defaults), and how to see a preset's."""
+    if preset:
+        shown = f"defaults shown: preset {preset!r} (train/{preset}.json)"
+        other = f"{command} --preset NAME --help shows another preset's defaults"
+    else:
+        shown = f"defaults shown: no --preset given, so the built-in defaults ({summary})"
+        other = f"{command} --preset NAME --help shows that preset's defaults"
+    items = (textwrap.fill(t, width=80, initial_indent="- ", subsequent_indent="  ") for t in (shown, other))
+    return "Every field below is a flag.\n" + "\n".join(items)
+
+
+def _summary(cfg: TrainConfig) -> str:
+    return (f"task {cfg.env.task}, {cfg.total_steps} env steps, critic {cfg.agent.critic}, "
+            f"replay {cfg.replay_capacity} steps")
+
+
+# ---------------------------------------------------------------------------------------------- tyro
+class _UsageError(Exception):
+    """A command-line error that tyro was about to draw as a box: the one line we print instead."""
+
+
+def _flag(argument: Any) -> str:
     try:
-        return tyro.cli(cli_type, args=list(args), default=default, prog=prog)
-    except SystemExit as exc:
-        if exc.code not in (0, None):
-            raise ValueError(f"invalid arguments: {' '.join(args)} (see {prog} --help)") from exc
-        raise
+        return argument.display_name()
+    except AttributeError:  # tyro's private event payloads changed
+        return "an argument"
+
+
+def _leaf_flags(default: Any) -> list[str]:
+    """The flags tyro makes of a config instance's leaf fields (nested configs' prefixes omitted)."""
+    flags = []
+    for f in dataclasses.fields(default):
+        value = getattr(default, f.name)
+        if dataclasses.is_dataclass(value):
+            flags += _leaf_flags(value)
+            continue
+        name = f.name.replace("_", "-")
+        flags += [f"--{name}", f"--no-{name}"] if isinstance(value, bool) else [f"--{name}"]
+    return flags
+
+
+def _with_flag_name(message: str, flags: Sequence[str]) -> str:
+    """``total_steps must be ...`` (a config's own check) as ``--total-steps must be ...``."""
+    head, sep, rest = message.partition(" ")
+    flag = "--" + head.replace("_", "-")
+    return f"{flag}{sep}{rest}" if sep and flag in flags else message
+
+
+def _event_message(event: Any, flags: Sequence[str]) -> str | None:
+    """One line for a tyro parse error event; None for kinds not known here (tyro then prints its own box,
+    once, and exits 2)."""
+    from types import SimpleNamespace
+
+    from tyro import _errors
+
+    # tyro's event classes are private: one renamed in a later tyro matches nothing (isinstance(x, ()) is False)
+    ev = SimpleNamespace(**{name: getattr(_errors, name, ()) for name in (
+        "InvalidChoice", "UnrecognizedArgs", "InstantiationFailure", "BadValue", "MissingArgs")})
+
+    if isinstance(event, ev.InvalidChoice):
+        return f"invalid value {event.value!r} for {_flag(event.argument)}; valid: {', '.join(event.choices)}"
+    if isinstance(event, ev.UnrecognizedArgs):
+        unknown = [t for t in event.tokens if t.startswith("-")] or list(event.tokens)
+        close = sorted({m for t in unknown
+                        for m in difflib.get_close_matches(t.split("=")[0], flags, n=2, cutoff=0.75)})
+        return (f"unrecognized arguments: {' '.join(event.tokens)}"
+                + (f"; did you mean {' or '.join(close)}?" if close else ""))
+    if isinstance(event, ev.InstantiationFailure):
+        if event.argument is None:
+            return _with_flag_name(event.message, flags)
+        metavar = getattr(getattr(event.argument, "lowered", None), "metavar", None)
+        kind = f" ({metavar})" if metavar else ""
+        return f"invalid value for {_flag(event.argument)}{kind}: {event.message}"
+    if isinstance(event, ev.BadValue) and event.reason == "too_few_values":
+        return f"{_flag(event.argument)} needs a value"
+    if isinstance(event, ev.MissingArgs):
+        return "missing " + ", ".join(_flag(a.arg) for a in event.missing_arguments)
+    return None
+
+
+@contextlib.contextmanager
+def _one_line_errors(flags: Sequence[str]):
+    """While tyro parses: a usage error raises ``_UsageError`` with one line instead of tyro's box.
+
+    tyro's error hook is private (``tyro._errors``); without it tyro prints its own box, once."""
+    try:
+        from tyro import _errors
+    except ImportError:
+        yield
+        return
+
+    def hook(event: Any) -> None:
+        message = _event_message(event, flags)
+        if message is not None:
+            raise _UsageError(message)
+
+    with _errors.on_parse_error(hook):
+        yield
+
+
+def _registry():
+    """tyro's constructors for our configs, with the registered randomisation splits as the choices of
+    ``--randomization`` and ``--eval-splits`` (so ``--help`` lists them and a typo is refused with them)."""
+    from tyro.constructors import ConstructorRegistry
+
+    try:
+        from tyro.constructors._struct_spec_dataclass import dataclass_rule
+    except ImportError:  # a tyro without it: the configs' own checks still name the valid splits
+        return None
+    from robo_asym.randomisation import available_splits
+
+    splits = tuple(available_splits())
+    listed = ", ".join(splits)
+    registry = ConstructorRegistry()
+
+    def split_field(f):
+        if f.name == "randomization" and isinstance(f.default, str) and f.default in splits:
+            return dataclasses.replace(f, type=Literal[splits], helptext=(
+                f"Randomisation split, one of: {listed} (assets/splits/splits.json; --splits-file adds more)."))
+        if (f.name == "eval_splits" and isinstance(f.default, tuple)
+                and all(isinstance(s, str) and s in splits for s in f.default)):
+            doc = f.helptext() if callable(f.helptext) else f.helptext
+            return dataclasses.replace(f, type=tuple[Literal[splits], ...],
+                                       helptext=f"{doc or 'Randomisation splits.'} Valid: {listed}.")
+        return f
+
+    @registry.struct_rule
+    def _splits_as_choices(info):
+        if not (dataclasses.is_dataclass(info.type) and info.type.__module__.startswith("robo_asym.")):
+            return None
+        spec = dataclass_rule(info)
+        if spec is None:
+            return None
+        fields = tuple(split_field(f) for f in spec.fields)
+        return None if fields == spec.fields else dataclasses.replace(spec, fields=fields)
+
+    return registry
+
+
+def tyro_parse(cli_type: type, args: Sequence[str], default: Any, prog: str, description: str | None = None) -> Any:
+    """``tyro.cli`` whose usage errors become one ``ValueError`` line (the caller prints it once and exits 2);
+    ``--help`` prints tyro's help (``description`` above the fields) and exits 0."""
+    flags = _leaf_flags(default)
+    try:
+        with _one_line_errors(flags):
+            return tyro.cli(cli_type, args=list(args), default=default, prog=prog, registry=_registry(),
+                            description=description)
+    except _UsageError as exc:
+        raise ValueError(f"{exc} (see {prog} --help)") from None
+
+
+def _resume_args(rest: Sequence[str]) -> argparse.Namespace:
+    """--resume's own flags; ``ValueError`` (one line, nothing printed here) for anything else."""
+    p = argparse.ArgumentParser(prog="robo-asym train --resume RUN_DIR", add_help=False, exit_on_error=False)
+    p.add_argument("--total-steps", type=int, default=None)
+    p.add_argument("--time-limit-minutes", type=float, default=None)
+    p.add_argument("--device", default=None)
+    try:
+        extra, unknown = p.parse_known_args(list(rest))
+    except argparse.ArgumentError as exc:
+        raise ValueError(str(exc)) from None
+    if unknown:
+        raise ValueError("--resume accepts only --total-steps, --time-limit-minutes and --device besides "
+                         f"the run directory, got {list(rest)}")
+    return extra
 
 
 def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
@@ -77,18 +238,11 @@ def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
         raise ValueError("--resume continues a run with its own config; do not pass --preset with it")
     base = load_preset(run_args.preset) if run_args.preset else TrainConfig()
     if run_args.help:
-        print(HEADER)
-        tyro.cli(_CliConfig, args=["--help"], default=_CliConfig(train=base), prog="robo-asym train")
+        print(HEADER.format(presets=", ".join(available_presets())))
+        tyro_parse(_CliConfig, ["--help"], _CliConfig(train=base), "robo-asym train",
+                   description=defaults_shown(run_args.preset, _summary(base)))
     if run_args.resume:
-        p = argparse.ArgumentParser(prog="robo-asym train --resume RUN_DIR")
-        p.add_argument("--total-steps", type=int, default=None)
-        p.add_argument("--time-limit-minutes", type=float, default=None)
-        p.add_argument("--device", default=None)
-        try:
-            extra = p.parse_args(rest)
-        except SystemExit as exc:
-            raise ValueError("--resume accepts only --total-steps, --time-limit-minutes and --device besides "
-                             f"the run directory, got {rest}") from exc
+        extra = _resume_args(rest)
         if extra.total_steps is not None and extra.total_steps < 1:
             raise ValueError(f"--total-steps must be >= 1, got {extra.total_steps}")
         if extra.time_limit_minutes is not None and not extra.time_limit_minutes >= 0:
@@ -106,10 +260,10 @@ def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
 
 
 def train_main(argv: Sequence[str]) -> int:
-    from robo_asym.train.loop import Trainer, TrainingStopped
-
     try:
-        cfg, run = parse(argv)
+        cfg, run = parse(argv)  # --help exits here, before the training loop's imports
+        from robo_asym.train.loop import Trainer
+
         if run.resume:
             trainer = Trainer(None, Path(run.resume), resume=True, total_steps=run.total_steps,
                               time_limit_minutes=run.time_limit_minutes, device=run.device,
@@ -123,6 +277,8 @@ def train_main(argv: Sequence[str]) -> int:
     except ValueError as exc:
         print(f"robo-asym train: error: {exc}", file=sys.stderr)
         return 2
+    from robo_asym.train.loop import TrainingStopped
+
     try:
         summary = trainer.run()
     except TrainingStopped as exc:

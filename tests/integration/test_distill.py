@@ -245,7 +245,7 @@ def test_bad_teachers_are_refused_before_any_env_work(distilled, tmp_path, no_en
     assert not any((tmp_path / n).exists() for n in "abc")
     argv = ["distill", "--teacher", "expert", "--preset", "debug", "--out", str(tmp_path / "d")]
     for extra, match in ((["--beta0", "2"], "beta0"), (["--resume", "x"], "takes only --teacher"),
-                         (["--beta-decay", "3"], "beta_decay")):
+                         (["--beta-decay", "3"], "--beta-decay must be in [0, 1]")):
         assert cli_main(argv + extra) == 2
         assert match in capsys.readouterr().err
     assert cli_main(["distill", "--out", str(tmp_path / "e")]) == 2

@@ -237,7 +237,7 @@ def test_cli_bad_inputs(tmp_path, capsys):
     assert "critic" in capsys.readouterr().err
     assert train_main(["--preset", "debug", "--actor", "transformer", "--out", str(tmp_path / "c")]) == 2
     assert train_main(["--preset", "debug", "--total-steps", "0", "--out", str(tmp_path / "d")]) == 2
-    assert "total_steps" in capsys.readouterr().err
+    assert "--total-steps must be a whole number >= 1, got 0" in capsys.readouterr().err
     assert train_main(["--preset", "debug", "--batch-size", "-1", "--out", str(tmp_path / "e")]) == 2
     assert train_main(["--preset", "debug"]) == 2  # no --out
     for name in "abcde":

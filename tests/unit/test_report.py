@@ -60,10 +60,13 @@ def test_bar_chart_zero_success_has_values_title_splits_and_legend(tmp_path):
     assert _is_png(tmp_path / "eval.png")
     assert texts["xticklabels"] == ["none", "train"] and texts["legend"] == ["run", "expert:push"]
     assert texts["values"].count("0.00") == 2 and "0.75" in texts["values"]
-    assert texts["ylabel"] == "success rate" and "Wilson" in texts["title"]
+    assert texts["zero_markers"] == 2  # each zero-height bar is drawn as a line along the axis, not whiskers only
+    assert texts["ylabel"] == "success rate (fraction of episodes)" and "Wilson" in texts["title"]
+    assert texts["title"].startswith("Evaluation: success rate per split")
     assert "4 episodes" in texts["title"] and "seed 7" in texts["title"]
     titled = bar_chart(runs, tmp_path / "t.png", title="Evaluation (seed 0, 4 episodes per split)")
     assert titled["title"].startswith("Evaluation (seed 0, 4 episodes per split)")
+    assert bar_chart({"run": {"train": _result(2, 4)}}, tmp_path / "n.png")["zero_markers"] == 0
 
 
 def test_sweep_chart_title_and_bands(tmp_path):
@@ -71,7 +74,8 @@ def test_sweep_chart_title_and_bands(tmp_path):
     texts = sweep_chart("lighting", curves, tmp_path / "sweep.png")
     assert _is_png(tmp_path / "sweep.png")
     assert "lighting" in texts["title"] and "20 episodes" in texts["title"] and texts["bands"] == 1
-    assert texts["legend"] == ["run"]
+    assert texts["legend"] == ["run"] and texts["values"] == ["0.00"]  # the last point's value
+    assert texts["xlabel"].startswith("lighting strength") and texts["ylabel"] == "success rate (fraction of episodes)"
 
 
 def test_learning_curve_png_labels_and_bands_for_a_zero_success_run(tmp_path):
@@ -82,7 +86,8 @@ def test_learning_curve_png_labels_and_bands_for_a_zero_success_run(tmp_path):
     texts = bench.curve_png(rows, tmp_path / "curve.png", cfg, "push-pixels")
     assert _is_png(tmp_path / "curve.png")
     assert texts["title"].startswith("push-pixels: state critic, recurrent actor, demos100 bc8 nofilter, seed 1")
-    assert texts["xlabel"] == "env steps (thousands)" and texts["ylabel"] == "success rate"
+    assert texts["xlabel"] == "env steps (thousands)" and texts["ylabel"] == "success rate (fraction of episodes)"
+    assert texts["values"] == ["0.00", "0.00"]  # each evaluated split's last value; none for the rollout average
     assert texts["legend"][:2] == ["train split: in-run evaluation (20 episodes)",
                                    "heldout split: in-run evaluation (20 episodes)"]
     assert texts["bands"] == 2  # one Wilson band per split, none for the training episodes
@@ -109,7 +114,19 @@ def test_compare_runs_labels_from_configs_not_file_names(tmp_path):
                                "history critic, demos100 bc8, seed 1 [c-copy], train"]
     assert texts["title"].startswith("push-pixels, recurrent actor: in-run evaluation success rate")
     assert "20 episodes" in texts["title"] and texts["bands"] == 3
-    assert texts["xlabel"] == "env steps (thousands)"
+    assert texts["xlabel"] == "env steps (thousands)" and sorted(texts["values"]) == ["0.00", "0.00", "0.50"]
+
+
+def test_compare_runs_labels_name_the_preset_where_runs_differ_in_it(tmp_path):
+    compare = _script("compare_runs")
+    a = _benchmark_json(tmp_path / "a.json", _config(), [0.0, 0.5])
+    b = _benchmark_json(tmp_path / "b.json", _config(), [0.25])
+    report = json.loads(b.read_text())
+    b.write_text(json.dumps({**report, "preset": "reach-pixels"}))
+    texts = compare.plot_comparison([compare.load_run(p) for p in (a, b)], tmp_path / "cmp.png")
+    assert texts["legend"] == ["push-pixels: state critic, demos100 bc8, seed 1, train",
+                               "reach-pixels: state critic, demos100 bc8, seed 1, train"]
+    assert texts["title"].startswith("push-pixels / reach-pixels, recurrent actor:")
 
 
 def test_contact_sheet_has_step_and_episode_labels():
