@@ -4,6 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TORCH_VERSION ?= 2.13.0
+# The package admits mujoco>=3.4,<4.2 (pyproject.toml); setup installs 3.11.x so that the
+# gymnasium-robotics comparison (bench, eval/oracle_on_gym_robotics.py) keeps running: gymnasium-robotics
+# 1.4.2 breaks on mujoco >= 3.12. Another version: `make setup MUJOCO_SPEC='mujoco==4.1.*'` in a fresh venv.
+MUJOCO_SPEC ?= mujoco==3.11.*
 export MUJOCO_GL ?= egl
 export LP_NUM_THREADS ?= 0
 PYTEST_ARGS ?=
@@ -18,7 +22,7 @@ $(BIN)/python:
 # build that lies on disk; on a GPU machine the same line takes PyPI's CUDA build.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet torch==$(TORCH_VERSION)
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev]' '$(MUJOCO_SPEC)'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -9,6 +9,8 @@ from it, both goals).  The final evaluation runs the deterministic policy on the
         --out runs/diag/gymrob-push [--set agent.algo=ddpg ...]
 
 Not a test: it prints a table and writes RUN/benchmark.json and eval/results/<name>.json.
+Needs mujoco < 3.12 (gymnasium-robotics 1.4.2; ``make setup`` installs 3.11): on newer MuJoCo it
+refuses in one line before training.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from robo_asym import specs
+from robo_asym.bench.gym_robotics_rate import unsupported_reason
 from robo_asym.config import load_preset
 from robo_asym.evaluation import AgentPolicy, evaluate
 from robo_asym.io import atomic_write_json, git_revision, machine_info
@@ -111,6 +114,9 @@ def main() -> None:
     p.add_argument("--set", nargs="*", default=[], help="overrides KEY=VALUE; agent fields as agent.NAME")
     p.add_argument("--out", required=True)
     args = p.parse_args()
+    why = unsupported_reason()  # before any training: gymnasium-robotics 1.4.2 breaks on mujoco >= 3.12
+    if why is not None:
+        raise SystemExit(f"oracle_on_gym_robotics: {why}")
 
     import robo_asym.train.collect as collect
     from robo_asym.train.loop import Trainer, read_metrics

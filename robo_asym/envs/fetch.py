@@ -38,6 +38,30 @@ ACTION_SCALE = 0.05  # metres of gripper displacement per unit action (gymnasium
 _GRIPPER_QUAT_DELTA = np.array([1.0, 0.0, 1.0, 0.0])
 
 
+#: Column of ``eq_data`` where MuJoCo >= 4.0 marks a weld whose relative pose the compiler derived from
+#: ``qpos0`` (no ``relpose`` in the XML); older versions have 11 columns and no such mark.
+_WELD_DERIVED_COLUMN = 11
+
+
+def pin_mocap_welds(model: mujoco.MjModel) -> None:
+    """Weld every body-based weld with zero offset (the mocap drives the gripper directly) and keep it so.
+
+    The scene's mocap weld has no ``relpose``, so the compiler derives one from ``qpos0`` (the gripper
+    1.6 m from the mocap body). gymnasium-robotics' Fetch overwrites it with the identity, and so do we.
+    From MuJoCo 4.0 on, ``mj_setConst`` recomputes a derived relative pose from ``qpos0`` (the compiler
+    marks such welds with a nonzero ``eq_data[:, 11]``): the first ``mj_setConst`` after a mass change
+    (dynamics group) or a new distractor (distractors group) would put the 1.6 m offset back, and the arm
+    would chase a target it cannot reach. Clearing the mark makes the identity pose an explicit one that
+    ``mj_setConst`` keeps; on MuJoCo < 4 (11 columns) ``mj_setConst`` never touches ``eq_data``.
+    """
+    for i in range(model.neq):
+        if int(model.eq_type[i]) == int(mujoco.mjtEq.mjEQ_WELD):  # ints: enum comparisons changed in 3.12
+            # anchor, relpos, relquat w (the compiled relquat x, y, z are 0)
+            model.eq_data[i, :7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+            if model.eq_data.shape[1] > _WELD_DERIVED_COLUMN:
+                model.eq_data[i, _WELD_DERIVED_COLUMN] = 0.0
+
+
 def _config_from(task: str | EnvConfig, options: Mapping[str, Any]) -> EnvConfig:
     if isinstance(task, EnvConfig):
         if options:
@@ -142,9 +166,7 @@ class FetchEnv(gym.Env):
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             adr = m.jnt_qposadr[j]
             d.qpos[adr : adr + len(value)] = value
-        for i in range(m.neq):
-            if m.eq_type[i] == mujoco.mjtEq.mjEQ_WELD:
-                m.eq_data[i, :7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+        pin_mocap_welds(m)
         mujoco.mj_forward(m, d)
         target = np.array([-0.498, 0.005, -0.431 + self.task.gripper_extra_height]) + d.site_xpos[self._grip_site]
         d.mocap_pos[0] = target

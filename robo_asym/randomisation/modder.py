@@ -11,6 +11,10 @@ MuJoCo edits that silently do nothing unless one more call is made, and where th
   context, which the texture group does through the env's renderer;
 - body mass / inertia: the Fetch block is a "simple" body whose mass matrix MuJoCo precomputes, so the
   dynamics group calls ``mj_setConst`` after writing them (without it only gravity sees the change);
+- the mocap weld's relative pose: from MuJoCo 4.0 on, ``mj_setConst`` recomputes it from ``qpos0``
+  unless it is marked explicit (``eq_data[:, 11] = 0``), which the env does when it zeroes it
+  (:func:`robo_asym.envs.fetch.pin_mocap_welds`); the dynamics group raises if ``mj_setConst``
+  changes ``eq_data``;
 - friction: a contact uses the larger of its two geoms' friction, so the dynamics group scales the
   object, table and fingers together;
 - camera and light poses: they are drawn where the last ``mj_forward`` put them, so call it after

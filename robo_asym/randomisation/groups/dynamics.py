@@ -3,7 +3,11 @@ optionally control latency.
 
 - Mass and inertia: the block is a "simple" body whose mass matrix MuJoCo precomputes, so after
   writing ``body_mass`` / ``body_inertia`` the group calls ``mj_setConst``; without it gravity sees
-  the new mass but inertia does not.
+  the new mass but inertia does not. From MuJoCo 4.0 on, ``mj_setConst`` also recomputes the relative
+  pose of welds that the compiler derived from ``qpos0`` (``eq_data[:, 11]`` nonzero), which would undo
+  the env's zero-offset mocap weld (:func:`robo_asym.envs.fetch.pin_mocap_welds` marks it explicit).
+  The group checks that ``mj_setConst`` left ``eq_data`` as it was and raises otherwise, so a MuJoCo
+  change there cannot again break the env silently.
 - Friction: a contact uses the larger of its two geoms' friction, so the object, the table and the
   fingers are scaled together (scaling the object alone would do nothing where the table is higher).
 - Damping and friction take effect at the next step; the action gain is read by the env's ``step``.
@@ -98,7 +102,16 @@ class DynamicsGroup(RandomisationGroup):
     def _set_const(self) -> None:
         if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
+        eq_data = self.model.eq_data.copy()
         mujoco.mj_setConst(self.model, self._scratch)
+        if not np.array_equal(self.model.eq_data, eq_data):
+            changed = sorted({int(i) for i in np.argwhere(self.model.eq_data != eq_data)[:, 0]})
+            self.model.eq_data[:] = eq_data
+            raise RuntimeError(
+                f"mj_setConst (MuJoCo {mujoco.__version__}) rewrote eq_data of equality constraint(s) {changed} "
+                "after a mass change: a weld whose relative pose was edited after compiling must be marked "
+                "explicit (eq_data[:, 11] = 0, see robo_asym.envs.fetch.pin_mocap_welds)"
+            )
 
     def summary(self, params: DynamicsParams) -> dict[str, float | str]:
         return {
