@@ -1,7 +1,15 @@
 """Learning algorithms: the asymmetric TD3/DDPG agent (a policy plus a learner) and its configuration.
 
-Imports only ``torch``/``numpy`` and :mod:`robo_asym.specs` / :mod:`robo_asym.networks`.
+Imports only ``torch``/``numpy`` and :mod:`robo_asym.specs` / :mod:`robo_asym.networks`. The configuration
+(:mod:`robo_asym.algorithms.config`, with the network kinds of :mod:`robo_asym.algorithms.kinds`) is torch-free
+and imported eagerly; the agent, the learner and the policy are imported on first access (module
+``__getattr__``), so that building a config (``robo-asym train --help``) never imports torch.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 from robo_asym.algorithms.config import (
     ACTOR_KINDS,
@@ -13,15 +21,28 @@ from robo_asym.algorithms.config import (
     STRONG_AUG_MODES,
     AgentConfig,
 )
-from robo_asym.algorithms.learner import Learner
-from robo_asym.algorithms.policy import ActorPolicy
-from robo_asym.algorithms.td3 import (
-    AgentHidden,
-    AsymmetricAgent,
-    NonFiniteLossError,
-    TorchBatch,
-    batch_to_torch,
-)
+
+if TYPE_CHECKING:
+    from robo_asym.algorithms.learner import Learner
+    from robo_asym.algorithms.policy import ActorPolicy
+    from robo_asym.algorithms.td3 import (
+        AgentHidden,
+        AsymmetricAgent,
+        NonFiniteLossError,
+        TorchBatch,
+        batch_to_torch,
+    )
+
+#: The torch-side names and the submodule each is imported from on first access.
+_LAZY = {
+    "Learner": "learner",
+    "ActorPolicy": "policy",
+    "AgentHidden": "td3",
+    "AsymmetricAgent": "td3",
+    "NonFiniteLossError": "td3",
+    "TorchBatch": "td3",
+    "batch_to_torch": "td3",
+}
 
 __all__ = [
     "ACTOR_KINDS",
@@ -40,3 +61,15 @@ __all__ = [
     "TorchBatch",
     "batch_to_torch",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+        globals()[name] = value  # later lookups skip this hook
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

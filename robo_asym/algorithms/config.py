@@ -6,9 +6,10 @@ Checks that depend only on the config run in ``__post_init__``; checks that need
 observation spec (e.g. a pixel actor needs images) run in the agent's constructor.
 
 The network kinds (:data:`ACTOR_KINDS`, :data:`CRITIC_KINDS`, :data:`CORE_KINDS`,
-:data:`ENCODER_PRECISIONS`) are defined once, as ``Literal`` types in :mod:`robo_asym.networks`,
-and re-exported here; the kinds of the update rule (:data:`ALGO_KINDS`), of the acting
-weights (:data:`ACTOR_WEIGHTS`) and of the strong augmentation (:data:`STRONG_AUG_MODES`) are defined here.
+:data:`ENCODER_PRECISIONS`) are defined once, as ``Literal`` types in the torch-free
+:mod:`robo_asym.algorithms.kinds` (which :mod:`robo_asym.networks` builds from), and re-exported here, so a
+config never imports torch; the kinds of the update rule (:data:`ALGO_KINDS`), of the acting weights
+(:data:`ACTOR_WEIGHTS`) and of the strong augmentation (:data:`STRONG_AUG_MODES`) are defined here.
 """
 
 from __future__ import annotations
@@ -18,10 +19,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
-from robo_asym.networks.actors import ACTOR_KINDS, PIXEL_ACTOR_KINDS, ActorKind
-from robo_asym.networks.critics import CRITIC_KINDS, CRITIC_READS, HISTORY_CRITIC_KINDS, CriticKind
-from robo_asym.networks.encoders import ENCODER_PRECISIONS, EncoderPrecision
-from robo_asym.networks.recurrent import CORE_KINDS, CoreKind
+from robo_asym.algorithms.kinds import (
+    ACTOR_KINDS,
+    CORE_KINDS,
+    CRITIC_KINDS,
+    CRITIC_READS,
+    ENCODER_PRECISIONS,
+    HISTORY_CRITIC_KINDS,
+    PIXEL_ACTOR_KINDS,
+    ActorKind,
+    CoreKind,
+    CriticKind,
+    EncoderPrecision,
+)
 
 __all__ = [
     "ACTOR_KINDS",
@@ -266,12 +276,12 @@ class AgentConfig:
 
     @property
     def uses_pixel_actor(self) -> bool:
-        """True for the deployable image-based actors (:data:`robo_asym.networks.PIXEL_ACTOR_KINDS`)."""
+        """True for the deployable image-based actors (:data:`robo_asym.algorithms.kinds.PIXEL_ACTOR_KINDS`)."""
         return self.actor in PIXEL_ACTOR_KINDS
 
     @property
     def uses_history_critic(self) -> bool:
-        """True for critics with a history encoder (:data:`robo_asym.networks.HISTORY_CRITIC_KINDS`)."""
+        """True for critics with a history encoder (:data:`robo_asym.algorithms.kinds.HISTORY_CRITIC_KINDS`)."""
         return CRITIC_READS[self.critic].history
 
     def to_dict(self) -> dict[str, Any]:

@@ -4,6 +4,10 @@ Measures, in one process and one run: our env with ``train`` randomisation at 84
 robotics ``FetchPush-v4`` with ``render_mode="rgb_array"`` at the same size (step + render: the path a
 user takes today); physics only (our env, ``obs_mode="state"``); render only; reset with full
 randomisation.
+
+Where gymnasium-robotics cannot run (not installed, or its Fetch envs broken on this MuJoCo: see
+:func:`robo_asym.bench.gym_robotics_rate.unsupported_reason`), its rows are skipped and the report's
+``results["gymnasium_robotics_skipped"]`` says why; our own measurements still run.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from robo_asym.bench.gym_robotics_rate import gym_robotics_rate
+from robo_asym.bench.gym_robotics_rate import gym_robotics_rate, unsupported_reason
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 
 
@@ -91,10 +95,24 @@ def _reset_ms(env: Any, seed: int, n: int = 100) -> dict[str, float]:
     }
 
 
+def _gym_robotics_skip_reason() -> str | None:
+    """Why the gymnasium-robotics comparison cannot run here (one line), or None if it can."""
+    from importlib.metadata import PackageNotFoundError
+
+    try:
+        return unsupported_reason()
+    except PackageNotFoundError:
+        return "gymnasium-robotics is not installed (`make setup` installs it)"
+
+
 def _gym_robotics_results(
     task: str, image_size: int, seconds: float, seed: int, ours_steps_per_s: float
-) -> dict[str, float]:
-    """gymnasium-robotics image steps/s, in its own process and in this one, and our speed-ups."""
+) -> dict[str, Any]:
+    """gymnasium-robotics image steps/s, in its own process and in this one, and our speed-ups; or, where it
+    cannot run, only ``{"gymnasium_robotics_skipped": reason}``."""
+    reason = _gym_robotics_skip_reason()
+    if reason is not None:
+        return {"gymnasium_robotics_skipped": reason}
     # gymnasium-robotics as a user runs it today: its own process, MUJOCO_GL=egl and nothing else
     # (no LP_NUM_THREADS, its default MSAA and shadows). Also measured in this process, where it
     # shares our LP_NUM_THREADS=0, for a like-for-like view.
@@ -126,14 +144,18 @@ def _gym_robotics_subprocess(task: str, image_size: int, seconds: float, seed: i
 
 def print_table(report: dict[str, Any]) -> str:
     r = report["results"]
-    rows = [
-        ("ours, train randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}", ">= 190"),
-        ("gymnasium-robotics step+render (own process), steps/s",
-         f"{r['gymnasium_robotics_image_steps_per_s']:.1f}", ""),
-        ("speed-up", f"{r['speedup_vs_gymnasium_robotics']:.2f}x", ">= 4x"),
-        ("gymnasium-robotics, same process (LP_NUM_THREADS=0)",
-         f"{r['gymnasium_robotics_same_process_steps_per_s']:.1f}", ""),
-        ("speed-up vs same process", f"{r['speedup_vs_gymnasium_robotics_same_process']:.2f}x", ""),
+    rows = [("ours, train randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}", ">= 190")]
+    skipped = r.get("gymnasium_robotics_skipped")
+    if skipped is None:
+        rows += [
+            ("gymnasium-robotics step+render (own process), steps/s",
+             f"{r['gymnasium_robotics_image_steps_per_s']:.1f}", ""),
+            ("speed-up", f"{r['speedup_vs_gymnasium_robotics']:.2f}x", ">= 4x"),
+            ("gymnasium-robotics, same process (LP_NUM_THREADS=0)",
+             f"{r['gymnasium_robotics_same_process_steps_per_s']:.1f}", ""),
+            ("speed-up vs same process", f"{r['speedup_vs_gymnasium_robotics_same_process']:.2f}x", ""),
+        ]
+    rows += [
         ("physics only (state obs), steps/s", f"{r['physics_only_steps_per_s']:.1f}", "limit"),
         ("render only, frames/s", f"{r['render_only_frames_per_s']:.1f}", "limit"),
         ("reset with full randomisation, ms (mean / p95)",
@@ -143,6 +165,8 @@ def print_table(report: dict[str, Any]) -> str:
     size = report["image_size"]
     lines = [f"env benchmark: task={report['task']} {size}x{size} rev={report['revision']}"]
     lines += [f"{a:<{w}}  {b:>14}  {c}" for a, b, c in rows]
+    if skipped is not None:
+        lines.append(f"gymnasium-robotics comparison skipped: {skipped}")
     return "\n".join(lines)
 
 

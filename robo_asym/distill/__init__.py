@@ -2,12 +2,45 @@
 
 The student is exactly the RL actor (:class:`robo_asym.algorithms.policy.ActorPolicy`), so a distilled
 run evaluates and exports like a trained one. See :mod:`robo_asym.distill.dagger` for the algorithm.
+
+:class:`DistillConfig` is torch-free and imported eagerly; the rest is imported on first access (module
+``__getattr__``), so that ``robo-asym distill --help`` never imports torch.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from robo_asym.distill.config import DistillConfig
-from robo_asym.distill.dagger import Distiller, distill, train_config_for
-from robo_asym.distill.data import LabelledReplay, student_loss
-from robo_asym.distill.teacher import check_teacher_run, load_teacher
+
+if TYPE_CHECKING:
+    from robo_asym.distill.dagger import Distiller, distill, train_config_for
+    from robo_asym.distill.data import LabelledReplay, student_loss
+    from robo_asym.distill.teacher import check_teacher_run, load_teacher
+
+#: The torch-side names and the submodule each is imported from on first access.
+_LAZY = {
+    "Distiller": "dagger",
+    "distill": "dagger",
+    "train_config_for": "dagger",
+    "LabelledReplay": "data",
+    "student_loss": "data",
+    "check_teacher_run": "teacher",
+    "load_teacher": "teacher",
+}
 
 __all__ = ["DistillConfig", "Distiller", "LabelledReplay", "check_teacher_run", "distill", "load_teacher",
            "student_loss", "train_config_for"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+        globals()[name] = value  # later lookups skip this hook
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
+from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS
 from robo_asym.envs.config import EnvConfig
-from robo_asym.networks import PIXEL_ACTOR_KINDS
 
 DEVICES = ("auto", "cpu", "cuda")
 #: Episodes never exceed this many steps (Fetch's time limit); seq_len + burn_in must fit in one.

@@ -1,6 +1,8 @@
 """Neural network building blocks: pixel encoder, recurrent cores, actors, critics, normalisers.
 
-This package imports only ``torch`` and ``numpy`` (no simulator, no gym, no viewer).
+This package imports only ``torch`` and ``numpy`` (no simulator, no gym, no viewer). The kinds
+(:data:`ACTOR_KINDS`, :data:`CRITIC_KINDS`, ...) are defined, without torch, in :mod:`robo_asym.algorithms.kinds`
+and re-exported here.
 
 :func:`init_weights_` re-initialises every parameter from an explicit ``torch.Generator``
 (orthogonal weights as in DrQ-v2, Yarats et al. 2021; PyTorch's default uniform
@@ -15,12 +17,25 @@ import math
 import torch
 from torch import nn
 
+from robo_asym.algorithms.kinds import (
+    ACTOR_KINDS,
+    ACTOR_READS,
+    CORE_KINDS,
+    CRITIC_KINDS,
+    CRITIC_READS,
+    ENCODER_PRECISIONS,
+    HISTORY_CRITIC_KINDS,
+    PIXEL_ACTOR_KINDS,
+    ActorKind,
+    ActorReads,
+    CoreKind,
+    CriticKind,
+    CriticReads,
+    EncoderPrecision,
+)
 from robo_asym.networks.actors import (
     ACTOR_CLASSES,
-    ACTOR_KINDS,
-    PIXEL_ACTOR_KINDS,
     ActorHidden,
-    ActorKind,
     ActorOutput,
     ExportedPixelActor,
     FrameStackPixelActor,
@@ -30,19 +45,9 @@ from robo_asym.networks.actors import (
     SequenceInputs,
     StateActor,
 )
-from robo_asym.networks.critics import (
-    CRITIC_KINDS,
-    CRITIC_READS,
-    HISTORY_CRITIC_KINDS,
-    Critic,
-    CriticKind,
-    CriticReads,
-    HistoryEncoder,
-)
+from robo_asym.networks.critics import Critic, HistoryEncoder
 from robo_asym.networks.encoders import (
-    ENCODER_PRECISIONS,
     ConvEncoder,
-    EncoderPrecision,
     apply_random_conv,
     conv_output_hw,
     draw_random_conv,
@@ -53,14 +58,16 @@ from robo_asym.networks.encoders import (
     set_encoder_precision,
 )
 from robo_asym.networks.normalizer import RunningNormalizer
-from robo_asym.networks.recurrent import CORE_KINDS, CoreKind, RecurrentCore, RecurrentState
+from robo_asym.networks.recurrent import RecurrentCore, RecurrentState
 
 __all__ = [
     "ACTOR_CLASSES",
     "ACTOR_KINDS",
+    "ACTOR_READS",
     "ActorHidden",
     "ActorKind",
     "ActorOutput",
+    "ActorReads",
     "CORE_KINDS",
     "CRITIC_KINDS",
     "CRITIC_READS",

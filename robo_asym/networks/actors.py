@@ -39,21 +39,20 @@ the kind.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar, Literal, NamedTuple, Protocol, get_args
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import torch
 from torch import Tensor, nn
 
+from robo_asym.algorithms.kinds import ACTOR_KINDS as ACTOR_KINDS
+from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS as PIXEL_ACTOR_KINDS
+from robo_asym.algorithms.kinds import ActorKind, CoreKind
 from robo_asym.networks.encoders import ConvEncoder, mlp
 from robo_asym.networks.normalizer import RunningNormalizer
-from robo_asym.networks.recurrent import CoreKind, RecurrentCore
+from robo_asym.networks.recurrent import RecurrentCore
 from robo_asym.specs import DESIRED_GOAL, IMAGE, PROPRIO, STATE, actor_view
 
 ActorHidden = tuple[Tensor, ...]
-
-#: Actor kinds (defined here once; the agent config imports them).
-ActorKind = Literal["recurrent", "frame-stack", "state"]
-ACTOR_KINDS: tuple[ActorKind, ...] = get_args(ActorKind)
 
 
 class SequenceInputs(NamedTuple):
@@ -388,10 +387,6 @@ ACTOR_CLASSES: dict[ActorKind, type[SequenceActor]] = {
     "frame-stack": FrameStackPixelActor,
     "state": StateActor,
 }
-#: The deployable kinds: they read images and never the privileged state.
-PIXEL_ACTOR_KINDS: tuple[ActorKind, ...] = tuple(
-    k for k in ACTOR_KINDS if ACTOR_CLASSES[k].reads_image and not ACTOR_CLASSES[k].reads_state
-)
 
 
 class ExportedPixelActor(nn.Module):

@@ -30,34 +30,15 @@ that table.  Adding a kind that reads a combination of ``c_t`` and ``s_t`` is on
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal, NamedTuple, get_args
 
 import torch
 from torch import Tensor, nn
 
+from robo_asym.algorithms.kinds import CRITIC_KINDS, CRITIC_READS, CoreKind, CriticKind
+from robo_asym.algorithms.kinds import HISTORY_CRITIC_KINDS as HISTORY_CRITIC_KINDS
+from robo_asym.algorithms.kinds import CriticReads as CriticReads
 from robo_asym.networks.encoders import ConvEncoder, mlp
-from robo_asym.networks.recurrent import CoreKind, RecurrentCore, RecurrentState
-
-#: Critic kinds (defined here once; the agent config imports them).
-CriticKind = Literal["state", "history-state", "history"]
-CRITIC_KINDS: tuple[CriticKind, ...] = get_args(CriticKind)
-
-
-class CriticReads(NamedTuple):
-    """The inputs a critic kind's heads read besides the goal and the action."""
-
-    history: bool  # c_t from a HistoryEncoder (images, proprio, previous actions)
-    state: bool  # the privileged simulator state s_t
-
-
-#: What each critic kind reads; the one table to extend with a new kind.
-CRITIC_READS: dict[CriticKind, CriticReads] = {
-    "state": CriticReads(history=False, state=True),
-    "history-state": CriticReads(history=True, state=True),
-    "history": CriticReads(history=True, state=False),
-}
-#: The critic kinds that own a history encoder (and so read images).
-HISTORY_CRITIC_KINDS: tuple[CriticKind, ...] = tuple(k for k in CRITIC_KINDS if CRITIC_READS[k].history)
+from robo_asym.networks.recurrent import RecurrentCore, RecurrentState
 
 
 class HistoryEncoder(nn.Module):

@@ -45,14 +45,11 @@ Random convolution
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal, get_args
 
 import torch
 from torch import Tensor, nn
 
-#: Compute precision of the conv stack: float32, or bfloat16 under autocast (weights stay float32).
-EncoderPrecision = Literal["float32", "bfloat16"]
-ENCODER_PRECISIONS: tuple[EncoderPrecision, ...] = get_args(EncoderPrecision)
+from robo_asym.algorithms.kinds import ENCODER_PRECISIONS, EncoderPrecision
 
 
 def mlp(

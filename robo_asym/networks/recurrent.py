@@ -18,14 +18,10 @@ steps under ``torch.no_grad`` and continues from the (detached) state it returns
 
 from __future__ import annotations
 
-from typing import Literal, get_args
-
 import torch
 from torch import Tensor, nn
 
-#: Recurrent cell kinds (defined here once; the agent config imports them).
-CoreKind = Literal["gru", "lstm"]
-CORE_KINDS: tuple[CoreKind, ...] = get_args(CoreKind)
+from robo_asym.algorithms.kinds import CORE_KINDS, CoreKind
 
 RecurrentState = tuple[Tensor, ...]
 

@@ -24,6 +24,7 @@ from robo_asym.randomisation import (
     swap_groups,
     sweep_factors,
     unregister_group,
+    unregister_split,
 )
 from robo_asym.randomisation.groups.dynamics import DynamicsParams
 from robo_asym.scenes import build_model
@@ -58,10 +59,13 @@ def test_splits_are_data_and_heldout_lies_beyond_train():
 def test_user_defined_split():
     spec = {"groups": {"camera": {"position": [0.1, 0.1], "rotation_deg": [0, 0], "fovy_deg": [0, 0]}}}
     register_split("my_camera_only", spec)
-    env = robo_asym.make("reach", randomization="my_camera_only", obs_mode="state")
-    _, info = env.reset(seed=0)
-    assert info["domain"]["camera/offset_m"] == pytest.approx(0.1)
-    assert "texture/table/family" not in info["domain"]
+    try:
+        env = robo_asym.make("reach", randomization="my_camera_only", obs_mode="state")
+        _, info = env.reset(seed=0)
+        assert info["domain"]["camera/offset_m"] == pytest.approx(0.1)
+        assert "texture/table/family" not in info["domain"]
+    finally:  # the registry is global: a leftover split changes later tests' help and error texts
+        unregister_split("my_camera_only")
 
 
 def test_swap_groups_takes_exactly_the_named_group_from_the_donor():
@@ -179,18 +183,45 @@ def _push_block(env, seed=0, steps=20):
     return np.stack(traj)
 
 
+def _free_block_acceleration(env, force=10.0, torque=0.1) -> tuple[float, float]:
+    """The block's linear x and angular z acceleration under a known force and torque, lifted clear of
+    everything (as tests/integration/test_mujoco_guard.py does): ``force / mass`` and ``torque / I_zz``."""
+    m, d, b = env.model, env.data, env.modder.groups["dynamics"].object_body
+    dof, qpos = m.body_dofadr[b], m.jnt_qposadr[m.body_jntadr[b]]
+    d.qpos[qpos + 2] += 0.3
+    d.qvel[dof:dof + 6] = 0.0
+    d.xfrc_applied[b] = [force, 0.0, 0.0, 0.0, 0.0, torque]
+    try:
+        mujoco.mj_forward(m, d)
+        touching = {m.geom_bodyid[c.geom1] for c in d.contact[:d.ncon]} | {m.geom_bodyid[c.geom2]
+                                                                            for c in d.contact[:d.ncon]}
+        assert b not in touching, "the lifted block still touches something"
+        return float(d.qacc[dof]), float(d.qacc[dof + 5])
+    finally:
+        d.xfrc_applied[b] = 0.0
+
+
 def test_mass_change_changes_dynamics():
+    """A 20x mass sample reaches the physics: the free block accelerates 20x less under the same force and
+    turns 20x less under the same torque (mass and inertia both scaled). The block is a "simple" body whose
+    mass matrix MuJoCo precomputes, so this fails both if the mass is not written and if ``mj_setConst`` is
+    skipped after writing it (exact, on MuJoCo 3.11 and 4.x alike; the pushed-block path it replaces moved
+    only 4 mm more on 4.1)."""
     env = robo_asym.make("push", randomization="none", obs_mode="state")
-    normal = _push_block(env)
-    assert np.linalg.norm(normal[-1] - normal[0]) > 0.02  # the expert did move the block
     b = env.modder.groups["dynamics"].object_body
-    base_mass, base_inertia = env.model.body_mass[b], env.model.body_inertia[b].copy()
+    env.reset(seed=0)
+    base_mass, base_inertia = float(env.model.body_mass[b]), env.model.body_inertia[b].copy()
+    linear, angular = _free_block_acceleration(env)
+    assert linear == pytest.approx(10.0 / base_mass, rel=1e-6)
+    assert angular == pytest.approx(0.1 / base_inertia[2], rel=1e-6)
     heavy = sample_with(env, object_mass_scale=20.0)
     env.modder.sample = lambda *a, **k: heavy  # force this sample on the next reset
-    moved_heavy = _push_block(env)
+    env.reset(seed=0)
     assert env.model.body_mass[b] == pytest.approx(base_mass * 20)
     np.testing.assert_allclose(env.model.body_inertia[b], base_inertia * 20)
-    assert np.abs(moved_heavy - normal).max() > 0.005
+    heavy_linear, heavy_angular = _free_block_acceleration(env)
+    assert heavy_linear == pytest.approx(linear / 20, rel=1e-6)
+    assert heavy_angular == pytest.approx(angular / 20, rel=1e-6)
 
 
 def test_friction_change_changes_dynamics():

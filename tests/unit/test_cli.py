@@ -136,8 +136,6 @@ def test_help_does_not_import_torch(args):
     assert _heavy_modules_after_help(*args) == set()
 
 
-@pytest.mark.xfail(strict=True, reason="TrainConfig imports torch: robo_asym.algorithms.config imports its kinds "
-                                       "from robo_asym.networks, and robo_asym.algorithms/__init__ imports the "
-                                       "learner (issue 19); remove this mark when that is fixed")
-def test_train_help_does_not_import_torch():
-    assert _heavy_modules_after_help("train", "--help") == set()
+@pytest.mark.parametrize("command", ["train", "distill"])
+def test_train_and_distill_help_do_not_import_torch(command):
+    assert _heavy_modules_after_help(command, "--help") == set()
