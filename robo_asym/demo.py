@@ -18,46 +18,54 @@ import numpy as np
 from robo_asym.io import atomic_write, atomic_write_json
 
 
-def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int = 0, train: bool = True) -> dict:
+def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int = 0, train: bool = True,
+             image_size: int = 84) -> dict:
+    """Steps 1 to 5 above (1 only without ``train``). The expert's recording uses eval's recorder and
+    schema (:mod:`robo_asym.evaluation.recording`), labelled ``run=expert:<task>, split=train``."""
     import cv2
 
     import robo_asym
+    from robo_asym.evaluation.recording import RolloutRecorder
     from robo_asym.experts import scripted
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    env = robo_asym.make(task, randomization="train", image_size=84)
+    env = robo_asym.make(task, randomization="train", image_size=image_size)
     expert = scripted(task)
     summary = {"task": task, "seed": seed, "episodes": []}
     sheets = []
-    frames_log = []
-    for ep in range(episodes):
-        obs, info = env.reset(seed=seed + ep)
-        expert.reset()
-        frames, actions, rewards = [obs["image"]], [], []
-        for _ in range(50):
-            a = expert.act(obs)
-            obs, r, term, trunc, info = env.step(a)
-            frames.append(obs["image"])
-            actions.append(a)
-            rewards.append(r)
-            if term or trunc:
-                break
-        summary["episodes"].append(
-            {"success": info["is_success"], "return": float(np.sum(rewards)), "domain": info["domain"]}
-        )
-        sheets.append(frames)
-        frames_log.append((np.stack(frames), np.stack(actions), np.array(rewards)))
-        print(f"episode {ep}: success={info['is_success']:.0f} return={np.sum(rewards):.0f} "
-              f"table texture={info['domain'].get('texture/table/family')}")
+    recorder = RolloutRecorder(out / "rollouts.rrd", application_id="robo_asym_demo")
+    recorder.set_source(run=f"expert:{task}", weights="expert", split="train")
+    try:
+        for ep in range(episodes):
+            obs, info = env.reset(seed=seed + ep)
+            expert.reset()
+            recorder.begin_episode(env, obs, info)
+            frames, rewards = [obs["image"]], []
+            for _ in range(50):
+                a = expert.act(obs)
+                obs, r, term, trunc, info = env.step(a)
+                recorder.step(env, a, r, obs, info)
+                frames.append(obs["image"])
+                rewards.append(r)
+                if term or trunc:
+                    break
+            recorder.end_episode()
+            summary["episodes"].append(
+                {"success": info["is_success"], "return": float(np.sum(rewards)), "domain": info["domain"]}
+            )
+            sheets.append(frames)
+            print(f"episode {ep}: success={info['is_success']:.0f} return={np.sum(rewards):.0f} "
+                  f"table texture={info['domain'].get('texture/table/family')}")
+    finally:
+        recorder.close()
     env.close()
     sheet = cv2.cvtColor(contact_sheet(sheets, [episode_label(i, e) for i, e in enumerate(summary["episodes"])]),
                          cv2.COLOR_RGB2BGR)
     ok, png = cv2.imencode(".png", sheet)
     atomic_write(out / "rollouts.png", lambda f: f.write(png.tobytes()))
-    _write_rerun(out / "rollouts.rrd", frames_log)
     atomic_write_json(out / "summary.json", summary)
     print(f"wrote {out / 'rollouts.png'}, {out / 'rollouts.rrd'}, {out / 'summary.json'}")
     if train:
@@ -141,25 +149,3 @@ def _train_eval_export(out: Path, task: str, seed: int) -> None:
         raise RuntimeError("demo evaluation failed")
     print(f"wrote {export_policy(out / 'run', out / 'policy.pt')}")
     print(f"view the recordings with: robo-asym view {out / 'eval' / 'rollouts.rrd'}")
-
-
-def _write_rerun(path: Path, episodes) -> None:
-    import rerun as rr
-
-    rec = rr.RecordingStream("robo_asym_demo")
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec.save(str(tmp))
-    step = 0
-    for ep, (frames, actions, rewards) in enumerate(episodes):
-        for t, frame in enumerate(frames):
-            rec.set_time("step", sequence=step)
-            rec.log("camera/image", rr.Image(frame).compress(jpeg_quality=90))
-            rec.log("episode", rr.Scalars(float(ep)))
-            if t < len(actions):
-                for i, name in enumerate("xyzg"):
-                    rec.log(f"action/{name}", rr.Scalars(float(actions[t][i])))
-                rec.log("reward", rr.Scalars(float(rewards[t])))
-            step += 1
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(path)

@@ -324,11 +324,14 @@ class Trainer:
         return out
 
     def record_rollout(self) -> Path:
-        """One evaluation episode on the training split, recorded for rerun (camera, scene, actions, Q)."""
+        """One evaluation episode on the training split, recorded for rerun in eval's schema
+        (:data:`robo_asym.evaluation.recording.SCHEMA`), labelled with the run, weights, split and steps."""
         from robo_asym.evaluation.recording import RolloutRecorder
 
         path = self.run_dir / "recordings" / f"episode_{self.episodes:07d}.rrd"
         with RolloutRecorder(path, application_id="robo_asym_train") as rec:
+            rec.set_source(run=self.run_dir.name, weights=self.cfg.eval_weights, split=self.cfg.env.split_name,
+                           env_steps=str(self.env_steps))
             evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), self.cfg.env.replace(obs_mode="pixels"),
                      episodes=1, seed=20_000_000 + self.episodes, recorder=rec, record_episodes=1,
                      q_fn=self.agent.critic_value)
