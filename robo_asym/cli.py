@@ -108,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("train", help="train a policy (robo-asym train --help)", add_help=False)
     sub.add_parser("eval", help="transfer evaluation, sweeps, recordings (robo-asym eval --help)", add_help=False)
     sub.add_parser("distill", help="DAgger from a privileged teacher (robo-asym distill --help)", add_help=False)
+    sub.add_parser("sweep", help="several seeds and settings of a preset on Ray Tune, one table and figure "
+                   "(robo-asym sweep --help; needs the ray extra)", add_help=False)
 
     x = sub.add_parser("export", help="write a self-contained deployable actor")
     x.add_argument("target", help="run directory or checkpoint")
@@ -140,6 +142,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from robo_asym.evaluation.cli import eval_main
 
         return eval_main(argv[1:])
+    if argv and argv[0] == "sweep":
+        from robo_asym.distributed.sweep import sweep_main
+
+        return sweep_main(argv[1:])
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 

@@ -9,7 +9,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
 from robo_asym.envs.config import EnvConfig
@@ -30,7 +30,15 @@ class TrainConfig:
     total_steps: int = 100_000
     """Environment steps to train for (summed over all workers)."""
     num_envs: int = 1
-    """Parallel environments. 1 steps in-process; more use gymnasium's AsyncVectorEnv (one process each)."""
+    """Parallel environments. 1 steps in-process; more use gymnasium's AsyncVectorEnv (one process each),
+    or Ray actors with collector ray."""
+    collector: Literal["local", "ray"] = "local"
+    """local: the envs step in lockstep with the learner (in-process or AsyncVectorEnv; resumes exactly).
+    ray: num_envs Ray actors step whole episodes with the actor weights they were last sent, while the
+    learner updates in this process (robo_asym.distributed.collector; needs the ray extra; a resume is
+    not bit-exact)."""
+    broadcast_every: int = 1
+    """collector ray: updates between weight broadcasts to the workers (the lag is logged)."""
     seed: int = 0
     """Run seed: every generator (envs, replay sampling, networks, exploration) derives from it."""
     warmup_steps: int = 2_000
@@ -106,7 +114,8 @@ class TrainConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                 raise ValueError(f"{name} must be a whole number >= {minimum}, got {v!r}")
 
-        for name in ("total_steps", "num_envs", "batch_size", "seq_len", "replay_capacity", "eval_episodes"):
+        for name in ("total_steps", "num_envs", "batch_size", "seq_len", "replay_capacity", "eval_episodes",
+                     "broadcast_every"):
             whole(name, 1)
         for name in ("warmup_steps", "demo_episodes", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
                      "torch_threads", "rerun_every"):
@@ -121,7 +130,8 @@ class TrainConfig:
         for s in self.eval_splits:
             if s not in splits:
                 raise ValueError(f"unknown randomisation split {s!r}; valid: {splits}")
-        for name, valid in (("her_strategy", HER_STRATEGIES), ("eval_weights", ACTOR_WEIGHTS), ("device", DEVICES)):
+        for name, valid in (("her_strategy", HER_STRATEGIES), ("eval_weights", ACTOR_WEIGHTS), ("device", DEVICES),
+                            ("collector", ("local", "ray"))):
             if getattr(self, name) not in valid:
                 raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: {list(valid)}")
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import contextlib
 import math
 import multiprocessing as mp
 from collections.abc import Sequence
@@ -85,6 +86,10 @@ class EvalPlan(NamedTuple):
     out: Path
     rerun: str | None
     rerun_episodes: int
+    backend: str = "local"
+    """``local`` (this process, or ``num_envs`` worker processes) or ``ray`` (``num_workers`` Ray actors)."""
+    ray_address: str | None = None
+    num_workers: int = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -117,6 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--attribute", default=None, metavar="SPLIT",
                    help="evaluate the run's training split with one group at a time taken from SPLIT")
     p.add_argument("--num-envs", type=int, default=1, help="parallel worker processes (default: %(default)s)")
+    p.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="local: this process (or --num-envs processes); ray: --num-workers Ray actors, each "
+                        "with its own env and renderer, same figures (default: %(default)s)")
+    p.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
+                   help="with --backend ray: join this cluster (default: start a local Ray and shut it down)")
+    p.add_argument("--num-workers", type=int, default=2, help="with --backend ray: Ray actors (default: %(default)s)")
     p.add_argument("--weights", default=None,
                    help="actor weights: online, target or online,target (one row each); "
                         "default: the run's eval_weights")
@@ -169,7 +180,8 @@ def validate(args: argparse.Namespace) -> EvalPlan:
         entries=tuple(entries), splits=tuple(splits), episodes=args.episodes, seed=args.seed,
         num_envs=args.num_envs, overrides=overrides, sweep=args.sweep, levels=tuple(levels),
         attribute=args.attribute, attribution=attribution, out=Path(args.out), rerun=args.rerun,
-        rerun_episodes=args.rerun_episodes,
+        rerun_episodes=args.rerun_episodes, backend=args.backend, ray_address=args.ray_address,
+        num_workers=args.num_workers,
     )
 
 
@@ -191,6 +203,17 @@ def _check_rows(args: argparse.Namespace) -> list[str]:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     if args.num_envs < 1:
         raise ValueError(f"--num-envs must be >= 1, got {args.num_envs}")
+    if args.backend == "ray":
+        from robo_asym.distributed.session import check_address, require_ray
+
+        if args.num_workers < 1:
+            raise ValueError(f"--num-workers must be >= 1, got {args.num_workers}")
+        if args.num_envs != 1:
+            raise ValueError("--num-envs is for the local backend; with --backend ray give --num-workers")
+        check_address(args.ray_address)
+        require_ray()
+    elif args.ray_address is not None:
+        raise ValueError("--ray-address needs --backend ray")
     return splits
 
 
@@ -355,15 +378,20 @@ def _parallel_episodes(entry: _Entry, env: EnvConfig, episodes: int, seed: int, 
         return [e for f in futs for e in f.result()]
 
 
-def _run_one(entry: _Entry, env: EnvConfig, plan: EvalPlan, recorder=None, record_episodes: int = 0) -> dict:
-    """``plan.episodes`` episodes of ``entry``'s policy in ``env`` (in ``plan.num_envs`` processes)."""
+def _run_one(entry: _Entry, env: EnvConfig, plan: EvalPlan, recorder=None, record_episodes: int = 0,
+             ray_eval=None) -> dict:
+    """``plan.episodes`` episodes of ``entry``'s policy in ``env`` (in ``plan.num_envs`` processes, or on
+    ``ray_eval``'s actors)."""
     from robo_asym.evaluation.core import evaluate, summarise
 
     q_fn = entry.agent.critic_value if entry.agent is not None else None
-    if plan.num_envs <= 1:
+    if ray_eval is not None:
+        rows = ray_eval.episodes(entry.name, entry.target, entry.expert, env, plan.episodes, plan.seed)
+    elif plan.num_envs <= 1:
         return evaluate(_policy(entry), env, episodes=plan.episodes, seed=plan.seed, recorder=recorder,
                         record_episodes=record_episodes, q_fn=q_fn)
-    rows = _parallel_episodes(entry, env, plan.episodes, plan.seed, plan.num_envs)
+    else:
+        rows = _parallel_episodes(entry, env, plan.episodes, plan.seed, plan.num_envs)
     if recorder is not None and record_episodes:
         evaluate(_policy(entry), env, episodes=min(record_episodes, plan.episodes), seed=plan.seed,
                  recorder=recorder, record_episodes=record_episodes, q_fn=q_fn)
@@ -374,27 +402,33 @@ def _run_one(entry: _Entry, env: EnvConfig, plan: EvalPlan, recorder=None, recor
 def execute(plan: EvalPlan) -> int:
     """Run every row of ``plan`` and write eval.json / eval.md / eval.png (and sweep_*, attribute_*)."""
     plan.out.mkdir(parents=True, exist_ok=True)
-    recorder = None
-    if plan.rerun:
-        from robo_asym.evaluation.recording import RolloutRecorder
+    with contextlib.ExitStack() as stack:
+        ray_eval = None
+        if plan.backend == "ray":
+            from robo_asym.distributed.evaluation import RayEvaluator
+            from robo_asym.distributed.session import ray_session
 
-        recorder = RolloutRecorder(plan.rerun)
-    try:
-        _write_report(plan, _split_rows(plan, recorder))
+            stack.enter_context(ray_session(plan.ray_address))
+            ray_eval = RayEvaluator(plan.num_workers)
+            stack.callback(ray_eval.close)
+        recorder = None
+        if plan.rerun:
+            from robo_asym.evaluation.recording import RolloutRecorder
+
+            recorder = RolloutRecorder(plan.rerun)
+            stack.callback(recorder.close)
+        _write_report(plan, _split_rows(plan, recorder, ray_eval))
         if plan.sweep:
-            _sweep(plan)
+            _sweep(plan, ray_eval)
         if plan.attribute:
-            _attribute(plan)
-    finally:
-        if recorder is not None:
-            recorder.close()
+            _attribute(plan, ray_eval)
     out = plan.out
     print(f"wrote {out / 'eval.json'}, {out / 'eval.md'}, {out / 'eval.png'}"
           + (f", {plan.rerun}" if plan.rerun else ""))
     return 0
 
 
-def _split_rows(plan: EvalPlan, recorder) -> dict[str, Any]:
+def _split_rows(plan: EvalPlan, recorder, ray_eval=None) -> dict[str, Any]:
     """The eval.json report: every entry on every split, each in its own world with that split."""
     report: dict[str, Any] = {"seed": plan.seed, "episodes": plan.episodes, "overrides": plan.overrides,
                               "revision": git_revision(), "runs": {}}
@@ -404,7 +438,7 @@ def _split_rows(plan: EvalPlan, recorder) -> dict[str, Any]:
             env = e.env.replace(randomization=split)
             if recorder is not None:
                 recorder.set_source(run=e.name, weights=e.target.weights if e.target else "expert", split=split)
-            results[split] = r = _run_one(e, env, plan, recorder, plan.rerun_episodes)
+            results[split] = r = _run_one(e, env, plan, recorder, plan.rerun_episodes, ray_eval)
             envs[split] = env.to_dict()
             print(f"{e.name:>24} {split:>8}: success {r['success_rate']:.2f} "
                   f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m")
@@ -435,7 +469,7 @@ def _sweep_env(base: EnvConfig, factor: str, level: float) -> EnvConfig:
     return env.replace(group_strength={**env.group_strength, **{g: level for g in SWEEP_FACTORS[factor]}})
 
 
-def _sweep(plan: EvalPlan) -> None:
+def _sweep(plan: EvalPlan, ray_eval=None) -> None:
     """Success per level of ``plan.sweep`` per entry: sweep_<factor>.json and .png."""
     from robo_asym.evaluation.report import sweep_chart
 
@@ -445,7 +479,7 @@ def _sweep(plan: EvalPlan) -> None:
         pts, envs[e.name] = [], []
         for level in plan.levels:
             env = _sweep_env(e.env, plan.sweep, level)
-            r = _run_one(e, env, plan)
+            r = _run_one(e, env, plan, ray_eval=ray_eval)
             print(f"{e.name:>24} {plan.sweep}={level:<4}: success {r['success_rate']:.2f}")
             pts.append((level, r))
             envs[e.name].append(env.to_dict())
@@ -459,7 +493,7 @@ def _sweep(plan: EvalPlan) -> None:
     sweep_chart(plan.sweep, curves, plan.out / f"sweep_{plan.sweep}.png")
 
 
-def _attribute(plan: EvalPlan) -> None:
+def _attribute(plan: EvalPlan, ray_eval=None) -> None:
     """Per run: its training split with each differing group swapped in from ``plan.attribute``."""
     from robo_asym.randomisation import get_split, swap_groups
 
@@ -471,7 +505,7 @@ def _attribute(plan: EvalPlan) -> None:
         rows = {}
         for label, swap in [(base_name, None), *((f"{g} from {donor}", [g]) for g in groups), (donor, groups)]:
             split = base if swap is None else swap_groups(base, donor, swap)
-            rows[label] = r = _run_one(e, e.env.replace(randomization=split), plan)
+            rows[label] = r = _run_one(e, e.env.replace(randomization=split), plan, ray_eval=ray_eval)
             print(f"{e.name:>24} {label:>22}: success {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]")
         runs[e.name] = {"base": base_name, "groups": groups, "env": e.env.replace(randomization=base).to_dict(),
                         "rows": rows}

@@ -40,6 +40,7 @@ def _split_run_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--splits-file", default=None)
+    p.add_argument("--ray-address", default=None)
     p.add_argument("-h", "--help", action="store_true")
     return p.parse_known_args(list(argv))
 
@@ -56,6 +57,8 @@ HEADER = (
     "  --splits-file F   add the randomisation splits of F (JSON, the schema of assets/splits/splits.json);\n"
     "                    their names become valid in --randomization and --eval-splits, and the run\n"
     "                    stores their specs, so eval and --resume need no file\n"
+    "  --ray-address A   with --collector ray: join this Ray cluster (auto or HOST:PORT); default: a\n"
+    "                    local Ray for the run (--collector ray --num-envs K: K Ray actors collect)\n"
 )
 
 
@@ -251,6 +254,10 @@ def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
         run_args.time_limit_minutes = extra.time_limit_minutes
         run_args.device = extra.device
         return None, run_args
+    if run_args.ray_address is not None:
+        from robo_asym.distributed.session import check_address
+
+        check_address(run_args.ray_address)
     if not run_args.out:
         raise ValueError("--out RUN_DIR is required (or --resume RUN_DIR)")
     cfg = tyro_parse(_CliConfig, rest, _CliConfig(train=base), "robo-asym train").train
@@ -267,14 +274,19 @@ def train_main(argv: Sequence[str]) -> int:
         if run.resume:
             trainer = Trainer(None, Path(run.resume), resume=True, total_steps=run.total_steps,
                               time_limit_minutes=run.time_limit_minutes, device=run.device,
-                              progress=not run.no_progress)
+                              progress=not run.no_progress, ray_address=run.ray_address)
         else:
             if not run.preset:
                 print(f"robo-asym train: no --preset given: the TrainConfig defaults (task {cfg.task}, "
                       f"{cfg.total_steps} steps, critic {cfg.agent.critic}); presets: {available_presets()}",
                       file=sys.stderr)
-            trainer = Trainer(cfg, Path(run.out), overwrite=run.overwrite, progress=not run.no_progress)
-    except ValueError as exc:
+            if cfg.collector == "ray":
+                from robo_asym.distributed.session import require_ray
+
+                require_ray()
+            trainer = Trainer(cfg, Path(run.out), overwrite=run.overwrite, progress=not run.no_progress,
+                              ray_address=run.ray_address)
+    except (ValueError, ImportError) as exc:  # ImportError: an optional extra (ray) is missing
         print(f"robo-asym train: error: {exc}", file=sys.stderr)
         return 2
     from robo_asym.train.loop import TrainingStopped

@@ -41,6 +41,7 @@ import threading
 import time
 import warnings
 from collections import deque
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -190,7 +191,8 @@ class Trainer:
 
     def __init__(self, cfg: TrainConfig | None, run_dir: str | Path, *, resume: bool = False,
                  overwrite: bool = False, progress: bool = True, total_steps: int | None = None,
-                 time_limit_minutes: float | None = None, device: str | None = None) -> None:
+                 time_limit_minutes: float | None = None, device: str | None = None,
+                 ray_address: str | None = None) -> None:
         self.run_dir = Path(run_dir)
         self.latest_path = self.run_dir / "checkpoints" / "latest.pt"
         ckpt = load_checkpoint(self.latest_path) if resume else None
@@ -212,8 +214,8 @@ class Trainer:
         self.agent = AsymmetricAgent(cfg.agent, obs_spec, self.device, self.generator)
         self.replay = EpisodeReplay(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
         self.reward_fn = functools.partial(sparse_goal_reward, threshold=self.task.distance_threshold)
-        self.pool = EnvPool(cfg.env, cfg.num_envs, self.seeds["envs"])
         self.obs_spec = obs_spec
+        self.pool = self._make_collector(ray_address)
         self.demo_policy = ExpertPolicy(cfg.task)
         self.env_steps = 0
         self.episodes = 0
@@ -233,6 +235,19 @@ class Trainer:
             })
         self.logger = make_logger(self.run_dir)
         self.progress = ProgressLine(cfg.total_steps, every_steps=cfg.log_every) if progress else None
+
+    def _make_collector(self, ray_address: str | None) -> Any:
+        """The in-process / AsyncVectorEnv pool, or (collector ray) the Ray workers."""
+        cfg = self.cfg
+        if cfg.collector == "local":
+            if ray_address is not None:
+                raise ValueError("--ray-address needs --collector ray")
+            return EnvPool(cfg.env, cfg.num_envs, self.seeds["envs"])
+        from robo_asym.distributed.collector import RayCollector
+
+        self._remote_mode: str | None = None
+        return RayCollector(cfg.env, cfg.num_envs, self.seeds["envs"], cfg.agent.to_dict(), self.obs_spec,
+                            broadcast_every=cfg.broadcast_every, demo_noise=cfg.demo_noise, address=ray_address)
 
     # ------------------------------------------------------------------ checkpoints
     def _payload(self) -> dict[str, Any]:
@@ -368,9 +383,13 @@ class Trainer:
                     stopped_by = "time_limit"
                     print(f"time limit of {cfg.time_limit_minutes} min reached at {self.env_steps} env steps")
                     break
-                demo = self.episodes < cfg.demo_episodes
-                info = self._collect_episode(buf, demo, clock)
-                self._on_episode_end(buf, demo, info, schedule, clock, stop)
+                if cfg.collector == "ray":
+                    episodes, info, demo = self._collect_remote(clock)
+                else:
+                    demo = self.episodes < cfg.demo_episodes
+                    info = self._collect_episode(buf, demo, clock)
+                    episodes = buf.episodes()
+                self._on_episode_end(episodes, demo, info, schedule, clock, stop)
         except NonFiniteLossError as exc:
             self._close()
             raise TrainingStopped(
@@ -391,7 +410,6 @@ class Trainer:
     def _collect_episode(self, buf: EpisodeBuffer, demo: bool, clock: _Clock) -> dict[str, Any]:
         """Step all envs through one episode (expert, warm-up or actor actions), updating as scheduled."""
         cfg, K = self.cfg, self.cfg.num_envs
-        min_episodes = max(1, math.ceil(cfg.batch_size / 8))
         obs, _ = self.pool.reset()
         buf.start(obs)
         hidden = self.agent.initial_hidden(K)
@@ -410,27 +428,66 @@ class Trainer:
             buf.add(action, reward, obs)
             first[:] = False
             self.env_steps += K
-            if self.env_steps >= cfg.warmup_steps and self.replay.num_episodes >= min_episodes:
-                self.pending_updates += cfg.updates_per_step * K
-                while self.pending_updates >= 1.0:
-                    self._update()
-                    self.pending_updates -= 1.0
+            self._update_for(K)
             if self.progress is not None:
                 self.progress.update(self.env_steps, self._progress_fields(clock.start, clock.steps_start))
             if done.all():
                 break
         return info
 
-    def _on_episode_end(self, buf: EpisodeBuffer, demo: bool, info: dict[str, Any], schedule: _Schedule,
+    def _update_for(self, steps: int) -> None:
+        """The updates ``steps`` new env steps earn (``updates_per_step`` each), once learning has started."""
+        cfg = self.cfg
+        if self.env_steps >= cfg.warmup_steps and self.replay.num_episodes >= max(1, math.ceil(cfg.batch_size / 8)):
+            self.pending_updates += cfg.updates_per_step * steps
+            while self.pending_updates >= 1.0:
+                self._update()
+                self.pending_updates -= 1.0
+
+    def _launch_remote(self) -> None:
+        """Send the Ray workers their next episodes: expert, warm-up or actor, by what was sent so far."""
+        cfg, col = self.cfg, self.pool
+        if self._remote_mode is None:  # the first round of this sitting
+            self._launched = (self.episodes, self.env_steps)
+            col.broadcast(cpu_state(self.agent.policy.state_dict()), self.agent.num_updates, force=True)
+        episodes, steps = self._launched
+        mode = "demo" if episodes < cfg.demo_episodes else "warmup" if steps < cfg.warmup_steps else "actor"
+        col.launch(mode)
+        self._remote_mode = mode
+        self._launched = (episodes + col.num_envs, steps + col.num_envs * self.task.max_episode_steps)
+
+    def _collect_remote(self, clock: _Clock) -> tuple[list[dict[str, Any]], dict[str, Any], bool]:
+        """The whole episodes of the round in flight; the next round starts (newest weights when due)
+        before this round's updates, so the workers collect while the learner learns."""
+        col = self.pool
+        if self._remote_mode is None:
+            self._launch_remote()
+        mode = self._remote_mode
+        eps = col.gather()
+        col.broadcast(cpu_state(self.agent.policy.state_dict()), self.agent.num_updates)
+        self._launch_remote()
+        steps = sum(len(e["action"]) for e in eps)
+        if eps:
+            self.last_metrics["collect/weight_lag_updates"] = float(np.mean(
+                [self.agent.num_updates - e["version"] for e in eps]))
+        self.last_metrics["collect/workers_replaced"] = float(col.replaced)
+        self.env_steps += steps
+        self._update_for(steps)
+        if self.progress is not None:
+            self.progress.update(self.env_steps, self._progress_fields(clock.start, clock.steps_start))
+        info = {"is_success": np.array([e["success"] for e in eps], dtype=np.float32)}
+        return [{"obs": e["obs"], "action": e["action"]} for e in eps], info, mode == "demo"
+
+    def _on_episode_end(self, episodes: list[dict[str, Any]], demo: bool, info: dict[str, Any], schedule: _Schedule,
                         clock: _Clock, stop: _StopRequest) -> None:
         """Store the episodes, then evaluate, log, record and checkpoint as scheduled; honour a Ctrl-C."""
         cfg, K = self.cfg, self.cfg.num_envs
-        for ep in buf.episodes():
-            ep.pop("reward")
+        for ep in episodes:
+            ep.pop("reward", None)
             self.replay.add_episode(ep, demo=demo)
             self.agent.update_normalizers(ep["obs"])
         self.recent_success.extend(info["is_success"].tolist())
-        self.episodes += K
+        self.episodes += len(episodes)
         extra: dict[str, Any] = {}
         if schedule.due("eval", self.env_steps):
             extra = self.evaluate()
@@ -559,6 +616,15 @@ def drop_rows_after(path: Path, env_steps: int) -> None:
         print(f"metrics.jsonl: dropped {len(lines) - len(keep)} row(s) logged after the checkpoint "
               f"at {env_steps} steps")
         atomic_write_text(path, "".join(ln + "\n" for ln in keep))
+
+
+def cpu_state(state: Any) -> Any:
+    """A (nested) state dict with every tensor on the CPU (what Ray workers are sent)."""
+    if isinstance(state, torch.Tensor):
+        return state.detach().cpu()
+    if isinstance(state, Mapping):
+        return {k: cpu_state(v) for k, v in state.items()}
+    return state
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:

@@ -1,0 +1,357 @@
+"""``robo-asym sweep``: several seeds (and settings) of one preset on Ray Tune, one ordinary
+``train`` run directory per trial, then one table and one figure across seeds.
+
+    robo-asym sweep --preset reach-pixels --seeds 0,1,2 --grid critic=state,history-state \\
+        --out runs/sweeps/reach [--ray-address auto] [--cpus-per-trial 1] [--gpus-per-trial 0] \\
+        [-- --total-steps 20000 ...]           # anything after -- goes to every trial's train
+    robo-asym sweep --resume runs/sweeps/reach  # after an interruption: finished trials stay,
+                                                # interrupted ones resume from their checkpoint
+    robo-asym sweep --report runs/sweeps/reach  # the table and figure again, from the runs alone
+
+Layout of ``--out``: ``sweep_spec.json`` (the spec), ``runs/<trial>/`` (train run directories),
+``tune/`` (Ray Tune's experiment state), ``sweep.md`` / ``sweep.json`` report and ``sweep.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import re
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from robo_asym.io import atomic_write, atomic_write_json, atomic_write_text, git_revision, machine_info
+
+SPEC_FILE = "sweep_spec.json"
+TUNE_NAME = "tune"
+
+# two-sided 95% Student-t quantiles by degrees of freedom (n seeds - 1); beyond 30, the normal's
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+         2.045, 2.042)
+
+
+def t_interval(values: Sequence[float]) -> tuple[float, float, float]:
+    """Mean and 95% Student-t interval of the mean across seeds (clipped to [0, 1]; one seed: [mean, mean])."""
+    n = len(values)
+    if n == 0:
+        raise ValueError("no values")
+    mean = sum(values) / n
+    if n == 1:
+        return mean, mean, mean
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    t = _T975[n - 2] if n - 2 < len(_T975) else 1.960
+    half = t * sd / math.sqrt(n)
+    return mean, max(0.0, mean - half), min(1.0, mean + half)
+
+
+@dataclass(frozen=True)
+class Trial:
+    name: str
+    """``critic=state seed=0``: the grid values that make this trial."""
+    values: dict[str, str]
+    argv: list[str]
+    """``robo-asym train`` arguments, without ``--out``."""
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    preset: str
+    seeds: list[int]
+    grid: dict[str, list[str]] = field(default_factory=dict)
+    train_args: list[str] = field(default_factory=list)
+    cpus_per_trial: float = 1.0
+    gpus_per_trial: float = 0.0
+
+    def trials(self) -> list[Trial]:
+        keys = list(self.grid)
+        out = []
+        for combo in itertools.product(*(self.grid[k] for k in keys)):
+            for seed in self.seeds:
+                values = {**dict(zip(keys, combo)), "seed": str(seed)}
+                argv = ["--preset", self.preset, *self.train_args, "--seed", str(seed)]
+                for k, v in zip(keys, combo):
+                    argv += [f"--{k.replace('_', '-')}", v]
+                out.append(Trial(" ".join(f"{k}={v}" for k, v in values.items()), values, argv))
+        return out
+
+
+def trial_dir(out: Path, trial: Trial) -> Path:
+    return out / "runs" / re.sub(r"[^A-Za-z0-9.+-]+", "_", "_".join(f"{k}-{v}" for k, v in trial.values.items()))
+
+
+def parse_grid(items: Sequence[str]) -> dict[str, list[str]]:
+    """``["critic=state,history-state", ...]`` -> ``{"critic": ["state", "history-state"]}``."""
+    grid: dict[str, list[str]] = {}
+    for item in items:
+        key, sep, vals = item.partition("=")
+        values = [v for v in vals.split(",") if v]
+        if not sep or not key or not values:
+            raise ValueError(f"--grid takes FIELD=V1,V2,... (e.g. critic=state,history-state), got {item!r}")
+        key = key.lstrip("-").replace("-", "_")
+        if key == "seed":
+            raise ValueError("give seeds with --seeds, not --grid seed=...")
+        if key in grid:
+            raise ValueError(f"--grid names {key!r} twice")
+        grid[key] = values
+    return grid
+
+
+def parse_seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError as exc:
+        raise ValueError(f"--seeds takes comma-separated integers (e.g. 0,1,2), got {text!r}") from exc
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds needs one or more distinct seeds, got {text!r}")
+    return seeds
+
+
+def validate(spec: SweepSpec) -> None:
+    """Every trial's train arguments parse (bad fields and values are refused before Ray starts)."""
+    from robo_asym.config import available_presets
+    from robo_asym.train.cli import parse
+
+    if spec.preset not in available_presets():
+        raise ValueError(f"unknown preset {spec.preset!r}; valid: {available_presets()}")
+    if spec.cpus_per_trial <= 0 or spec.gpus_per_trial < 0:
+        raise ValueError(f"--cpus-per-trial must be > 0 and --gpus-per-trial >= 0, got "
+                         f"{spec.cpus_per_trial} and {spec.gpus_per_trial}")
+    for trial in spec.trials():
+        try:
+            parse([*trial.argv, "--out", "unused"])
+        except ValueError as exc:
+            raise ValueError(f"trial {trial.name!r}: {exc}") from exc
+
+
+# ---------------------------------------------------------------------------------------------- trials
+def run_trial(argv: list[str], run_dir: str) -> dict[str, Any]:
+    """One trial: a finished run is kept, an interrupted one resumed from its checkpoint, else started."""
+    from robo_asym.train.cli import train_main
+
+    d = Path(run_dir)
+    summary = _summary(d)
+    if summary is None or summary["final"].get("stopped_by") != "total_steps":
+        if (d / "checkpoints" / "latest.pt").is_file():
+            code = train_main(["--resume", str(d), "--no-progress"])
+        else:
+            code = train_main([*argv, "--out", str(d), "--overwrite", "--no-progress"])
+        if code != 0:
+            raise RuntimeError(f"train exited with status {code} in {d}")
+        summary = _summary(d)
+    final = summary["final"] if summary else {}
+    return {k: v for k, v in final.items() if isinstance(v, (int, float))}
+
+
+def _trainable(config: dict[str, Any]) -> None:
+    """Tune's function trainable: ``config["trial"]`` holds one trial's train arguments and run directory."""
+    from ray import tune
+
+    trial = config["trial"]
+    tune.report(run_trial(trial["argv"], trial["run_dir"]))
+
+
+def _summary(run_dir: Path) -> dict[str, Any] | None:
+    path = run_dir / "summary.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume: bool = False) -> dict[str, Any]:
+    """Run (or resume) every trial on Ray Tune, then write the report."""
+    from robo_asym.distributed.session import ray_session
+
+    out = out.resolve()
+    trials = spec.trials()
+    from ray import tune
+
+    param = {"trial": tune.grid_search([{"name": t.name, "argv": t.argv, "run_dir": str(trial_dir(out, t))}
+                                    for t in trials])}
+    with ray_session(address):
+        wrapped = tune.with_resources(_trainable, {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial})
+        path = out / TUNE_NAME
+        if resume and tune.Tuner.can_restore(str(path)):
+            tuner = tune.Tuner.restore(str(path), trainable=wrapped, resume_unfinished=True, resume_errored=True,
+                                       param_space=param)
+        else:
+            tuner = tune.Tuner(wrapped, param_space=param, run_config=tune.RunConfig(
+                name=TUNE_NAME, storage_path=str(out), verbose=0,
+                failure_config=tune.FailureConfig(max_failures=0)))
+        grid = tuner.fit()
+        errors = [str(r.error) for r in grid if r.error is not None]
+    report = write_report(out)
+    if errors:
+        raise RuntimeError(f"{len(errors)} trial(s) failed (resume with robo-asym sweep --resume {out}): "
+                           + "; ".join(errors))
+    return report
+
+
+# ---------------------------------------------------------------------------------------------- report
+def _trial_evals(run_dir: Path) -> list[dict[str, Any]]:
+    from robo_asym.train.loop import read_metrics
+
+    if not (run_dir / "metrics.jsonl").is_file():
+        return []
+    return [r for r in read_metrics(run_dir) if any(k.startswith("eval/") for k in r)]
+
+
+def collect(out: Path) -> dict[str, Any]:
+    """Per configuration (grid values but the seed): per split, success against env steps, mean and
+    95% interval across the seeds that reached that step; and each seed's last evaluation."""
+    spec = load_spec(out)
+    configs: dict[str, dict[str, Any]] = {}
+    for t in spec.trials():
+        label = " ".join(f"{k}={v}" for k, v in t.values.items() if k != "seed") or spec.preset
+        c = configs.setdefault(label, {"seeds": {}, "values": {k: v for k, v in t.values.items() if k != "seed"}})
+        c["seeds"][t.values["seed"]] = {"run_dir": str(trial_dir(out, t)), "evals": _trial_evals(trial_dir(out, t)),
+                                        "finished": (_summary(trial_dir(out, t)) or {}).get("final", {})
+                                        .get("stopped_by") == "total_steps"}
+    for c in configs.values():
+        splits = sorted({k.split("/")[1] for s in c["seeds"].values() for r in s["evals"] for k in r
+                         if k.startswith("eval/") and k.endswith("/success_rate")})
+        c["curves"] = {}
+        c["final"] = {}
+        for split in splits:
+            key = f"eval/{split}/success_rate"
+            by_step: dict[int, list[float]] = {}
+            for s in c["seeds"].values():
+                for r in s["evals"]:
+                    if key in r:
+                        by_step.setdefault(int(r["env_steps"]), []).append(float(r[key]))
+            c["curves"][split] = [{"env_steps": st, "n": len(v), **dict(zip(("mean", "lo", "hi"), t_interval(v)))}
+                                  for st, v in sorted(by_step.items())]
+            last = [s["evals"][-1][key] for s in c["seeds"].values() if s["evals"] and key in s["evals"][-1]]
+            steps = [s["evals"][-1]["env_steps"] for s in c["seeds"].values() if s["evals"]]
+            if last:
+                m, lo, hi = t_interval(last)
+                c["final"][split] = {"mean": m, "lo": lo, "hi": hi, "n": len(last), "per_seed": last,
+                                     "env_steps": sorted(set(steps))}
+    return {"preset": spec.preset, "spec": asdict(spec), "configs": configs, "revision": git_revision(),
+            "machine": machine_info()}
+
+
+def write_report(out: Path) -> dict[str, Any]:
+    """``sweep.json``, ``sweep.md`` and ``sweep.png`` in ``out``, from its run directories alone."""
+    report = collect(out)
+    atomic_write_json(out / "sweep.json", report)
+    lines = [f"# Sweep of {report['preset']} ({len(report['spec']['seeds'])} seeds per configuration)", "",
+             "Last in-run evaluation of each seed: mean and 95% Student-t interval across seeds.", "",
+             "| configuration | split | success (95% CI) | seeds | env steps | finished |", "|---|---|---|---|---|---|"]
+    for label, c in report["configs"].items():
+        done = sum(s["finished"] for s in c["seeds"].values())
+        for split, f in c["final"].items():
+            lines.append(f"| {label} | {split} | {f['mean']:.2f} [{f['lo']:.2f}, {f['hi']:.2f}] | {f['n']} | "
+                         f"{'/'.join(str(s) for s in f['env_steps'])} | {done}/{len(c['seeds'])} |")
+    text = "\n".join(lines) + "\n"
+    atomic_write_text(out / "sweep.md", text)
+    _plot(report, out / "sweep.png")
+    print(text)
+    return report
+
+
+def _plot(report: dict[str, Any], path: Path) -> None:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    splits = sorted({s for c in report["configs"].values() for s in c["curves"]}) or ["(none)"]
+    fig, axes = plt.subplots(1, len(splits), figsize=(5.5 * len(splits), 4.2), squeeze=False, sharey=True)
+    for ax, split in zip(axes[0], splits):
+        for label, c in report["configs"].items():
+            pts = c["curves"].get(split, [])
+            if not pts:
+                continue
+            x = [p["env_steps"] for p in pts]
+            line, = ax.plot(x, [p["mean"] for p in pts], marker="o", ms=3,
+                            label=f"{label} (n={max(p['n'] for p in pts)})")
+            ax.fill_between(x, [p["lo"] for p in pts], [p["hi"] for p in pts], alpha=0.2, color=line.get_color())
+        ax.set_title(f"split: {split}")
+        ax.set_xlabel("env steps")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("in-run eval success (mean, 95% t-interval over seeds)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(3, len(labels)), frameon=False)
+    fig.suptitle(f"Sweep of {report['preset']}: seeds {report['spec']['seeds']}")
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def save_spec(out: Path, spec: SweepSpec) -> None:
+    path = out / SPEC_FILE
+    if path.is_file():
+        if load_spec(out) != spec:
+            raise ValueError(f"{out} holds another sweep ({path}); resume it with robo-asym sweep --resume {out}, "
+                             "or choose another --out")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(path, asdict(spec))
+
+
+def load_spec(out: Path) -> SweepSpec:
+    path = out / SPEC_FILE
+    if not path.is_file():
+        raise ValueError(f"{out} is not a sweep directory (no {SPEC_FILE})")
+    return SweepSpec(**json.loads(path.read_text()))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="robo-asym sweep", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", help="train preset of every trial")
+    p.add_argument("--seeds", default="0,1,2", help="comma-separated run seeds (default: 0,1,2)")
+    p.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2",
+                   help="a train flag and its values (repeatable; trials: every combination x every seed)")
+    p.add_argument("--out", help="sweep directory (new, or the same spec again to continue it)")
+    p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR after an interruption")
+    p.add_argument("--report", metavar="DIR", help="only rewrite DIR's table and figure from its run directories")
+    p.add_argument("--ray-address", default=None, help="join a running cluster (auto or HOST:PORT); default: a "
+                   "local Ray, shut down at the end")
+    p.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs Ray reserves per trial (default: 1)")
+    p.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs Ray reserves per trial (default: 0)")
+    return p
+
+
+def sweep_main(argv: Sequence[str]) -> int:
+    argv = list(argv)
+    train_args = argv[argv.index("--") + 1:] if "--" in argv else []
+    own = argv[:argv.index("--")] if "--" in argv else argv
+    try:
+        args = build_parser().parse_args(own)
+        if args.report:
+            write_report(Path(args.report))
+            return 0
+        from robo_asym.distributed.session import check_address, require_ray
+
+        check_address(args.ray_address)
+        if args.resume:
+            out, resume = Path(args.resume), True
+            spec = load_spec(out)
+        else:
+            if not args.preset or not args.out:
+                raise ValueError("--preset and --out are required (or --resume DIR / --report DIR)")
+            spec = SweepSpec(preset=args.preset, seeds=parse_seeds(args.seeds), grid=parse_grid(args.grid),
+                             train_args=train_args, cpus_per_trial=args.cpus_per_trial,
+                             gpus_per_trial=args.gpus_per_trial)
+            out, resume = Path(args.out), (Path(args.out) / SPEC_FILE).is_file()
+        validate(spec)
+        require_ray()
+        save_spec(out, spec)
+        print(f"sweep: {len(spec.trials())} trials of {spec.preset} in {out}", file=sys.stderr)
+        run_sweep(spec, out, address=args.ray_address, resume=resume)
+    except (ValueError, ImportError, RuntimeError) as exc:
+        print(f"robo-asym sweep: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
