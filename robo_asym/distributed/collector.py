@@ -57,6 +57,11 @@ class _CollectWorker:
         self.demo_noise = demo_noise
         self.version = -1
 
+    def pid(self) -> int:
+        import os
+
+        return os.getpid()
+
     def set_weights(self, state: Mapping[str, Any], version: int) -> int:
         self.policy.load_state_dict(state)
         self.version = version

@@ -452,13 +452,16 @@ def _split_rows(plan: EvalPlan, recorder, ray_eval=None) -> dict[str, Any]:
 
 
 def _write_report(plan: EvalPlan, report: dict[str, Any]) -> None:
-    from robo_asym.evaluation.report import bar_chart, markdown_table, write_markdown
+    from robo_asym.evaluation.report import bar_chart, markdown_table, run_label, write_markdown
 
     table = {n: r["splits"] for n, r in report["runs"].items()}
+    # the chart's legend says what each run is (critic, recipe, seed), not only its directory name
+    legend = {(f"{n}: {run_label(r['config'])}" if (r.get("config") or {}).get("agent") else n): r["splits"]
+              for n, r in report["runs"].items()}
     atomic_write_json(plan.out / "eval.json", report)
     write_markdown(plan.out / "eval.md", f"# Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)\n\n"
                    + markdown_table(table))
-    bar_chart(table, plan.out / "eval.png", title=f"Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)")
+    bar_chart(legend, plan.out / "eval.png", title=f"Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)")
 
 
 def _sweep_env(base: EnvConfig, factor: str, level: float) -> EnvConfig:

@@ -1,0 +1,124 @@
+"""Ray scale-out on this machine (not a test): evaluation episodes/s with K Ray workers against the
+serial backend (and the identical figures), training collection env steps/s with
+``--collector ray`` against the in-process collector, and each Ray worker's resident memory.
+
+    .venv/bin/python eval/ray_bench.py runs/bench/reach-pixels-s0 --episodes 20 --workers 2 \\
+        --json eval/results/ray_bench.json
+
+Run it alone on the machine: anything beside it changes every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _eval(run: str, episodes: int, out: Path, extra: list[str]) -> tuple[float, dict[str, Any]]:
+    from robo_asym.evaluation.cli import build_parser, execute, validate
+
+    plan = validate(build_parser().parse_args([run, "--splits", "train", "--episodes", str(episodes), "--seed", "0",
+                                               "--out", str(out), *extra]))
+    t0 = time.perf_counter()
+    execute(plan)
+    wall = time.perf_counter() - t0
+    return wall, json.loads((out / "eval.json").read_text())["runs"]
+
+
+def eval_bench(run: str, episodes: int, workers: int, tmp: Path) -> dict[str, Any]:
+    from robo_asym.distributed.evaluation import RayEvaluator
+    from robo_asym.distributed.session import ray_session
+
+    serial_s, serial = _eval(run, episodes, tmp / "serial", [])
+    t0 = time.perf_counter()
+    with ray_session(None, num_cpus=workers) as ray:
+        start_s = time.perf_counter() - t0
+        ray_s, on_ray = _eval(run, episodes, tmp / "ray", ["--backend", "ray", "--num-workers", str(workers)])
+        # the same workers again, for their memory with the policy loaded and one episode rendered
+        from robo_asym.evaluation.cli import build_parser, validate
+
+        entry = validate(build_parser().parse_args([run, "--out", str(tmp / "probe")])).entries[0]
+        probe = RayEvaluator(workers)
+        rows = probe.episodes(entry.name, entry.target, entry.expert, entry.env.replace(randomization="train"),
+                              workers, 0)
+        pids = ray.get([a.pid.remote() for a in probe.actors(entry.name, entry.target, entry.expert)])
+        rss = [_rss_mib(p) for p in pids]
+        probe.close()
+        assert len(rows) == workers
+    return {"episodes": episodes, "workers": workers, "serial_s": serial_s, "ray_s": ray_s, "ray_start_s": start_s,
+            "serial_episodes_per_s": episodes / serial_s, "ray_episodes_per_s": episodes / ray_s,
+            "speedup": serial_s / ray_s, "identical": serial == on_ray, "worker_rss_mib": rss,
+            "success": {k: v["splits"]["train"]["success_rate"] for k, v in serial.items()}}
+
+
+def collect_bench(steps: int, workers: int, tmp: Path) -> dict[str, Any]:
+    from robo_asym.config import load_preset
+    from robo_asym.train.loop import Trainer
+
+    base = load_preset("reach-pixels")
+    base = dataclasses.replace(base, total_steps=steps, warmup_steps=0, demo_episodes=0, eval_every=0,
+                               eval_episodes=1, checkpoint_every=0, rerun_every=0, updates_per_step=0.01,
+                               agent=dataclasses.replace(base.agent, bc_weight=0.0))
+    rows = {}
+    for name, cfg in (("in-process, 1 env", dataclasses.replace(base, num_envs=1)),
+                      (f"AsyncVectorEnv, {workers} envs", dataclasses.replace(base, num_envs=workers)),
+                      (f"ray, {workers} workers", dataclasses.replace(base, num_envs=workers, collector="ray"))):
+        trainer = Trainer(cfg, tmp / name.replace(" ", "_").replace(",", ""), progress=False)
+        rss = None
+        if cfg.collector == "ray":
+            rss = [_rss_mib(p) for p in trainer.pool.ray.get([a.pid.remote() for a in trainer.pool.actors])]
+        t0 = time.perf_counter()
+        summary = trainer.run()
+        wall = time.perf_counter() - t0
+        rows[name] = {"env_steps": summary["env_steps"], "updates": summary["updates"], "wall_s": wall,
+                      "env_steps_per_s": summary["charts/sps"], "worker_rss_mib": rss,
+                      "weight_lag_updates": summary.get("collect/weight_lag_updates")}
+    return {"steps": steps, "updates_per_step": 0.01, "preset": "reach-pixels (84x84, actor acting from step 0)",
+            "rows": rows}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", help="a trained run to evaluate (e.g. runs/bench/reach-pixels-s0)")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--collect-steps", type=int, default=1500)
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+
+    from robo_asym.io import atomic_write_json, git_revision, machine_info
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ev = eval_bench(args.run, args.episodes, args.workers, Path(tmp))
+        col = collect_bench(args.collect_steps, args.workers, Path(tmp))
+    print(f"eval, {ev['episodes']} episodes: serial {ev['serial_episodes_per_s']:.2f} ep/s, ray x{ev['workers']} "
+          f"{ev['ray_episodes_per_s']:.2f} ep/s (speedup {ev['speedup']:.2f}x, Ray start {ev['ray_start_s']:.1f} s "
+          f"not included), identical figures: {ev['identical']}, "
+          f"worker RSS {[round(x) for x in ev['worker_rss_mib']]} MiB")
+    for name, r in col["rows"].items():
+        print(f"collect {name:>26}: {r['env_steps_per_s']:.1f} env steps/s ({r['updates']} updates)"
+              + (f", worker RSS {[round(x) for x in r['worker_rss_mib']]} MiB" if r["worker_rss_mib"] else ""))
+    if args.json:
+        atomic_write_json(args.json, {"eval": ev, "collect": col, "revision": git_revision(),
+                                      "machine": machine_info(), "run": args.run})
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
