@@ -34,6 +34,7 @@ import dataclasses
 import functools
 import json
 import math
+import os
 import shutil
 import signal
 import sys
@@ -115,9 +116,36 @@ def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite:
     check_encoder_precision(cfg.agent.encoder_precision, device)
     if not resume:
         prepare_run_dir(run_dir, overwrite)
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
+    threads = cfg.torch_threads or usable_cpus()
+    torch.set_num_threads(threads)
+    warning = busy_cores_warning(threads)
+    if warning:
+        print(f"robo-asym train: warning: {warning}", file=sys.stderr)
     return device
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask; os.cpu_count() where there is none)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def busy_cores_warning(threads: int, load: float | None = None, cpus: int | None = None) -> str | None:
+    """One line when the 1-minute load average says other work already uses half the CPUs or more:
+    torch's intra-op threads then compete with it (measured in eval/RESULTS.md), else None."""
+    if load is None:
+        try:
+            load = os.getloadavg()[0]
+        except OSError:
+            return None
+    cpus = usable_cpus() if cpus is None else cpus
+    if load < 0.5 * cpus:
+        return None
+    return (f"the cores are busy (1-minute load average {load:.1f} on {cpus} CPUs); this run's {threads} torch "
+            f"thread(s) will compete with that work and both slow down far more than sharing explains. Train "
+            "alone, or pass --torch-threads 1 beside other jobs")
 
 
 def _derive_seeds(seed: int) -> dict[str, int]:

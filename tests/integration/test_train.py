@@ -480,3 +480,12 @@ def test_progress_without_a_terminal_writes_one_line_per_log_period():
     lines = stream.getvalue().splitlines()
     assert len(lines) == 11  # steps 0, 100, ..., 1000: not one line per call
     assert "elapsed 0:00:00" in lines[1] and " eta " in lines[1]
+
+
+def test_busy_cores_warning_names_the_load_and_the_remedy():
+    from robo_asym.train.loop import busy_cores_warning
+
+    assert busy_cores_warning(2, load=0.9, cpus=2) is None
+    msg = busy_cores_warning(2, load=1.5, cpus=2)
+    assert msg.startswith("the cores are busy (1-minute load average 1.5 on 2 CPUs); this run's 2 torch thread(s)")
+    assert msg.endswith("pass --torch-threads 1 beside other jobs")
