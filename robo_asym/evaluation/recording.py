@@ -9,6 +9,11 @@ Per-step values are buffered and sent with ``send_columns``, one chunk per entit
 ``log`` call per entity and step: at the end of the episode that takes the buffer past
 :data:`FLUSH_BYTES` (short episodes share chunks) and at :meth:`RolloutRecorder.close`. A geom's
 pose is sent only when it changed, so the table and the robot's base cost one row, not one per step.
+The geoms' shapes and colours are read at every episode's first frame (randomisation changes them:
+distractors appear, change shape and size or are parked, textures and colours are redrawn) and a
+geom's row is sent only where its look changed: its whole shape, a mesh's colour alone (the other
+fields of that row are null: not logged, so the mesh sent before stands), or the empty fields of the
+archetype it no longer has. All of a geom's shape rows share one chunk, as its poses do.
 
 One file per process: pass a distinct path per worker.
 """
@@ -16,6 +21,7 @@ One file per process: pass a distinct path per worker.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -63,8 +69,11 @@ TIMELINES: tuple[tuple[str, str, str], ...] = (
 SCHEMA: tuple[Entity, ...] = (
     Entity(IMAGE, "EncodedImage (JPEG)", "per frame", "the actor's image: what the policy saw, noise and flicker "
            "included"),
-    Entity(f"{GEOMS}/<geom>", "Mesh3D or Boxes3D; Transform3D", "static; pose when it changes",
-           "MuJoCo's visible mesh and box geoms (robot, table, block, distractors) in world coordinates (m)"),
+    Entity(f"{GEOMS}/<geom>", "Mesh3D, Boxes3D, Ellipsoids3D (spheres) or Cylinders3D; Transform3D",
+           "at an episode's first frame where its shape or colour changed; pose when it changes",
+           "the geoms MuJoCo draws (mesh, box, sphere and cylinder geoms in geom groups 0-2 with alpha > 0: robot, "
+           "table, block, the episode's distractors) in world coordinates (m), coloured by their rgba times their "
+           "texture's mean colour; a geom the episode does not draw (a parked distractor) is emptied"),
     Entity(GOAL_POINT, "Points3D", "per episode", "the desired goal (m)"),
     Entity(f"{TRAJECTORY}/{{{','.join(TRAJECTORY_NAMES)}}}", "LineStrips3D", "per frame",
            "gripper, object (gripper on reach) and goal positions so far in the episode (m)"),
@@ -215,14 +224,15 @@ class RolloutRecorder:
         self.flush_bytes = flush_bytes
         self.global_step = 0
         self.episodes = 0
-        self._scene_logged = False
-        self._geoms: list[tuple[int, str]] = []
-        self._geom_ids = np.zeros(0, dtype=np.int64)
-        self._last_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._looks: dict[str, tuple | None] = {}  # geom entity path -> its last look sent (None: not drawn)
+        self._pose_slot: dict[str, int] = {}  # geom entity path -> its row in _last_pos / _last_mat
+        self._last_pos = np.zeros((0, 3))  # the last pose sent per slot (NaN: none)
+        self._last_mat = np.zeros((0, 9))
+        self._drawn: tuple[list[str], np.ndarray, np.ndarray] = ([], np.zeros(0, np.int64), np.zeros(0, np.int64))
         self._table_top = 0.0
         self._ep: dict[str, Any] | None = None
         self._source: dict[str, str] = {}
-        self._pending: dict[str, _Column] = {}
+        self._pending: dict[tuple[str, str], _Column] = {}
         self._pending_bytes = 0
         self._dt = 0.04
 
@@ -231,66 +241,75 @@ class RolloutRecorder:
         one file can hold several rows of an evaluation and each episode says which it belongs to."""
         self._source = {_safe(k): str(v) for k, v in labels.items()}
 
-    # ------------------------------------------------------------------ scene
-    def _log_scene(self, env: Any) -> None:
-        import mujoco
-
-        rr, m = self.rr, env.model
+    # ------------------------------------------------------------------ world
+    def _log_world(self, env: Any) -> None:
+        """Queue, at the episode's first frame, the row of each geom whose look differs from the last one
+        sent: its whole shape, a mesh's colour alone, and the emptied fields of the archetype it no longer
+        has (not drawn now, or another shape). Geoms are keyed by entity path, so one file may hold
+        episodes of several envs (eval's rows and splits), even of different scenes."""
+        m = env.model
+        looks: dict[str, tuple | None] = {}
+        geoms: dict[str, int] = {}
+        tex_means: dict[int, np.ndarray] = {}
         for g in range(m.ngeom):
-            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
-            rgba = m.geom_rgba[g].copy()
-            if m.geom_matid[g] >= 0:
-                rgba = m.mat_rgba[m.geom_matid[g]].copy()
+            name = _geom_name(m, g)
             if name == "table0":
                 self._table_top = float(env.data.geom_xpos[g][2] + m.geom_size[g][2])
-            if rgba[3] == 0:
-                continue
-            colour = (np.clip(rgba, 0, 1) * 255).astype(np.uint8)
             path = f"{GEOMS}/{_safe(name)}"
-            gtype = m.geom_type[g]
-            if gtype == mujoco.mjtGeom.mjGEOM_MESH:
-                mid = m.geom_dataid[g]
-                v0, nv = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
-                f0, nf = m.mesh_faceadr[mid], m.mesh_facenum[mid]
-                verts, faces = m.mesh_vert[v0 : v0 + nv], m.mesh_face[f0 : f0 + nf]
-                self.rec.log(path, rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
-                                             vertex_normals=_vertex_normals(verts, faces), albedo_factor=colour),
-                             static=True)
-            elif gtype == mujoco.mjtGeom.mjGEOM_BOX:
-                self.rec.log(path, rr.Boxes3D(half_sizes=[m.geom_size[g]], colors=[colour], fill_mode="solid"),
-                             static=True)
-            else:
+            looks[path], geoms[path] = _look(m, g, tex_means), g
+        for path in self._looks.keys() - looks.keys():  # a geom of an earlier env's scene only
+            looks[path] = None
+        for path, look in looks.items():
+            prev = self._looks.get(path)
+            if look == prev:
                 continue
-            self._geoms.append((g, path))
-        self._geom_ids = np.array([g for g, _ in self._geoms], dtype=np.int64)
-        self._scene_logged = True
+            row: dict[tuple[str, str], Any] = {}
+            if prev is not None and (look is None or look[0] != prev[0]):
+                archetype, fields = _ARCHETYPES[prev[0]]
+                row.update({(archetype, f): [] for f in fields})
+            if look is not None:
+                if look[0] == "mesh" and prev is not None and prev[:2] == look[:2]:
+                    row[("Mesh3D", "albedo_factor")] = np.uint8([look[2]])
+                else:
+                    row.update(_shape_row(m, geoms[path], look))
+            self._add(path, _shape_columns, row, tag="shape")
+            self._pending_bytes += sum(np.asarray(v).nbytes for v in row.values())
+            self._looks[path] = look
+        drawn = [path for path, look in looks.items() if look is not None and path in geoms]
+        for path in drawn:
+            self._pose_slot.setdefault(path, len(self._pose_slot))
+        if len(self._pose_slot) > len(self._last_pos):
+            grow = len(self._pose_slot) - len(self._last_pos)
+            self._last_pos = np.concatenate([self._last_pos, np.full((grow, 3), np.nan)])
+            self._last_mat = np.concatenate([self._last_mat, np.full((grow, 9), np.nan)])
+        self._drawn = (drawn, np.array([geoms[p] for p in drawn], dtype=np.int64),
+                       np.array([self._pose_slot[p] for p in drawn], dtype=np.int64))
 
-    def _add(self, path: str, build: Callable[[Any, list], Any], value: Any, step: int | None = None) -> None:
+    def _add(self, path: str, build: Callable[[Any, list], Any], value: Any, step: int | None = None,
+             tag: str = "") -> None:
         step = self.global_step if step is None else step
-        col = self._pending.get(path)
+        col = self._pending.get((path, tag))
         if col is None:
-            col = self._pending[path] = _Column(build)
+            col = self._pending[(path, tag)] = _Column(build)
         col.add(step, step * self._dt, value)
 
     def _log_poses(self, env: Any) -> None:
-        if not self._geoms:
+        """The poses of this episode's drawn geoms that differ from the last pose sent (latest-at: the
+        viewer keeps showing the last pose sent, so unchanged poses are not sent)."""
+        paths, ids, slots = self._drawn
+        if not len(ids):
             return
-        d, ids = env.data, self._geom_ids
-        pos, mat = d.geom_xpos[ids], d.geom_xmat[ids]
-        if self._last_pose is None:
-            changed = np.ones(len(ids), dtype=bool)
-        else:  # latest-at: the viewer keeps showing the last pose sent, so unchanged poses are not sent
-            changed = np.any(pos != self._last_pose[0], axis=1) | np.any(mat != self._last_pose[1], axis=1)
-        self._last_pose = (pos, mat)  # fancy indexing made copies
+        pos, mat = env.data.geom_xpos[ids], env.data.geom_xmat[ids]  # fancy indexing made copies
+        changed = np.any(pos != self._last_pos[slots], axis=1) | np.any(mat != self._last_mat[slots], axis=1)
+        self._last_pos[slots], self._last_mat[slots] = pos, mat
         for k in np.flatnonzero(changed):
-            self._add(self._geoms[k][1], _poses, (pos[k], mat[k].reshape(3, 3)))
+            self._add(paths[k], _poses, (pos[k], mat[k].reshape(3, 3)))
         self._pending_bytes += 96 * int(changed.sum())
 
     # ------------------------------------------------------------------ episodes
     def begin_episode(self, env: Any, obs: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None:
-        if not self._scene_logged:
-            self._log_scene(env)
         self._dt = float(env.unwrapped._dt) if hasattr(env.unwrapped, "_dt") else 0.04
+        self._log_world(env)
         self._ep = {"traj": {k: [] for k in TRAJECTORY_NAMES}, "steps": []}
         dom = {k: (v if isinstance(v, str) else float(v)) for k, v in info.get("domain", {}).items()}
         self.rec.log(f"{EPISODES}/{self.episodes}/domain",
@@ -357,7 +376,7 @@ class RolloutRecorder:
     def flush(self) -> None:
         """Send every buffered row: one ``send_columns`` call (one chunk) per entity."""
         rr = self.rr
-        for path, col in self._pending.items():
+        for (path, _), col in self._pending.items():
             order = np.argsort(np.asarray(col.steps), kind="stable")
             rows = [col.rows[i] for i in order]
             self.rec.send_columns(path, indexes=[rr.TimeColumn(STEP, sequence=np.asarray(col.steps)[order]),
@@ -378,6 +397,132 @@ class RolloutRecorder:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+#: Geom types drawn in the 3D view, by the archetype kind they are logged as.
+_KIND_OF_TYPE = {7: "mesh", 6: "box", 2: "sphere", 5: "cylinder"}  # mjtGeom: MESH, BOX, SPHERE, CYLINDER
+#: The archetype (rerun attribute) of each kind and its fields logged.
+_ARCHETYPES = {
+    "mesh": ("Mesh3D", ("vertex_positions", "triangle_indices", "vertex_normals", "albedo_factor")),
+    "box": ("Boxes3D", ("half_sizes", "colors", "fill_mode")),
+    "sphere": ("Ellipsoids3D", ("half_sizes", "colors", "fill_mode")),
+    "cylinder": ("Cylinders3D", ("lengths", "radii", "colors", "fill_mode")),
+}
+_DEFAULT_GEOM_RGBA = (0.5, 0.5, 0.5, 1.0)
+
+
+def _geom_name(m: Any, g: int) -> str:
+    """Geom ``g``'s name (``geom<g>`` if it has none)."""
+    import mujoco
+
+    return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+
+
+@functools.cache
+def _drawn_groups() -> np.ndarray:
+    """The geom groups MuJoCo's renderer draws (its default ``mjvOption``, which the env's renderer uses)."""
+    import mujoco
+
+    return np.asarray(mujoco.MjvOption().geomgroup, dtype=bool)
+
+
+def _rgb_texture(m: Any, mat: int) -> int:
+    """The material's colour texture id, -1 if none."""
+    tex = np.asarray(m.mat_texid[mat])
+    return int(tex.reshape(-1)[1] if tex.size > 1 else tex.reshape(-1)[0])  # mjTEXROLE_RGB = 1
+
+
+def _colour(m: Any, g: int, tex_means: dict[int, np.ndarray]) -> np.ndarray:
+    """The geom's rgba as MuJoCo draws it (its own rgba unless it has a material and the default rgba), its
+    rgb times the mean colour of the material's texture, if any; (4,) in [0, 1]."""
+    rgba = np.asarray(m.geom_rgba[g], dtype=np.float64)
+    mat = int(m.geom_matid[g])
+    if mat < 0:
+        return rgba
+    if np.allclose(rgba, _DEFAULT_GEOM_RGBA):
+        rgba = np.asarray(m.mat_rgba[mat], dtype=np.float64)
+    tex = _rgb_texture(m, mat)
+    if tex < 0:
+        return rgba
+    if tex not in tex_means:
+        adr, nc = int(m.tex_adr[tex]), int(m.tex_nchannel[tex])
+        pixels = m.tex_data[adr : adr + int(m.tex_height[tex]) * int(m.tex_width[tex]) * nc].reshape(-1, nc)
+        tex_means[tex] = pixels[:, :3].mean(axis=0) / 255.0
+    return np.concatenate([rgba[:3] * tex_means[tex], rgba[3:]])
+
+
+def _look(m: Any, g: int, tex_means: dict[int, np.ndarray]) -> tuple | None:
+    """What geom ``g`` looks like now: ``(kind, dims, colour)``, or None where the renderer does not draw it
+    (a type the 3D view does not draw, a hidden geom group, zero alpha: e.g. a parked distractor)."""
+    kind, group, groups = _KIND_OF_TYPE.get(int(m.geom_type[g])), int(m.geom_group[g]), _drawn_groups()
+    if kind is None or not (0 <= group < len(groups) and groups[group]):
+        return None
+    colour = tuple(int(c) for c in np.round(np.clip(_colour(m, g, tex_means), 0.0, 1.0) * 255))
+    if colour[3] == 0:
+        return None
+    size = np.asarray(m.geom_size[g], dtype=np.float32)
+    dims = (int(m.geom_dataid[g]),) if kind == "mesh" else tuple(float(x) for x in size)
+    return kind, dims, colour
+
+
+def _shape_row(m: Any, g: int, look: tuple) -> dict[tuple[str, str], Any]:
+    """A full row of the geom's archetype, ``(archetype, field) -> batch``, in the geom's frame."""
+    kind, dims, colour = look
+    colours = np.uint8([colour])
+    if kind == "mesh":
+        mid = dims[0]
+        v0, nv = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
+        f0, nf = m.mesh_faceadr[mid], m.mesh_facenum[mid]
+        verts, faces = m.mesh_vert[v0 : v0 + nv], m.mesh_face[f0 : f0 + nf]
+        fields = {"vertex_positions": np.asarray(verts, dtype=np.float32), "triangle_indices": np.asarray(faces),
+                  "vertex_normals": _vertex_normals(verts, faces), "albedo_factor": colours}
+    else:
+        size = np.asarray(dims, dtype=np.float32)
+        fields = {"colors": colours, "fill_mode": ["solid"]}
+        if kind == "box":
+            fields["half_sizes"] = size[None]
+        elif kind == "sphere":
+            fields["half_sizes"] = np.full((1, 3), size[0], dtype=np.float32)
+        else:  # cylinder: MuJoCo's size is (radius, half-height), along the geom's z axis as rerun's
+            fields.update(lengths=2.0 * size[1:2], radii=size[:1])
+    archetype = _ARCHETYPES[kind][0]
+    return {(archetype, name): value for name, value in fields.items()}
+
+
+class _SparseColumn:
+    """A component column with null rows (rows that do not log the component: latest-at skips them), as
+    opposed to empty rows (which clear it)."""
+
+    def __init__(self, column: Any, logged: np.ndarray) -> None:
+        self.column, self.logged = column, logged
+
+    def component_descriptor(self):
+        return self.column.component_descriptor()
+
+    def as_arrow_array(self):
+        import pyarrow as pa
+
+        arr = self.column.as_arrow_array()
+        return pa.ListArray.from_arrays(arr.offsets, arr.values, mask=pa.array(~self.logged))
+
+
+def _shape_columns(rr, rows):
+    """The ``send_columns`` columns of one geom's shape rows (each ``(archetype, field) -> batch``; an
+    empty batch clears the field, a field a row lacks is null there: not logged, the last one stands)."""
+    keys = list(dict.fromkeys(key for row in rows for key in row))
+    columns = []
+    for archetype, name in keys:
+        parts = [row[(archetype, name)] for row in rows if (archetype, name) in row]
+        if name == "fill_mode":
+            data: Any = [x for part in parts for x in part]
+        else:
+            nonempty = [np.asarray(part) for part in parts if len(part)]
+            data = np.concatenate(nonempty) if nonempty else []
+        lengths = [len(row.get((archetype, name), ())) for row in rows]
+        logged = np.array([(archetype, name) in row for row in rows])
+        (col,) = getattr(rr, archetype).columns(**{name: data}).partition(lengths)
+        columns.append(col if logged.all() else _SparseColumn(col, logged))
+    return columns
 
 
 def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
