@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.device == "cuda":
         report["gpu"] = torch.cuda.get_device_name(0)
     precisions = ["float32"]
-    if args.device == "cuda" and torch.cuda.is_bf16_supported():
+    if args.device == "cuda" and torch.cuda.is_bf16_supported(including_emulation=False):
         precisions.append("bfloat16")
     with tempfile.TemporaryDirectory() as tmp:
         rows = [_train_check(args.device, c, prec, args.updates, Path(tmp))

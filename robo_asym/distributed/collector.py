@@ -8,10 +8,11 @@ round plus ``broadcast_every`` updates old, and that lag is logged (``collect/we
 
 A worker that dies (node lost, ``ray.kill``, out of memory) is replaced by a fresh one with the
 newest weights; its partial episode is dropped, never written to the replay, and training goes on
-(``collect/workers_replaced``).
+(``collect/workers_replaced``). A worker that cannot start stops the run with its error, as do
+deaths in several rounds in a row.
 
-Seeds: worker ``i`` of generation ``g`` (0 at the start, +1 each time it is replaced or the run
-resumes) seeds its env, exploration and warm-up generators from ``SeedSequence([seed, g, i])``,
+Seeds: worker ``i`` of generation ``g`` (0 at the start, +1 each time a worker is replaced or the run
+resumes) seeds its env, exploration and warm-up generators from children of ``SeedSequence([seed, g, i])``,
 where ``seed`` derives from the run seed. A resumed run therefore continues with new streams
 rather than the exact ones (the in-process collector resumes exactly).
 """
@@ -28,6 +29,9 @@ from robo_asym.envs.config import EnvConfig
 from robo_asym.envs.tasks import get_task
 
 MODES = ("demo", "warmup", "actor")
+MAX_CONSECUTIVE_REPLACEMENTS = 3
+"""Rounds in a row in which a worker had to be replaced before the run stops (a worker that cannot
+start, or a cluster losing nodes, would otherwise loop without collecting)."""
 
 
 def worker_seed(seed: int, generation: int, index: int) -> int:
@@ -45,14 +49,20 @@ class _CollectWorker:
         from robo_asym.algorithms.config import AgentConfig
         from robo_asym.algorithms.policy import ActorPolicy
         from robo_asym.evaluation.core import ExpertPolicy
+        from robo_asym.networks.encoders import native_bfloat16
 
+        # independent streams for the env (layouts, domains), warm-up/demo-noise actions, exploration
+        env_ss, act_ss, torch_ss = np.random.SeedSequence(seed).spawn(3)
         self.env = robo_asym.make(env)
         self.task = get_task(env.task)
-        self.seed = seed
-        self.reset_seed: int | None = seed
-        self.rng = np.random.default_rng(seed)
-        self.policy = ActorPolicy(AgentConfig.from_dict(agent_cfg), specs.ObsSpec.from_dict(obs_spec),
-                                  torch.device("cpu"), torch.Generator().manual_seed(seed))
+        self.reset_seed: int | None = int(env_ss.generate_state(1, dtype=np.uint32)[0])
+        self.rng = np.random.default_rng(act_ss)
+        torch_seed = int(torch_ss.generate_state(1, dtype=np.uint32)[0])
+        cfg = AgentConfig.from_dict(agent_cfg)
+        self.policy = ActorPolicy(cfg, specs.ObsSpec.from_dict(obs_spec), torch.device("cpu"),
+                                  torch.Generator().manual_seed(torch_seed))
+        if cfg.encoder_precision == "bfloat16" and not native_bfloat16(torch.device("cpu")):
+            self.policy.use_encoder_precision("float32")  # a GPU learner's bf16 would be emulated here
         self.expert = ExpertPolicy(env.task)
         self.demo_noise = demo_noise
         self.version = -1
@@ -131,6 +141,12 @@ class RayCollector:
         self._in_flight: list[Any] = []
         self.replaced = 0
         self.dropped = 0
+        self.last_dropped = 0
+        self._bad_rounds = 0
+        total = self.ray.cluster_resources().get("CPU", 0)
+        if num_workers > total:
+            raise ValueError(f"--num-envs {num_workers} Ray workers need {num_workers} CPUs, but the Ray cluster has "
+                             f"{total:g}; lower --num-envs or add nodes")
 
     def _spawn(self, index: int) -> Any:
         return self._cls.remote(self.env, self.agent_cfg, self.obs_spec.to_dict(),
@@ -156,21 +172,39 @@ class RayCollector:
         self._in_flight = [(i, a.episode.remote(mode)) for i, a in enumerate(self.actors)]
 
     def gather(self) -> list[dict[str, Any]]:
-        """The whole episodes of the round in flight; a dead worker's is dropped and the worker replaced."""
-        from ray.exceptions import RayActorError
+        """The whole episodes of the round in flight; a dead worker's is dropped and the worker replaced.
 
-        out = []
+        Raises RuntimeError when a worker cannot even start (its constructor failed: that would fail
+        again) or when workers had to be replaced in MAX_CONSECUTIVE_REPLACEMENTS rounds in a row."""
+        import sys
+
+        from ray.exceptions import ObjectLostError, RayActorError
+
+        out, lost = [], 0
         for i, ref in self._in_flight:
             try:
                 out.append(self.ray.get(ref))
-            except RayActorError:
-                self.dropped += 1
-                self.replaced += 1
+            except (RayActorError, ObjectLostError) as exc:
+                if getattr(exc, "actor_init_failed", False):
+                    raise RuntimeError(f"Ray collection worker {i} failed to start: {exc}") from exc
+                lost += 1
+                print(f"robo-asym train: collection worker {i} died ({type(exc).__name__}); its episode is "
+                      "dropped and a new worker takes over", file=sys.stderr)
+                try:
+                    self.ray.kill(self.actors[i])
+                except Exception:  # noqa: BLE001  (already gone)
+                    pass
                 self.generation += 1
                 self.actors[i] = self._spawn(i)
                 if self._weights is not None:
                     self.actors[i].set_weights.remote(*self._weights)
         self._in_flight = []
+        self.dropped += lost
+        self.replaced += lost
+        self._bad_rounds = self._bad_rounds + 1 if lost else 0
+        if self._bad_rounds >= MAX_CONSECUTIVE_REPLACEMENTS:
+            raise RuntimeError(f"Ray collection workers died in {self._bad_rounds} rounds in a row; stopping")
+        self.last_dropped = lost
         return out
 
     def rng_states(self) -> list[dict[str, Any]]:

@@ -5,6 +5,7 @@ as the serial backend, so the figures are identical."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from robo_asym.distributed.session import require_ray
@@ -52,6 +53,10 @@ class RayEvaluator:
         if num_workers < 1:
             raise ValueError(f"--num-workers must be >= 1, got {num_workers}")
         self.ray = require_ray()
+        total = self.ray.cluster_resources().get("CPU", 0)
+        if num_workers * cpus_per_worker > total:
+            raise ValueError(f"--num-workers {num_workers} needs {num_workers * cpus_per_worker:g} CPUs, but the Ray "
+                             f"cluster has {total:g}; lower --num-workers or add nodes")
         self.num_workers = num_workers
         self._cls = self.ray.remote(num_cpus=cpus_per_worker)(_EvalWorker)
         self._actors: dict[str, list[Any]] = {}
@@ -69,6 +74,9 @@ class RayEvaluator:
         """Per-episode rows, in episode order, of ``episodes`` episodes from env seed ``seed``."""
         # a split registered or built in this process only (run time, attribution swaps) travels whole
         env = env.replace(randomization=env.split)
+        if target is not None:  # workers may run in another directory (a cluster's raylet's)
+            target = target._replace(path=str(Path(target.path).resolve()))
+            key = f"{key}|{target.path}|{target.weights}"
         actors = self.actors(key, target, expert)
         refs = [a.episodes.remote(env, seed, s, c) for a, (s, c) in zip(actors, chunks(episodes, len(actors)))]
         return [row for part in self.ray.get(refs) for row in part]

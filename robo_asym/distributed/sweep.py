@@ -18,6 +18,7 @@ import argparse
 import itertools
 import json
 import math
+import os
 import re
 import sys
 from collections.abc import Sequence
@@ -171,6 +172,9 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
 
     param = {"trial": tune.grid_search([{"name": t.name, "argv": t.argv, "run_dir": str(trial_dir(out, t))}
                                     for t in trials])}
+    # trials keep the driver's working directory (Tune would move them into its own), so relative
+    # paths in the train arguments mean the same in every trial
+    os.environ["RAY_CHDIR_TO_TRIAL_DIR"] = "0"
     with ray_session(address):
         wrapped = tune.with_resources(_trainable, {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial})
         path = out / TUNE_NAME
@@ -187,7 +191,16 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
     if errors:
         raise RuntimeError(f"{len(errors)} trial(s) failed (resume with robo-asym sweep --resume {out}): "
                            + "; ".join(errors))
+    unfinished = [label for label, c in report["configs"].items() for seed, r in c["seeds"].items()
+                  if not r["finished"]]
+    if unfinished:
+        raise SweepInterrupted(f"interrupted with {len(unfinished)} trial(s) unfinished; resume with "
+                               f"robo-asym sweep --resume {out}")
     return report
+
+
+class SweepInterrupted(RuntimeError):
+    """The sweep stopped (Ctrl-C) before every trial finished; ``--resume`` continues it."""
 
 
 # ---------------------------------------------------------------------------------------------- report
@@ -224,8 +237,10 @@ def collect(out: Path) -> dict[str, Any]:
                         by_step.setdefault(int(r["env_steps"]), []).append(float(r[key]))
             c["curves"][split] = [{"env_steps": st, "n": len(v), **dict(zip(("mean", "lo", "hi"), t_interval(v)))}
                                   for st, v in sorted(by_step.items())]
-            last = [s["evals"][-1][key] for s in c["seeds"].values() if s["evals"] and key in s["evals"][-1]]
-            steps = [s["evals"][-1]["env_steps"] for s in c["seeds"].values() if s["evals"]]
+            # the final row: finished seeds only (unfinished ones are at other step counts)
+            done = [s for s in c["seeds"].values() if s["finished"] and s["evals"] and key in s["evals"][-1]]
+            last = [s["evals"][-1][key] for s in done]
+            steps = [s["evals"][-1]["env_steps"] for s in done]
             if last:
                 m, lo, hi = t_interval(last)
                 c["final"][split] = {"mean": m, "lo": lo, "hi": hi, "n": len(last), "per_seed": last,
@@ -239,12 +254,13 @@ def write_report(out: Path) -> dict[str, Any]:
     report = collect(out)
     atomic_write_json(out / "sweep.json", report)
     lines = [f"# Sweep of {report['preset']} ({len(report['spec']['seeds'])} seeds per configuration)", "",
-             "Last in-run evaluation of each seed: mean and 95% Student-t interval across seeds.", "",
+             "Last in-run evaluation of each finished seed: mean and 95% Student-t interval across seeds.", "",
              "| configuration | split | success (95% CI) | seeds | env steps | finished |", "|---|---|---|---|---|---|"]
     for label, c in report["configs"].items():
         done = sum(s["finished"] for s in c["seeds"].values())
         for split, f in c["final"].items():
-            lines.append(f"| {label} | {split} | {f['mean']:.2f} [{f['lo']:.2f}, {f['hi']:.2f}] | {f['n']} | "
+            ci = f"[{f['lo']:.2f}, {f['hi']:.2f}]" if f["n"] > 1 else "(no interval: 1 seed)"
+            lines.append(f"| {label} | {split} | {f['mean']:.2f} {ci} | {f['n']} | "
                          f"{'/'.join(str(s) for s in f['env_steps'])} | {done}/{len(c['seeds'])} |")
     text = "\n".join(lines) + "\n"
     atomic_write_text(out / "sweep.md", text)
@@ -337,6 +353,10 @@ def sweep_main(argv: Sequence[str]) -> int:
 
         check_address(args.ray_address)
         if args.resume:
+            given = [f for f, v in (("--preset", args.preset), ("--out", args.out), ("--grid", args.grid),
+                                    ("-- train args", train_args)) if v]
+            if given or args.seeds != "0,1,2":
+                raise ValueError(f"--resume continues the sweep with its saved spec; do not pass {given or '--seeds'}")
             out, resume = Path(args.resume), True
             spec = load_spec(out)
         else:
@@ -351,7 +371,10 @@ def sweep_main(argv: Sequence[str]) -> int:
         save_spec(out, spec)
         print(f"sweep: {len(spec.trials())} trials of {spec.preset} in {out}", file=sys.stderr)
         run_sweep(spec, out, address=args.ray_address, resume=resume)
-    except (ValueError, ImportError, RuntimeError) as exc:
+    except SweepInterrupted as exc:
+        print(f"robo-asym sweep: {exc}", file=sys.stderr)
+        return 130
+    except (ValueError, ImportError, RuntimeError, ConnectionError) as exc:
         print(f"robo-asym sweep: error: {exc}", file=sys.stderr)
         return 2
     return 0

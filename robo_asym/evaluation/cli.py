@@ -147,7 +147,7 @@ def eval_main(argv: Sequence[str]) -> int:
 
     try:
         return execute(validate(build_parser().parse_args(list(argv))))
-    except ValueError as exc:
+    except (ValueError, ImportError, ConnectionError) as exc:  # ImportError: the ray extra is missing
         print(f"robo-asym eval: error: {exc}", file=sys.stderr)
         return 2
 

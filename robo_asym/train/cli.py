@@ -261,6 +261,8 @@ def parse(argv: Sequence[str]) -> tuple[TrainConfig | None, argparse.Namespace]:
     if not run_args.out:
         raise ValueError("--out RUN_DIR is required (or --resume RUN_DIR)")
     cfg = tyro_parse(_CliConfig, rest, _CliConfig(train=base), "robo-asym train").train
+    if run_args.ray_address is not None and cfg.collector != "ray":
+        raise ValueError("--ray-address needs --collector ray")
     if not isinstance(cfg.agent, AgentConfig):
         raise ValueError("agent config did not parse")
     return cfg, run_args

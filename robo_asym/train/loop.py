@@ -125,7 +125,16 @@ def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite:
 
 
 def usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity mask; os.cpu_count() where there is none)."""
+    """The CPUs this process may run on: inside a Ray task or actor (a sweep trial), the CPUs Ray
+    reserved for it; else its affinity mask (os.cpu_count() where there is none)."""
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        try:
+            ctx = ray.get_runtime_context()
+            if ctx.worker.mode == ray.WORKER_MODE:
+                return max(1, int(ctx.get_assigned_resources().get("CPU", 1)))
+        except Exception:  # noqa: BLE001  (not inside a worker: fall through)
+            pass
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -424,6 +433,8 @@ class Trainer:
                 f"stopped: {exc.name} became {exc.value} at {self.env_steps} env steps; the last good checkpoint "
                 f"is {self.latest_path} (not overwritten)", exit_code=3
             ) from exc
+        except TrainingStopped:
+            raise
         except KeyboardInterrupt as exc:
             # A second Ctrl-C (or one the handler could not catch): stop now. The state mid-episode or
             # mid-update is not a consistent checkpoint, so the last one written stays.
@@ -431,6 +442,9 @@ class Trainer:
             kept = (f"the last checkpoint, {self.latest_path}, is kept (resume with --resume {self.run_dir})"
                     if self.latest_path.is_file() else "no checkpoint had been written yet")
             raise TrainingStopped(f"stopped at once at {self.env_steps} env steps; {kept}", exit_code=130) from exc
+        except Exception:
+            self._close()  # env workers, Ray actors and the Ray session do not outlive a failed run
+            raise
         finally:
             stop.restore()
         return self._finish(clock, stopped_by)
@@ -492,6 +506,9 @@ class Trainer:
             self._launch_remote()
         mode = self._remote_mode
         eps = col.gather()
+        if col.last_dropped:  # what the next rounds' modes count: episodes that arrived, not ones sent
+            episodes, steps = self._launched
+            self._launched = (episodes - col.last_dropped, steps - col.last_dropped * self.task.max_episode_steps)
         col.broadcast(cpu_state(self.agent.policy.state_dict()), self.agent.num_updates)
         self._launch_remote()
         steps = sum(len(e["action"]) for e in eps)

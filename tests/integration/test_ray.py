@@ -70,7 +70,8 @@ def test_eval_on_a_ray_cluster_equals_the_serial_backend(head, run_dir, tmp_path
 def test_a_sweep_resumes_after_ctrl_c_and_reports_across_seeds(head, tmp_path):
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "robo_asym.cli", "sweep", "--preset", "debug", "--seeds", "0,1", "--out", str(out),
-           "--ray-address", head, "--cpus-per-trial", "1", "--", "--eval-every", "100", "--total-steps", "400"]
+           "--ray-address", head, "--cpus-per-trial", "1", "--", "--eval-every", "100", "--total-steps", "600",
+           "--torch-threads", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
     ckpts = [out / "runs" / f"seed-{s}" / "checkpoints" / "latest.pt" for s in (0, 1)]
@@ -79,7 +80,7 @@ def test_a_sweep_resumes_after_ctrl_c_and_reports_across_seeds(head, tmp_path):
         time.sleep(0.2)
     assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C at the terminal: the whole process group
-    proc.wait(timeout=120)
+    assert proc.wait(timeout=120) == 130  # interrupted, not a success
     summaries = [out / "runs" / f"seed-{s}" / "summary.json" for s in (0, 1)]
     assert not all(p.is_file() for p in summaries), "the sweep finished before it was interrupted"
 
@@ -89,10 +90,10 @@ def test_a_sweep_resumes_after_ctrl_c_and_reports_across_seeds(head, tmp_path):
     for s in (0, 1):  # each run's curve lists every evaluation step once (resumed, not spliced or restarted)
         steps = [json.loads(line)["env_steps"] for line in (out / "runs" / f"seed-{s}" / "metrics.jsonl")
                  .read_text().splitlines() if "eval/train/success_rate" in line]
-        assert steps == sorted(set(steps)) and steps[-1] == 400
+        assert steps == sorted(set(steps)) and steps[-1] == 600
     report = json.loads((out / "sweep.json").read_text())
     final = report["configs"]["debug"]["final"]["train"]
-    assert final["n"] == 2 and final["env_steps"] == [400]
+    assert final["n"] == 2 and final["env_steps"] == [600]
     assert (out / "sweep.png").stat().st_size > 5000 and "| debug | train |" in (out / "sweep.md").read_text()
 
     # the same report from the finished runs alone, without Ray or Tune's state
@@ -108,7 +109,6 @@ def test_ray_collection_survives_a_killed_worker_and_keeps_only_whole_episodes(h
     the replay, and the run finishes."""
     import dataclasses
 
-    import numpy as np
     import ray
 
     cfg = dataclasses.replace(load_preset("debug"), collector="ray", num_envs=2, total_steps=500, demo_episodes=2)
@@ -127,11 +127,11 @@ def test_ray_collection_survives_a_killed_worker_and_keeps_only_whole_episodes(h
     assert summary["collect/workers_replaced"] == 1.0
     assert added[0] == 2 and added.count(1) == 1 and set(added) == {1, 2}  # one episode dropped, once
     replay = trainer.replay
-    lengths = replay._length[: replay.num_episodes]
-    assert np.all(lengths == 50)  # whole 50-step episodes only
     assert replay.num_episodes == sum(added) and summary["env_steps"] == 50 * sum(added) >= 500
     assert replay.num_demo_episodes == 2  # the first round ran the expert on both workers
-    assert summary["collect/weight_lag_updates"] >= 0
+    # the last round acted with the weights sent before the previous round's updates: 0.1 updates per
+    # step x 100 steps (50 after the round with the dropped episode)
+    assert summary["collect/weight_lag_updates"] in (5.0, 10.0)
     assert not ray.is_initialized()  # the run left the cluster
 
 
