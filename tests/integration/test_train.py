@@ -489,3 +489,14 @@ def test_busy_cores_warning_names_the_load_and_the_remedy():
     msg = busy_cores_warning(2, load=1.5, cpus=2)
     assert msg.startswith("the cores are busy (1-minute load average 1.5 on 2 CPUs); this run's 2 torch thread(s)")
     assert msg.endswith("pass --torch-threads 1 beside other jobs")
+
+
+def test_every_shipped_preset_is_a_valid_config():
+    from robo_asym.config import available_presets
+
+    names = available_presets()
+    assert {"debug", "reach-pixels", "push-state", "push-pixels", "pick-state", "pick-pixels"} <= set(names)
+    for name in names:
+        cfg = load_preset(name)
+        assert TrainConfig.from_dict(cfg.to_dict()).to_dict() == cfg.to_dict(), name  # what a run stores
+    assert load_preset("pick-state").obs_mode == "state" and load_preset("pick-pixels").obs_mode == "pixels"
