@@ -285,11 +285,15 @@ def _plot(report: dict[str, Any], path: Path) -> None:
             if not pts:
                 continue
             x = [p["env_steps"] for p in pts]
-            line, = ax.plot(x, [p["mean"] for p in pts], marker="o", ms=3,
-                            label=f"{label} (n={max(p['n'] for p in pts)})")
-            ax.fill_between(x, [p["lo"] for p in pts], [p["hi"] for p in pts], alpha=0.2, color=line.get_color())
+            mean = [p["mean"] for p in pts]
+            line, = ax.plot(x, mean, marker="o", ms=4, label=f"{label} (n={max(p['n'] for p in pts)} seeds)")
+            # whiskers as well as the band, so that a curve of one evaluation still shows its interval
+            err = [[m - p["lo"] for m, p in zip(mean, pts)], [p["hi"] - m for m, p in zip(mean, pts)]]
+            ax.errorbar(x, mean, yerr=err, fmt="none", capsize=4, color=line.get_color(), alpha=0.8)
+            ax.fill_between(x, [p["lo"] for p in pts], [p["hi"] for p in pts], alpha=0.15, color=line.get_color())
         ax.set_title(f"split: {split}")
         ax.set_xlabel("env steps")
+        ax.set_xlim(left=0)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("in-run eval success (mean, 95% t-interval over seeds)")

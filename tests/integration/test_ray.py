@@ -70,7 +70,7 @@ def test_eval_on_a_ray_cluster_equals_the_serial_backend(head, run_dir, tmp_path
 def test_a_sweep_resumes_after_ctrl_c_and_reports_across_seeds(head, tmp_path):
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "robo_asym.cli", "sweep", "--preset", "debug", "--seeds", "0,1", "--out", str(out),
-           "--ray-address", head, "--cpus-per-trial", "1", "--", "--eval-every", "100", "--total-steps", "600",
+           "--ray-address", head, "--cpus-per-trial", "1", "--", "--eval-every", "500", "--total-steps", "2000",
            "--torch-threads", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -90,10 +90,10 @@ def test_a_sweep_resumes_after_ctrl_c_and_reports_across_seeds(head, tmp_path):
     for s in (0, 1):  # each run's curve lists every evaluation step once (resumed, not spliced or restarted)
         steps = [json.loads(line)["env_steps"] for line in (out / "runs" / f"seed-{s}" / "metrics.jsonl")
                  .read_text().splitlines() if "eval/train/success_rate" in line]
-        assert steps == sorted(set(steps)) and steps[-1] == 600
+        assert steps == sorted(set(steps)) and steps[-1] == 2000
     report = json.loads((out / "sweep.json").read_text())
     final = report["configs"]["debug"]["final"]["train"]
-    assert final["n"] == 2 and final["env_steps"] == [600]
+    assert final["n"] == 2 and final["env_steps"] == [2000]
     assert (out / "sweep.png").stat().st_size > 5000 and "| debug | train |" in (out / "sweep.md").read_text()
 
     # the same report from the finished runs alone, without Ray or Tune's state
