@@ -94,8 +94,9 @@ class TrainConfig:
     device: str = "auto"
     """auto (CUDA when available, else CPU), cpu or cuda."""
     torch_threads: int = 0
-    """torch intra-op threads (0: as many as the CPUs this process may use). Beside other busy jobs,
-    1 (train warns when the load average says the cores are busy)."""
+    """torch intra-op threads (0: torch's default, which follows OMP_NUM_THREADS, capped at the CPUs
+    this process may use: Ray's reservation inside a Ray worker). Beside other busy jobs, 1 (train
+    warns when the load average says the cores are busy)."""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """Agent hyper-parameters and kinds (actor, critic, algo)."""
 

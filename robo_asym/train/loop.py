@@ -116,7 +116,8 @@ def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite:
     check_encoder_precision(cfg.agent.encoder_precision, device)
     if not resume:
         prepare_run_dir(run_dir, overwrite)
-    threads = cfg.torch_threads or usable_cpus()
+    # 0: torch's own default (which follows OMP_NUM_THREADS), capped at the CPUs this process may use
+    threads = cfg.torch_threads or min(torch.get_num_threads(), usable_cpus())
     torch.set_num_threads(threads)
     warning = busy_cores_warning(threads)
     if warning:
