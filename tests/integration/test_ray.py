@@ -135,6 +135,22 @@ def test_ray_collection_survives_a_killed_worker_and_keeps_only_whole_episodes(h
     assert not ray.is_initialized()  # the run left the cluster
 
 
+@pytest.mark.slow
+def test_a_ray_collected_run_resumes_with_new_worker_streams(head, tmp_path):
+    import dataclasses
+
+    cfg = dataclasses.replace(load_preset("debug"), collector="ray", num_envs=2, total_steps=300, save_replay=True)
+    first = Trainer(cfg, tmp_path / "run", progress=False, ray_address=head)
+    first.run()
+    assert first.pool.rng_states() == [{"ray_generation": 1}] * 2
+    again = Trainer(None, tmp_path / "run", resume=True, total_steps=500, progress=False, ray_address=head)
+    assert again.env_steps == 300 and again.replay.num_episodes == 6 and again.pool.generation == 1
+    summary = again.run()
+    assert summary["env_steps"] == 500 and again.replay.num_episodes == 10
+    with pytest.raises(ValueError, match="written by the in-process collector"):
+        again.pool.set_rng_states([{"bit_generator": "PCG64"}, {"bit_generator": "PCG64"}])
+
+
 def test_a_local_ray_is_started_and_shut_down():
     import ray
 
