@@ -113,6 +113,7 @@ def _sigint_on_update(monkeypatch, tr, when, times=1):
 
 
 def test_ctrl_c_finishes_the_episode_and_checkpoints_there(tmp_path, monkeypatch):
+    before = signal.getsignal(signal.SIGINT)  # Python's handler, or SIG_IGN when started in the background
     tr = Trainer(tiny(total_steps=300), tmp_path / "run", progress=False)
     _sigint_on_update(monkeypatch, tr, lambda: tr.env_steps > 130)
     with pytest.raises(TrainingStopped) as err:
@@ -122,7 +123,7 @@ def test_ctrl_c_finishes_the_episode_and_checkpoints_there(tmp_path, monkeypatch
     episode_steps = tr.cfg.num_envs * tr.task.max_episode_steps
     assert ck["env_steps"] % episode_steps == 0 and 130 < ck["env_steps"] < 300
     assert ck["episodes"] * tr.task.max_episode_steps == ck["env_steps"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is gone again
+    assert signal.getsignal(signal.SIGINT) is before  # the run's handler is gone again
 
 
 def test_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
