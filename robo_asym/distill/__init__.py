@@ -9,9 +9,9 @@ run evaluates and exports like a trained one. See :mod:`robo_asym.distill.dagger
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from robo_asym._lazy import lazy_exports
 from robo_asym.distill.config import DistillConfig
 
 if TYPE_CHECKING:
@@ -34,13 +34,4 @@ __all__ = ["DistillConfig", "Distiller", "LabelledReplay", "check_teacher_run", 
            "student_loss", "train_config_for"]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
-        globals()[name] = value  # later lookups skip this hook
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, __all__)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from robo_asym._lazy import lazy_exports
 from robo_asym.envs.config import OBS_MODES, EnvConfig
 from robo_asym.envs.tasks import TASKS, TaskSpec, get_task
 
@@ -28,14 +29,4 @@ def make(task: str | EnvConfig, *, seed: int | None = None, render_mode: str | N
     return FetchEnv(task, seed=seed, render_mode=render_mode, **options)
 
 
-def __getattr__(name: str) -> Any:
-    if name == "FetchEnv":
-        from robo_asym.envs.fetch import FetchEnv
-
-        globals()["FetchEnv"] = FetchEnv  # later lookups skip this hook
-        return FetchEnv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, {"FetchEnv": "fetch"}, __all__)

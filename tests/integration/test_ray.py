@@ -19,7 +19,6 @@ from robo_asym.distributed.sweep import parse_grid, parse_seeds, sweep_main, t_i
 from robo_asym.evaluation.cli import eval_main
 from robo_asym.train.loop import Trainer
 
-pytest.importorskip("ray")
 RAY = str(Path(sys.executable).with_name("ray"))
 
 
