@@ -1,4 +1,5 @@
-"""Scripted-expert success over 100 episodes per task and split (targets: >= 95% train, >= 90% heldout).
+"""Scripted-expert success over 100 episodes per task and split (targets: >= 95% train, >= 90% heldout;
+>= 95% everywhere for peek_push).
 
     .venv/bin/python eval/bench_experts.py [--episodes 100] [--json eval/results/experts.json]
 """
@@ -20,11 +21,12 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--json", default="eval/results/experts.json")
     p.add_argument("--splits", default="none,train,val,heldout,heldout-photo", help="comma-separated splits")
+    p.add_argument("--tasks", default="reach,push,peek_push,pick_and_place", help="comma-separated tasks")
     args = p.parse_args()
     rows = {}
     print(f"{'task':>16} {'split':>13} {'success':>8} {'95% CI':>16} {'final dist':>10}")
     t0 = time.time()
-    for task in ("reach", "push", "pick_and_place"):
+    for task in [t.strip() for t in args.tasks.split(",") if t.strip()]:
         for split in [s.strip() for s in args.splits.split(",") if s.strip()]:
             r = evaluate(ExpertPolicy(task), EnvConfig(task=task, randomization=split, obs_mode="state"),
                          episodes=args.episodes, seed=args.seed)

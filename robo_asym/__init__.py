@@ -20,7 +20,8 @@ def make(task, **kwargs):
     return _make(task, **kwargs)
 
 
-_ENV_IDS = {"robo_asym/Reach-v0": "reach", "robo_asym/Push-v0": "push", "robo_asym/PickAndPlace-v0": "pick_and_place"}
+_ENV_IDS = {"robo_asym/Reach-v0": "reach", "robo_asym/Push-v0": "push", "robo_asym/PeekPush-v0": "peek_push",
+           "robo_asym/PickAndPlace-v0": "pick_and_place"}
 
 
 def _register() -> None:

@@ -122,8 +122,12 @@ class TrainConfig:
         for name in ("warmup_steps", "demo_episodes", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
                      "torch_threads", "rerun_every"):
             whole(name, 0)
-        if self.seq_len + self.burn_in > 50:
-            raise ValueError(f"seq_len + burn_in must fit a 50-step episode, got {self.seq_len + self.burn_in}")
+        from robo_asym.envs.tasks import get_task
+
+        steps = get_task(self.env.task).max_episode_steps
+        if self.seq_len + self.burn_in > steps:
+            raise ValueError(f"seq_len + burn_in must fit a {steps}-step {self.env.task} episode, "
+                             f"got {self.seq_len + self.burn_in}")
 
     def _check_choices(self) -> None:
         from robo_asym.randomisation import available_splits

@@ -44,7 +44,7 @@ def run_demo(out: str | Path, task: str = "push", episodes: int = 2, seed: int =
             expert.reset()
             recorder.begin_episode(env, obs, info)
             frames, rewards = [obs["image"]], []
-            for _ in range(50):
+            for _ in range(env.unwrapped.task.max_episode_steps):
                 a = expert.act(obs)
                 obs, r, term, trunc, info = env.step(a)
                 recorder.step(env, a, r, obs, info)

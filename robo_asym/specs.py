@@ -52,6 +52,13 @@ OBJECT_STATE_LAYOUT: dict[str, tuple[int, int]] = {
     "grip_velp": (20, 23),
     "finger_vel": (23, 25),
 }
+#: Layout of ``state`` for peek_push: push's, then which pad counts (+1: the pad at +y of the goal the
+#: actor is given, -1: the one at -y) and where the marker is.
+PEEK_STATE_LAYOUT: dict[str, tuple[int, int]] = {
+    **OBJECT_STATE_LAYOUT,
+    "peek_side": (25, 26),
+    "marker_xy": (26, 28),
+}
 #: Layout of ``state`` for reach (no object).
 REACH_STATE_LAYOUT: dict[str, tuple[int, int]] = {
     "grip_pos": (0, 3),
@@ -61,18 +68,24 @@ REACH_STATE_LAYOUT: dict[str, tuple[int, int]] = {
 }
 
 
-def state_dim(has_object: bool) -> int:
-    """Length of ``state``: 25 with an object (OBJECT_STATE_LAYOUT), 10 without (REACH_STATE_LAYOUT)."""
-    layout = OBJECT_STATE_LAYOUT if has_object else REACH_STATE_LAYOUT
-    return max(stop for _, stop in layout.values())
+def state_layout(has_object: bool, peek: bool = False) -> dict[str, tuple[int, int]]:
+    """The ``state`` layout of a task: PEEK_STATE_LAYOUT, OBJECT_STATE_LAYOUT or REACH_STATE_LAYOUT."""
+    if peek and not has_object:
+        raise ValueError("a peek task needs an object")
+    return PEEK_STATE_LAYOUT if peek else OBJECT_STATE_LAYOUT if has_object else REACH_STATE_LAYOUT
 
 
-def obs_spec_for(has_object: bool, image_size: int | None) -> ObsSpec:
+def state_dim(has_object: bool, peek: bool = False) -> int:
+    """Length of ``state``: 28 for peek_push, 25 with an object, 10 without (see :func:`state_layout`)."""
+    return max(stop for _, stop in state_layout(has_object, peek).values())
+
+
+def obs_spec_for(has_object: bool, image_size: int | None, *, peek: bool = False) -> ObsSpec:
     """The observation spec of a Fetch task; ``image_size=None`` for ``obs_mode="state"``."""
     return ObsSpec(
         image_shape=(image_size, image_size, 3) if image_size else None,
         proprio_dim=PROPRIO_DIM,
-        state_dim=state_dim(has_object),
+        state_dim=state_dim(has_object, peek),
     )
 
 

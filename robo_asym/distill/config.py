@@ -16,8 +16,6 @@ from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS
 from robo_asym.envs.config import EnvConfig
 
 DEVICES = ("auto", "cpu", "cuda")
-#: Episodes never exceed this many steps (Fetch's time limit); seq_len + burn_in must fit in one.
-MAX_EPISODE_STEPS = 50
 
 
 def _student_agent() -> AgentConfig:
@@ -95,8 +93,9 @@ class DistillConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                 raise ValueError(f"{name} must be a whole number >= {minimum}, got {v!r}")
-        if self.seq_len + self.burn_in > MAX_EPISODE_STEPS:
-            raise ValueError(f"seq_len + burn_in must fit a {MAX_EPISODE_STEPS}-step episode, "
+        steps = self.episode_steps
+        if self.seq_len + self.burn_in > steps:
+            raise ValueError(f"seq_len + burn_in must fit a {steps}-step {self.task} episode, "
                              f"got {self.seq_len + self.burn_in}")
 
     def _check_rates(self) -> None:
@@ -124,6 +123,13 @@ class DistillConfig:
     @property
     def task(self) -> str:
         return self.env.task
+
+    @property
+    def episode_steps(self) -> int:
+        """The task's episode length (every episode runs to its time limit)."""
+        from robo_asym.envs.tasks import get_task
+
+        return get_task(self.env.task).max_episode_steps
 
     def beta(self, iteration: int) -> float:
         """``beta_i = beta0 * beta_decay**i``: the teacher's share of iteration ``i``'s episodes."""

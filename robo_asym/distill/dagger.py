@@ -46,13 +46,13 @@ import robo_asym
 from robo_asym.algorithms.learner import check_finite
 from robo_asym.algorithms.td3 import AsymmetricAgent
 from robo_asym.config import TrainConfig
-from robo_asym.distill.config import MAX_EPISODE_STEPS, DistillConfig
+from robo_asym.distill.config import DistillConfig
 from robo_asym.distill.data import LabelledReplay, student_loss
 from robo_asym.distill.teacher import load_teacher
 from robo_asym.envs.tasks import get_task
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.logging import make_logger
-from robo_asym.specs import DESIRED_GOAL, PROPRIO, obs_spec_for
+from robo_asym.specs import DESIRED_GOAL, PROPRIO
 from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint, save_checkpoint
 from robo_asym.train.collect import EnvPool, EpisodeBuffer
 from robo_asym.train.loop import (
@@ -70,9 +70,9 @@ def train_config_for(cfg: DistillConfig) -> TrainConfig:
     k = cfg.num_envs
     episodes = cfg.iterations * math.ceil(cfg.episodes_per_iteration / k) * k
     return TrainConfig(
-        env=cfg.env, total_steps=episodes * MAX_EPISODE_STEPS, num_envs=k, seed=cfg.seed, warmup_steps=0,
+        env=cfg.env, total_steps=episodes * cfg.episode_steps, num_envs=k, seed=cfg.seed, warmup_steps=0,
         batch_size=cfg.batch_size, seq_len=cfg.seq_len, burn_in=cfg.burn_in,
-        replay_capacity=episodes * MAX_EPISODE_STEPS, eval_every=0, eval_episodes=cfg.eval_episodes,
+        replay_capacity=episodes * cfg.episode_steps, eval_every=0, eval_episodes=cfg.eval_episodes,
         eval_splits=cfg.eval_splits, eval_weights=cfg.eval_weights, device=cfg.device,
         torch_threads=cfg.torch_threads, agent=cfg.agent,
     )
@@ -115,7 +115,7 @@ class Distiller:
             check_run_dir(self.run_dir, overwrite)
         self.cfg, self.train_cfg = cfg, train_config_for(cfg)
         self.task = get_task(cfg.task)
-        self.obs_spec = obs_spec_for(self.task.has_object, cfg.env.image_size)
+        self.obs_spec = self.task.obs_spec(cfg.env.image_size)
         check_replay_memory(self.train_cfg, self.obs_spec, self.task.max_episode_steps)
         self.device = prepare_compute(self.train_cfg, self.run_dir, resume=resume, overwrite=overwrite)
         seeds = _derive_seeds(cfg.seed)
@@ -126,7 +126,7 @@ class Distiller:
         self.agent = AsymmetricAgent(self.train_cfg.agent, self.obs_spec, self.device, self.generator)
         self.policy = self.agent.policy
         self.opt = torch.optim.Adam(self.policy.actor.parameters(), lr=cfg.lr, eps=cfg.agent.adam_eps)
-        self.data = LabelledReplay(self.obs_spec, self.train_cfg.replay_capacity // MAX_EPISODE_STEPS,
+        self.data = LabelledReplay(self.obs_spec, self.train_cfg.replay_capacity // cfg.episode_steps,
                                    self.task.max_episode_steps)
         self.pool = EnvPool(cfg.env, cfg.num_envs, seeds["envs"])
         self.iteration, self.env_steps, self.episodes, self.updates = 0, 0, 0, 0

@@ -6,7 +6,15 @@ Observation (``obs_mode="pixels"``; ``"state"`` drops ``image``)::
     proprio        float32 (10,)     gripper pos, gripper vel * dt, finger pos, finger vel * dt
     desired_goal   float32 (3,)
     achieved_goal  float32 (3,)      privileged: the object (gripper for reach)
-    state          float32 (25,)     privileged simulator state (10 for reach), layout in specs.py
+    state          float32 (25,)     privileged simulator state (10 for reach, 28 for peek_push), layout in specs.py
+
+peek_push (see :class:`~robo_asym.envs.tasks.PeekSpec`): ``desired_goal`` is the midpoint of two goal pads
+and does not say which pad counts; ``state`` does (``peek_side``). ``achieved_goal`` is the block position
+minus the true pad's offset from that midpoint (:attr:`FetchEnv.goal_offset`), so that the one sparse reward
+``-(||achieved - desired|| > threshold)`` scores the block against the true pad, and hindsight relabelling
+needs no special case: a relabelled goal is an achieved goal of the same episode, so it keeps the episode's
+side, which is what the marker showed in that episode's images. Relabelling across sides would pair a flag
+seen on one side with a pad on the other and teach the actor to ignore the marker.
 
 Every reset draws a :class:`~robo_asym.randomisation.DomainSample` from the env's own
 ``np_random`` and applies it (restoring the canonical model first), then draws the layout (block,
@@ -30,12 +38,15 @@ from robo_asym import specs
 from robo_asym.envs.config import EnvConfig
 from robo_asym.envs.tasks import get_task, mat2euler
 from robo_asym.randomisation import DomainModder, DomainSample, ImageNoise
+from robo_asym.randomisation.groups.distractors import GRIPPER_RADIUS, keepouts
 from robo_asym.rendering.renderer import CAMERAS, OffscreenRenderer
 from robo_asym.rewards import sparse_goal_reward
 
 RENDER_MODES = (None, "rgb_array")
 ACTION_SCALE = 0.05  # metres of gripper displacement per unit action (gymnasium-robotics)
 _GRIPPER_QUAT_DELTA = np.array([1.0, 0.0, 1.0, 0.0])
+#: Keep-out radius of peek_push's marker for distractors (its plate and flags, with margin).
+MARKER_RADIUS = 0.08
 
 
 #: Column of ``eq_data`` where MuJoCo >= 4.0 marks a weld whose relative pose the compiler derived from
@@ -100,13 +111,21 @@ class FetchEnv(gym.Env):
         self.flicker = config.flicker
         self.camera = config.camera
         self.render_mode = render_mode
-        self.model = build_model(has_object=self.task.has_object, gripper_actuated=self.task.gripper_actuated)
+        self.peek = self.task.peek
+        self.model = build_model(has_object=self.task.has_object, gripper_actuated=self.task.gripper_actuated,
+                                 peek=self.peek is not None)
         self.data = mujoco.MjData(self.model)
         self._bind_model()
         self._env_setup()
         self._build_spaces()
 
         self.goal = np.zeros(3)
+        #: World offset of the goal that counts from ``desired_goal`` (nonzero only on peek_push): the true
+        #: goal is ``desired_goal + goal_offset`` and the block is at ``achieved_goal + goal_offset``.
+        self.goal_offset = np.zeros(3)
+        self.peek_side = 0.0
+        self.marker_xy = np.zeros(2)
+        self.revealed = False
         self.domain: DomainSample | None = None
         self._steps = 0
         self._last_image: np.ndarray | None = None
@@ -132,6 +151,11 @@ class FetchEnv(gym.Env):
             if self.task.has_object
             else -1
         )
+        if self.peek is not None:
+            body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "peek_marker")
+            self._marker_mocap = int(m.body_mocapid[body])
+            self._flags = {side: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"peek_flag_{name}")
+                           for side, name in ((1.0, "plus"), (-1.0, "minus"))}
         self.renderer: OffscreenRenderer | None = None
         if self.obs_mode == "pixels" or self.render_mode == "rgb_array":
             # Created lazily on first render: vector-env parents build an env only to read its spaces.
@@ -146,7 +170,7 @@ class FetchEnv(gym.Env):
         )
 
     def _build_spaces(self) -> None:
-        self.obs_spec = specs.obs_spec_for(self.task.has_object, self.image_size if self.obs_mode == "pixels" else None)
+        self.obs_spec = self.task.obs_spec(self.image_size if self.obs_mode == "pixels" else None)
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
         obs_spaces: dict[str, spaces.Space] = {}
         if self.obs_mode == "pixels":
@@ -205,32 +229,80 @@ class FetchEnv(gym.Env):
         d.mocap_pos[:] = mpos
         d.mocap_quat[:] = mquat
         block_xy = None
+        if self.peek is not None:
+            self._place_marker(rng)
         if self.task.has_object:
             xy = self.initial_gripper_xpos[:2]
-            while np.linalg.norm(xy - self.initial_gripper_xpos[:2]) < 0.1:
+            while np.linalg.norm(xy - self.initial_gripper_xpos[:2]) < 0.1 or self._near_marker(xy):
                 xy = self.initial_gripper_xpos[:2] + rng.uniform(-self.task.obj_range, self.task.obj_range, size=2)
             d.qpos[self._obj_qpos : self._obj_qpos + 2] = xy
             block_xy = xy
         self.goal = self._sample_goal(rng)
+        if self.peek is not None:
+            side = options.get("peek_side") if options else None
+            drawn = 1.0 if rng.uniform() < 0.5 else -1.0  # drawn even when overridden: same stream either way
+            if side is not None and side not in (-1, 1):
+                raise ValueError(f"options['peek_side'] must be -1 or 1 (or absent: a fair coin), got {side!r}")
+            self.peek_side = float(drawn if side is None else side)
+            self.goal_offset = np.array([0.0, self.peek_side * self.peek.pad_offset, 0.0])
         self._place_distractors(block_xy)
         mujoco.mj_forward(m, d)
         self._steps = 0
         obs = self._observe()
         return obs, {"is_success": self._success(obs), "domain": dict(self.domain.summary), "flicker": self._flickered}
 
+    def _place_marker(self, rng: np.random.Generator) -> None:
+        """peek_push: put the marker on the table top for this episode, flags hidden."""
+        p = self.peek
+        jitter = rng.uniform(-p.marker_jitter, p.marker_jitter, size=2)
+        self.marker_xy = self.initial_gripper_xpos[:2] + np.asarray(p.marker_offset) + jitter
+        self.data.mocap_pos[self._marker_mocap] = [*self.marker_xy, self._table_top()]
+        self.revealed = False
+        self._show_flag(None)
+
+    def _near_marker(self, xy: np.ndarray) -> bool:
+        return self.peek is not None and bool(np.linalg.norm(xy - self.marker_xy) < self.peek.marker_clearance)
+
+    def _table_top(self) -> float:
+        return self.height_offset - 0.025  # the block's centre rests half its 5 cm height above the top
+
+    def _show_flag(self, side: float | None) -> None:
+        for s, geom in self._flags.items():
+            self.model.geom_rgba[geom, 3] = 1.0 if s == side else 0.0
+
+    def _update_reveal(self, grip_pos: np.ndarray) -> None:
+        """peek_push: show the true side's flag while the gripper is above the marker."""
+        p = self.peek
+        self.revealed = bool(np.linalg.norm(grip_pos[:2] - self.marker_xy) < p.reveal_radius
+                             and grip_pos[2] < self._table_top() + p.reveal_height)
+        self._show_flag(self.peek_side if self.revealed else None)
+
     def _place_distractors(self, block_xy: np.ndarray | None) -> None:
-        """Put this episode's distractors on the table, clear of the block, the goal and the gripper."""
+        """Put this episode's distractors on the table, clear of the block, the goal and the gripper (on
+        peek_push: of both pads, whichever counts, so that the clutter says nothing of the side, and of the
+        marker and the way to it)."""
         params = self.domain.params.get("distractors")
         if params is None:
             return
+        grip_xy = self.initial_gripper_xpos[:2]
+        extra: list = []
+        goal_xy = self.goal[:2]
+        if self.peek is not None:
+            pad = np.array([0.0, self.peek.pad_offset])
+            goal_xy = self.goal[:2] + pad
+            extra = [*keepouts(grip_xy, self.goal[:2] - pad, block_xy),
+                     (grip_xy, self.marker_xy, GRIPPER_RADIUS), (self.marker_xy, self.marker_xy, MARKER_RADIUS)]
         placed = self.modder.groups["distractors"].place(
-            params, self.data, gripper_xy=self.initial_gripper_xpos[:2], goal_xy=self.goal[:2], block_xy=block_xy
+            params, self.data, gripper_xy=grip_xy, goal_xy=goal_xy, block_xy=block_xy, extra_keepouts=extra
         )
         self.domain.summary["distractors/placed"] = float(placed)
 
     def _sample_goal(self, rng: np.random.Generator) -> np.ndarray:
         t = self.task
         goal = self.initial_gripper_xpos[:3] + rng.uniform(-t.target_range, t.target_range, size=3)
+        if self.peek is not None:  # the midpoint of the pads: both pads within push's goal range
+            goal[1] = self.initial_gripper_xpos[1] + (goal[1] - self.initial_gripper_xpos[1]) * (
+                (t.target_range - self.peek.pad_offset) / t.target_range)
         if t.has_object:
             goal += np.asarray(t.target_offset)
             goal[2] = self.height_offset
@@ -312,10 +384,13 @@ class FetchEnv(gym.Env):
             obj_velp, obj_velr = self._site_velocity(self._obj_site)
             obj_velp = obj_velp * dt - grip_velp
             obj_velr = obj_velr * dt
-            state = np.concatenate(
-                [grip_pos, obj_pos, obj_pos - grip_pos, finger_pos, obj_rot, obj_velp, obj_velr, grip_velp, finger_vel]
-            )
-            achieved = obj_pos
+            parts = [grip_pos, obj_pos, obj_pos - grip_pos, finger_pos, obj_rot, obj_velp, obj_velr, grip_velp,
+                     finger_vel]
+            if self.peek is not None:
+                parts += [[self.peek_side], self.marker_xy]
+                self._update_reveal(grip_pos)
+            state = np.concatenate(parts)
+            achieved = obj_pos - self.goal_offset
         else:
             state = np.concatenate([grip_pos, finger_pos, grip_velp, finger_vel])
             achieved = grip_pos

@@ -11,6 +11,28 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robo_asym import specs
+
+
+@dataclass(frozen=True)
+class PeekSpec:
+    """The information-gathering layer of ``peek_push`` (a Heaven-Hell structure on the table).
+
+    Two goal pads lie ``pad_offset`` either side (along y) of the goal the actor is given; a fair coin
+    per episode says which one counts. A marker plate on the table (``marker_offset`` from the gripper's
+    start, jittered by ``marker_jitter``) shows a flag on its +y or -y end, the side of the true pad, but
+    only while the gripper is above it (xy within ``reveal_radius``, no higher than ``reveal_height``
+    over the table top). Nothing else the actor sees depends on the side. Distances in metres.
+    """
+
+    pad_offset: float = 0.075
+    marker_offset: tuple[float, float] = (-0.08, 0.24)
+    marker_jitter: float = 0.02
+    reveal_radius: float = 0.035
+    reveal_height: float = 0.12
+    #: The block starts at least this far (xy) from the marker, so it never hides the flags.
+    marker_clearance: float = 0.07
+
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -28,10 +50,15 @@ class TaskSpec:
     n_substeps: int = 20
     max_episode_steps: int = 50
     initial_qpos: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    peek: PeekSpec | None = None
 
     @property
     def gripper_actuated(self) -> bool:
         return not self.block_gripper
+
+    def obs_spec(self, image_size: int | None) -> specs.ObsSpec:
+        """This task's observation spec; ``image_size=None`` for ``obs_mode="state"``."""
+        return specs.obs_spec_for(self.has_object, image_size, peek=self.peek is not None)
 
 
 _ROBOT_QPOS = {"robot0:slide0": (0.405,), "robot0:slide1": (0.48,), "robot0:slide2": (0.0,)}
@@ -59,6 +86,22 @@ TASKS: dict[str, TaskSpec] = {
         obj_range=0.15,
         target_range=0.15,
         initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
+    ),
+    # push with two look-alike goal pads and a marker that tells which one counts (see PeekSpec). The
+    # actor's goal is the midpoint of the pads, so target_range bounds the midpoint's x; its y range is
+    # narrowed by pad_offset so that both pads stay where push's goals lie. 60 steps leave the detour time.
+    "peek_push": TaskSpec(
+        name="peek_push",
+        has_object=True,
+        block_gripper=True,
+        gripper_extra_height=0.0,
+        target_in_the_air=False,
+        target_offset=(0.0, 0.0, 0.0),
+        obj_range=0.15,
+        target_range=0.15,
+        max_episode_steps=60,
+        initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
+        peek=PeekSpec(),
     ),
     "pick_and_place": TaskSpec(
         name="pick_and_place",

@@ -74,9 +74,10 @@ SCHEMA: tuple[Entity, ...] = (
            "the geoms MuJoCo draws (mesh, box, sphere and cylinder geoms in geom groups 0-2 with alpha > 0: robot, "
            "table, block, the episode's distractors) in world coordinates (m), coloured by their rgba times their "
            "texture's mean colour; a geom the episode does not draw (a parked distractor) is emptied"),
-    Entity(GOAL_POINT, "Points3D", "per episode", "the desired goal (m)"),
+    Entity(GOAL_POINT, "Points3D", "per episode", "the desired goal (m); on peek_push the pad that counts"),
     Entity(f"{TRAJECTORY}/{{{','.join(TRAJECTORY_NAMES)}}}", "LineStrips3D", "per frame",
-           "gripper, object (gripper on reach) and goal positions so far in the episode (m)"),
+           "gripper, object (gripper on reach) and goal (peek_push: the pad that counts) positions so far in the "
+           "episode (m)"),
     Entity(f"{ACTION}/{{{','.join(ACTION_NAMES)}}}", "Scalars", "per step",
            "the action given to `env.step`: gripper displacement (x 5 cm) and finger command, in [-1, 1]"),
     Entity(REWARD, "Scalars", "per step", "the reward of that step's action (0 or -1)"),
@@ -316,9 +317,13 @@ class RolloutRecorder:
                      self.rr.AnyValues(**{_safe(k): v for k, v in dom.items()}), static=True)
         if self._source:
             self.rec.log(f"{EPISODES}/{self.episodes}/source", self.rr.AnyValues(**self._source), static=True)
-        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
-        self._add(GOAL_POINT, _points(TRAJECTORY_COLOURS["goal"], 0.02), goal)
+        self._add(GOAL_POINT, _points(TRAJECTORY_COLOURS["goal"], 0.02), self._goal_offset(env) + obs["desired_goal"])
         self._frame(env, obs)
+
+    @staticmethod
+    def _goal_offset(env: Any) -> np.ndarray:
+        """World offset of the goal that counts from ``desired_goal`` (peek_push's true pad; zero elsewhere)."""
+        return np.asarray(getattr(env.unwrapped, "goal_offset", np.zeros(3)), dtype=np.float64)
 
     def _frame(self, env: Any, obs: Mapping[str, np.ndarray]) -> None:
         import cv2
@@ -333,13 +338,14 @@ class RolloutRecorder:
             self._pending_bytes += jpeg.nbytes
         self._log_poses(env)
         proprio = np.asarray(obs["proprio"], dtype=np.float64)
-        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+        offset = self._goal_offset(env)
+        goal = offset + obs["desired_goal"]
         for name, value in zip(FINGER_NAMES, proprio[_FINGERS]):
             self._add(f"{FINGERS}/{name}", _scalars, float(value))
         self._add(GOAL_HEIGHT, _scalars, float(goal[2] - self._table_top))
         tr = self._ep["traj"]
         tr["gripper"].append(proprio[:3])
-        tr["object"].append(np.asarray(obs["achieved_goal"], dtype=np.float64))
+        tr["object"].append(offset + obs["achieved_goal"])
         tr["goal"].append(goal)
         for key in TRAJECTORY_NAMES:
             self._add(f"{TRAJECTORY}/{key}", _strips(TRAJECTORY_COLOURS[key]), np.stack(tr[key]))

@@ -1,4 +1,4 @@
-"""Scripted controllers for reach, push and pick-and-place.
+"""Scripted controllers for reach, push, peek_push and pick-and-place.
 
 They read the privileged ``state`` (object pose) and the goal: they are references and demo
 sources, not policies a real robot could run. Actions follow the env's convention: xyz gripper
@@ -139,6 +139,50 @@ class PushExpert:
         return out
 
 
+_SIDE = slice(*specs.PEEK_STATE_LAYOUT["peek_side"])
+_MARKER = slice(*specs.PEEK_STATE_LAYOUT["marker_xy"])
+
+
+class PeekPushExpert(PushExpert):
+    """peek_push: first the detour (travel at the push expert's high height to above the marker, where
+    the true pad's flag shows, and stay :attr:`look_steps` steps so the images hold it), then push the block
+    to the pad that counts. It reads the side from the privileged state, as every expert here reads the
+    block, but acts as a policy that had to look: its demonstrations show the detour."""
+
+    look_steps = 2
+    #: Aim this close (xy) to the marker's centre: inside the env's reveal radius with margin.
+    marker_tolerance = 0.015
+
+    def __init__(self, pad_offset: float | None = None) -> None:
+        super().__init__()
+        from robo_asym.envs.tasks import get_task
+
+        self.pad_offset = get_task("peek_push").peek.pad_offset if pad_offset is None else pad_offset
+        self.looked = 0
+
+    def reset(self) -> None:
+        super().reset()
+        self.looked = 0
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        s = obs[specs.STATE].astype(np.float64)
+        grip, obj = s[_GRIP], s[_OBJ]
+        gain = self.latency_gain if self.latency.observe(grip) else 1.0
+        if self.looked < self.look_steps:
+            marker = s[_MARKER]
+            height = obj[2] + 0.06
+            out = np.zeros(4)
+            out[:3] = _towards(grip, np.array([*marker, height]), gain)
+            if float(np.linalg.norm(grip[:2] - marker)) < self.marker_tolerance and abs(grip[2] - height) < 0.02:
+                self.looked += 1
+        else:
+            pad = np.array([0.0, float(s[_SIDE][0]) * self.pad_offset, 0.0])
+            goal = obs[specs.DESIRED_GOAL].astype(np.float64) + pad
+            out = self._act(grip, obj, goal, gain)
+        self.latency.record(grip, out)
+        return out.astype(np.float32)
+
+
 class PickAndPlaceExpert:
     """Open, descend over the block, close, lift and carry to the goal."""
 
@@ -180,10 +224,10 @@ class PickAndPlaceExpert:
         return out.astype(np.float32)
 
 
-EXPERTS = {"reach": ReachExpert, "push": PushExpert, "pick_and_place": PickAndPlaceExpert}
+EXPERTS = {"reach": ReachExpert, "push": PushExpert, "peek_push": PeekPushExpert, "pick_and_place": PickAndPlaceExpert}
 
 
-def scripted(task: str) -> ReachExpert | PushExpert | PickAndPlaceExpert:
+def scripted(task: str) -> ReachExpert | PushExpert | PeekPushExpert | PickAndPlaceExpert:
     """The scripted expert of a task: an object with ``reset()`` and ``act(obs) -> np.ndarray (4,)``."""
     if task not in EXPERTS:
         raise ValueError(f"no scripted expert for task {task!r}; valid: {sorted(EXPERTS)}")

@@ -40,12 +40,16 @@ def fetch_asset_dir() -> Path:
     return path
 
 
-def scene_xml(*, has_object: bool, gripper_actuated: bool, distractor_slots: int = DISTRACTOR_SLOTS) -> str:
-    """The resolved MJCF text of the scene."""
+def scene_xml(
+    *, has_object: bool, gripper_actuated: bool, distractor_slots: int = DISTRACTOR_SLOTS, peek: bool = False
+) -> str:
+    """The resolved MJCF text of the scene; ``peek`` adds peek_push's marker (``peek_marker.xml``)."""
     if isinstance(distractor_slots, bool) or not isinstance(distractor_slots, int) or distractor_slots < 0:
         raise ValueError(f"distractor_slots must be a whole number >= 0, got {distractor_slots!r}")
     text = (SCENE_DIR / "fetch_scene.xml").read_text()
     obj = (SCENE_DIR / "object_block.xml").read_text() if has_object else ""
+    if peek:
+        obj += "\n" + (SCENE_DIR / "peek_marker.xml").read_text()
     act = (SCENE_DIR / "gripper_actuators.xml").read_text() if gripper_actuated else ""
     slot = _strip_comment((SCENE_DIR / "distractor_slot.xml").read_text())
     slots = "\n".join(slot.replace("{I}", str(i)) for i in range(distractor_slots))
@@ -63,12 +67,13 @@ def _strip_comment(fragment: str) -> str:
 
 
 def build_model(
-    *, has_object: bool, gripper_actuated: bool, distractor_slots: int = DISTRACTOR_SLOTS
+    *, has_object: bool, gripper_actuated: bool, distractor_slots: int = DISTRACTOR_SLOTS, peek: bool = False
 ) -> mujoco.MjModel:
     """Compile the scene. The mocap body's helper geoms are made invisible (they would show the
     commanded gripper target as green lines in the actor's image)."""
     model = mujoco.MjModel.from_xml_string(
-        scene_xml(has_object=has_object, gripper_actuated=gripper_actuated, distractor_slots=distractor_slots)
+        scene_xml(has_object=has_object, gripper_actuated=gripper_actuated, distractor_slots=distractor_slots,
+                  peek=peek)
     )
     mocap_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot0:mocap")
     model.geom_rgba[np.asarray(model.geom_bodyid) == mocap_body, 3] = 0.0

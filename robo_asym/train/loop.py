@@ -59,7 +59,6 @@ from robo_asym.logging import ProgressLine, make_logger
 from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
-from robo_asym.specs import obs_spec_for
 from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint, save_checkpoint
 from robo_asym.train.collect import EnvPool, EpisodeBuffer
 
@@ -242,7 +241,7 @@ class Trainer:
             check_run_dir(self.run_dir, overwrite)
         self.cfg = cfg
         self.task = get_task(cfg.task)
-        obs_spec = obs_spec_for(self.task.has_object, cfg.env.image_size if cfg.obs_mode == "pixels" else None)
+        obs_spec = self.task.obs_spec(cfg.env.image_size if cfg.obs_mode == "pixels" else None)
         self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
         self.device = prepare_compute(cfg, self.run_dir, resume=resume, overwrite=overwrite)
         self.seeds = _derive_seeds(cfg.seed)

@@ -17,7 +17,7 @@ def no_model_building(monkeypatch):
 @pytest.mark.parametrize(
     "kwargs, fragment",
     [
-        ({"task": "stack"}, "valid: ['pick_and_place', 'push', 'reach']"),
+        ({"task": "stack"}, "valid: ['peek_push', 'pick_and_place', 'push', 'reach']"),
         ({"randomization": "winter"}, "valid: ["),
         ({"camera": "top"}, "valid: ['front', 'side', 'wrist']"),
         ({"groups": ["textures"]},

@@ -27,7 +27,7 @@ def test_observation_layout(task):
     assert set(obs) == set(specs.ALL_KEYS)
     assert obs["image"].shape == (64, 64, 3) and obs["image"].dtype == np.uint8
     assert obs["proprio"].shape == (specs.PROPRIO_DIM,) and obs["proprio"].dtype == np.float32
-    assert obs["state"].shape == ((25,) if TASKS[task].has_object else (10,))
+    assert obs["state"].shape == ({"reach": (10,), "peek_push": (28,)}.get(task, (25,)))
     assert obs["desired_goal"].shape == obs["achieved_goal"].shape == (3,)
     assert info["is_success"] in (0.0, 1.0)
     assert isinstance(info["domain"], dict) and all(isinstance(v, (float, str)) for v in info["domain"].values())

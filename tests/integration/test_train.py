@@ -501,3 +501,19 @@ def test_every_shipped_preset_is_a_valid_config():
         cfg = load_preset(name)
         assert TrainConfig.from_dict(cfg.to_dict()).to_dict() == cfg.to_dict(), name  # what a run stores
     assert load_preset("pick-state").obs_mode == "state" and load_preset("pick-pixels").obs_mode == "pixels"
+
+
+def test_peek_push_trains_with_the_side_in_the_critic_state_and_demos_that_peek(tmp_path):
+    cfg = tiny(task="peek_push", critic="history-state", burn_in=8, total_steps=240, warmup_steps=120,
+               demo_episodes=2, demo_fraction=0.25, bc_weight=1.0)
+    tr = Trainer(cfg, tmp_path / "run", progress=False)
+    summary = tr.run()
+    assert summary["env_steps"] == 240 and summary["updates"] > 0
+    assert tr.obs_spec.state_dim == 28 and tr.replay._obs["state"].shape[-1] == 28
+    from robo_asym import specs
+
+    marker = slice(*specs.PEEK_STATE_LAYOUT["marker_xy"])
+    for slot in np.flatnonzero(tr.replay._demo[: tr.replay._num_filled]):
+        state = tr.replay._obs["state"][slot]
+        grip_to_marker = np.linalg.norm(state[:, :2] - state[:, marker], axis=1)
+        assert grip_to_marker.min() < 0.035  # the expert's demonstrations show the detour

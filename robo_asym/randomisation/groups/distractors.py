@@ -353,13 +353,16 @@ class DistractorsGroup(RandomisationGroup):
         gripper_xy: np.ndarray,
         goal_xy: np.ndarray,
         block_xy: np.ndarray | None,
+        extra_keepouts: Sequence[tuple[np.ndarray, np.ndarray, float]] = (),
     ) -> int:
         """Put the used slots on the table (``data.qpos``, zero velocity) by the module's rule; park the
-        slots that find no place. Call after ``apply``, before ``mj_forward``. Returns the slots placed."""
+        slots that find no place. ``extra_keepouts`` are more ``(start, end, radius)`` capsules to keep clear
+        (peek_push's second pad and its marker). Call after ``apply``, before ``mj_forward``. Returns the
+        slots placed."""
         used = params.slots[: params.count]
         params.positions = choose_positions(
-            [s.footprint for s in used], [s.candidates for s in used], keepouts(gripper_xy, goal_xy, block_xy),
-            params.clearance,
+            [s.footprint for s in used], [s.candidates for s in used],
+            [*keepouts(gripper_xy, goal_xy, block_xy), *extra_keepouts], params.clearance,
         )
         unplaced = False
         for k, (draw, pos) in enumerate(zip(used, params.positions)):
