@@ -13,24 +13,57 @@ from robo_asym.envs.config import EnvConfig
 
 
 class _EvalWorker:
-    """One worker process: a policy (loaded here, from the checkpoint path) and, per call, one env."""
+    """One worker process: a policy (loaded here, from the checkpoint path) and the env of the world it was
+    last asked for, kept across calls (a world's blocks of episodes reuse one model and GL context)."""
 
     def __init__(self, target: Any, expert: str | None) -> None:
         import robo_asym  # noqa: F401  (GL backend before mujoco)
         from robo_asym.evaluation.cli import _policy_for
 
         self.policy = _policy_for(target, expert)
+        self._world: str | None = None
+        self._env: Any = None
+
+    def _env_for(self, env: EnvConfig) -> Any:
+        import json
+
+        import gymnasium as gym
+
+        import robo_asym
+
+        world = json.dumps(env.to_dict(), sort_keys=True)
+        if world != self._world:
+            self.close()
+            self._env, self._world = robo_asym.make(env), world
+
+        class _Kept(gym.Wrapper):
+            def close(self) -> None:  # evaluate() closes its env; this one outlives the call
+                pass
+
+        return _Kept(self._env)
 
     def episodes(self, env: EnvConfig, seed: int, start: int, count: int) -> list[dict[str, Any]]:
         """Rows of episodes ``start .. start+count`` (env seeds ``seed + start ..``)."""
         from robo_asym.evaluation.core import evaluate
 
-        return evaluate(self.policy, env, episodes=count, seed=seed + start, per_episode=True)["per_episode"]
+        kept = self._env_for(env)
+        return evaluate(self.policy, env, episodes=count, seed=seed + start, per_episode=True,
+                        make_env=lambda: kept)["per_episode"]
+
+    def close(self) -> None:
+        if self._env is not None:
+            self._env.close()
+        self._env, self._world = None, None
 
     def pid(self) -> int:
         import os
 
         return os.getpid()
+
+
+#: Blocks of episodes per worker and call: enough to even out the workers' finishing times, few enough that
+#: the per-call cost (a Ray task, an env reset to the block's seed) stays small.
+BLOCKS_PER_WORKER = 4
 
 
 def chunks(episodes: int, workers: int) -> list[tuple[int, int]]:
@@ -78,11 +111,33 @@ class RayEvaluator:
             target = target._replace(path=str(Path(target.path).resolve()))
             key = f"{key}|{target.path}|{target.weights}"
         actors = self.actors(key, target, expert)
-        refs = [a.episodes.remote(env, seed, s, c) for a, (s, c) in zip(actors, chunks(episodes, len(actors)))]
-        return [row for part in self.ray.get(refs) for row in part]
+        # Small blocks handed out as workers free up (not one block per worker): a worker that started late
+        # or drew slow episodes no longer leaves the others idle at the end.
+        blocks = chunks(episodes, len(actors) * BLOCKS_PER_WORKER)
+        parts: list[list[dict[str, Any]] | None] = [None] * len(blocks)
+        todo = iter(range(len(blocks)))
+        pending: dict[Any, tuple[int, Any]] = {}
+
+        def submit(actor: Any) -> None:
+            i = next(todo, None)
+            if i is not None:
+                pending[actor.episodes.remote(env, seed, *blocks[i])] = (i, actor)
+
+        for actor in actors:
+            submit(actor)
+        while pending:
+            (ref,), _ = self.ray.wait(list(pending), num_returns=1)
+            i, actor = pending.pop(ref)
+            parts[i] = self.ray.get(ref)
+            submit(actor)
+        return [row for part in parts for row in part]
 
     def close(self) -> None:
         for actors in self._actors.values():
+            try:  # their renderers first (EGL complains about contexts left open at exit)
+                self.ray.get([a.close.remote() for a in actors], timeout=30)
+            except Exception:  # noqa: BLE001 - a dead or stuck worker is killed below all the same
+                pass
             for a in actors:
                 self.ray.kill(a)
         self._actors.clear()
