@@ -31,7 +31,7 @@ class EnvConfig:
     """A randomised Fetch world: task, camera, randomisation and observation rules."""
 
     task: str = "push"
-    """Fetch task: reach, push or pick_and_place."""
+    """Fetch task: reach, push, peek_push or pick_and_place."""
     image_size: int = 84
     """Actor camera resolution (square, pixels)."""
     camera: str = "front"
