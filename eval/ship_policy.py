@@ -51,7 +51,19 @@ def _training_facts(run: Path, ckpt: dict[str, Any]) -> dict[str, Any]:
     if bench.is_file():
         b = json.loads(bench.read_text())
         facts.update(preset=b.get("preset"), train_wall_s=b.get("train_wall_s"), segments=b.get("segments"))
+    distill = ckpt.get("distill")
+    if distill is not None:  # a robo-asym distill run: DAgger from a teacher, no critic
+        d = distill["config"]
+        facts.update(route="distillation", teacher=distill["teacher"], iterations=distill["iteration"],
+                     beta=f"{d['beta0']:g} x {d['beta_decay']:g}^i", train_wall_s=distill.get("wall_s"),
+                     segments=None)
     return facts
+
+
+def _wall(wall: float | None, sittings: int) -> str:
+    if not wall:
+        return "not recorded"
+    return f"{wall / 3600:.1f} h" + (f" over {sittings} sitting(s)" if sittings else "")
 
 
 def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], episodes: int, seed: int) -> str:
@@ -60,18 +72,22 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     split = cfg["env"]["randomization"]
     split = split["name"] if isinstance(split, dict) else split
     machine = facts.get("machine") or {}
+    if facts.get("route") == "distillation":
+        how = (f"distilled with DAgger from the {facts['teacher']} teacher ({facts['iterations']} iterations, "
+               f"teacher share beta = {facts['beta']}; no critic)")
+    else:
+        how = f"trained with the asymmetric learner ({agent['critic']} critic, {agent['algo']})"
     lines = [
         f"# {name}: model card", "",
-        f"An exported {agent['actor']} actor for the {cfg['env']['task']} task, trained with the asymmetric learner "
-        f"({agent['critic']} critic, {agent['algo']}) from the front camera, proprioception and the goal. It runs "
-        "through `robo_asym.Policy` (torch, numpy and OpenCV only).", "",
+        f"An exported {agent['actor']} actor for the {cfg['env']['task']} task, {how}, acting from the front camera, "
+        "proprioception and the goal. It runs through `robo_asym.Policy` (torch, numpy and OpenCV only).", "",
         "| | |", "|---|---|",
         f"| preset | {facts.get('preset') or 'not recorded (trained without eval/learning_benchmark.py)'} |",
         f"| training split | {split} |",
         f"| weights | {cfg.get('eval_weights', 'online')} |",
         f"| seed | {facts['seed']} |",
         f"| env steps / updates | {facts['env_steps']:,} / {facts['updates']:,} |",
-        f"| wall time | {f'{wall / 3600:.1f} h over {sittings} sitting(s)' if wall else 'not recorded'} |",
+        f"| wall time | {_wall(wall, sittings)} |",
         f"| revision at start | {facts.get('revision')} |",
         f"| machine | {machine.get('cpu_model', 'unknown')}, {machine.get('cpu_count', '?')} cores |",
         "",

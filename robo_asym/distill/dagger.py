@@ -130,6 +130,7 @@ class Distiller:
                                    self.task.max_episode_steps)
         self.pool = EnvPool(cfg.env, cfg.num_envs, seeds["envs"])
         self.iteration, self.env_steps, self.episodes, self.updates = 0, 0, 0, 0
+        self.wall_before = 0.0  # seconds of the sittings before this one (set by a resume)
         self.evals: list[dict[str, Any]] = []
         self.progress = progress
         self._aggregate: str | None = None  # the aggregate file of the last checkpoint
@@ -154,6 +155,7 @@ class Distiller:
         self.agent.load_state_dict(ckpt["agent"])
         self.opt.load_state_dict(d["student_opt"])
         self.iteration, self.updates = int(d["iteration"]), int(d["updates"])
+        self.wall_before = float(d.get("wall_s", 0.0))
         self.env_steps, self.episodes = int(ckpt["env_steps"]), int(ckpt["episodes"])
         self.rng.bit_generator.state = ckpt["rng"]["replay"]
         self.mix_rng.bit_generator.state = ckpt["rng"]["warmup"]
@@ -249,7 +251,7 @@ class Distiller:
                     "torch": self.generator.get_state()},
             "env_rng": self.pool.rng_states(), "has_replay": False, "replay_file": None, "evals": self.evals,
             "distill": {"config": self.cfg.to_dict(), "teacher": self.teacher_name, "iteration": self.iteration,
-                        "updates": self.updates, "student_opt": self.opt.state_dict(),
+                        "updates": self.updates, "student_opt": self.opt.state_dict(), "wall_s": self.wall_s(),
                         "aggregate": self._aggregate},
         }
 
@@ -279,7 +281,8 @@ class Distiller:
     def run(self) -> dict[str, Any]:
         """All iterations (collect, aggregate, train, evaluate as scheduled, checkpoint), then the final
         evaluation, ``final.pt`` and ``summary.json``; returns the last metrics row with the final evaluation."""
-        cfg, t_start = self.cfg, time.perf_counter()
+        cfg = self.cfg
+        t_start = self.t_start = time.perf_counter()
         row: dict[str, Any] = {}
         try:
             while self.iteration < cfg.iterations:
@@ -292,12 +295,17 @@ class Distiller:
                 self._log(t_start, row)
                 self.save("latest.pt")
             summary = {"env_steps": self.env_steps, "episodes": self.episodes, "updates": self.updates,
-                       "iterations": self.iteration, **row}
+                       "iterations": self.iteration, "wall_s": self.wall_s(), **row}
             self.save("final.pt")
             atomic_write_json(self.run_dir / "summary.json", {"final": summary, "evals": self.evals})
         finally:
             self.close()
         return summary
+
+    def wall_s(self) -> float:
+        """Wall time of the whole distillation so far: earlier sittings (resumes) plus this one."""
+        t_start = getattr(self, "t_start", None)
+        return self.wall_before + (time.perf_counter() - t_start if t_start is not None else 0.0)
 
     def close(self) -> None:
         self.logger.close()

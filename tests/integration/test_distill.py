@@ -288,7 +288,9 @@ def test_resume_after_an_interrupt_is_exact(tmp_path):
     with pytest.raises(KeyboardInterrupt):  # in the second iteration's rollout: latest.pt is the first's
         Distiller(cfg, tmp_path / "cut", teacher=InterruptingTeacher("reach", stop_at=2), progress=False).run()
     assert sorted(p.name for p in (tmp_path / "cut" / "checkpoints").iterdir()) == ["aggregate-0001.npz", "latest.pt"]
-    Distiller(None, tmp_path / "cut", teacher=ExpertPolicy("reach"), resume=True, progress=False).run()
+    first_sitting = torch.load(tmp_path / "cut" / "checkpoints" / "latest.pt", weights_only=False)["distill"]["wall_s"]
+    resumed = Distiller(None, tmp_path / "cut", teacher=ExpertPolicy("reach"), resume=True, progress=False).run()
+    assert 0 < first_sitting < resumed["wall_s"]  # the wall time adds up over sittings
     full, cut = (torch.load(tmp_path / n / "checkpoints" / "final.pt", weights_only=False) for n in ("full", "cut"))
     for key in ("actor", "actor_target", "normalizers"):
         for name, value in full["agent"][key].items():
@@ -299,3 +301,20 @@ def test_resume_after_an_interrupt_is_exact(tmp_path):
         return [{k: v for k, v in r.items() if k != "charts/elapsed_s"} for r in read_metrics(tmp_path / name)]
 
     assert rows("full") == rows("cut") and len(rows("cut")) == 2
+
+
+def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    run_dir, summary = distilled
+    spec = importlib.util.spec_from_file_location("ship_policy", Path(__file__).parents[2] / "eval" / "ship_policy.py")
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    card = ship.main([str(run_dir), "--name", "reach-student", "--episodes", "2", "--splits", "train",
+                      "--out-dir", str(tmp_path)])
+    assert card["route"] == "distillation" and card["teacher"] == "expert" and card["iterations"] == ITERATIONS
+    assert card["train_wall_s"] == pytest.approx(summary["wall_s"], rel=0.5) and summary["wall_s"] > 0
+    text = (tmp_path / "reach-student.md").read_text()
+    assert f"distilled with DAgger from the expert teacher ({ITERATIONS} iterations" in text
+    assert "asymmetric learner" not in text and "| wall time | not recorded |" not in text
