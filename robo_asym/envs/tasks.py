@@ -26,7 +26,7 @@ class PeekSpec:
     """
 
     pad_offset: float = 0.075
-    marker_offset: tuple[float, float] = (-0.08, 0.24)
+    marker_offset: tuple[float, float] = (0.0, 0.16)
     marker_jitter: float = 0.02
     reveal_radius: float = 0.035
     reveal_height: float = 0.12

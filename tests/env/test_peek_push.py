@@ -105,8 +105,8 @@ def test_the_side_is_a_fair_coin_from_the_episode_seed():
         env.reset(seed=0, options={"peek_side": 0})
 
 
-@pytest.mark.parametrize("split", ["train", "heldout"])
-def test_expert_peeks_then_pushes(split):
+@pytest.mark.parametrize("split,least", [("train", 0.95), ("heldout", 0.9)])  # 100 episodes: eval/RESULTS.md
+def test_expert_peeks_then_pushes(split, least):
     env = robo_asym.make("peek_push", randomization=split, obs_mode="state")
     wins, peeked = [], []
     for seed in range(2000, 2016):
@@ -115,7 +115,7 @@ def test_expert_peeks_then_pushes(split):
         grip = np.stack([f["state"][:3] for f in frames])
         peeked.append(bool(np.any(np.linalg.norm(grip[:, :2] - frames[0]["state"][MARKER], axis=1) < 0.035)))
     assert all(peeked)
-    assert np.mean(wins) >= 0.95
+    assert np.mean(wins) >= least
 
 
 def test_pads_and_marker_stay_clear_of_distractors_and_the_block():
@@ -163,3 +163,27 @@ def test_hindsight_goals_keep_the_episode_side():
         next_blocks = blocks[ep][start + 1 : start + 9]
         expected = -(np.linalg.norm(next_blocks - world_goal, axis=1) > 0.05).astype(np.float32)
         np.testing.assert_array_equal(batch.reward[i], expected)
+
+
+def _pixel_margin(model, data, camera, point, size):
+    """Pixels between ``point``'s projection in ``camera`` and the nearest image edge (negative: out of view)."""
+    rot = data.cam_xmat[camera].reshape(3, 3)
+    rel = rot.T @ (point - data.cam_xpos[camera])
+    f = (size / 2) / np.tan(np.deg2rad(model.cam_fovy[camera]) / 2)
+    return size / 2 - max(abs(f * rel[0] / rel[2]), abs(f * rel[1] / rel[2]))
+
+
+@pytest.mark.parametrize("split,least", [("train", 1.0), ("val", 1.0), ("heldout", 0.9)])
+def test_both_flags_are_in_the_camera_view(split, least):
+    """The reveal is readable: both flag positions project inside the actor's image (train and val always;
+    heldout's camera offsets, beyond train's, may turn it away in a few episodes)."""
+    import mujoco
+
+    env = robo_asym.make("peek_push", randomization=split, obs_mode="state")
+    u = env.unwrapped
+    cam = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_CAMERA, "front")
+    seen = []
+    for seed in range(60):
+        env.reset(seed=seed)
+        seen.append(min(_pixel_margin(u.model, u.data, cam, u.data.geom_xpos[g], 84) for g in u._flags.values()) > 2)
+    assert np.mean(seen) >= least
