@@ -203,6 +203,9 @@ class FetchEnv(gym.Env):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """``options={"peek_side": -1 | 1}`` (peek_push only) fixes which pad counts instead of the coin."""
+        if options and "peek_side" in options and self.peek is None:
+            raise ValueError(f"options['peek_side'] is for peek_push only; this env's task is {self.task.name!r}")
         super().reset(seed=seed)
         # Two streams per episode, drawn with a fixed number of calls from np_random: the task layout
         # (object, goal) for a seed is then the same under every split and strength (paired transfer

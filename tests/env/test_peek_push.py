@@ -103,6 +103,8 @@ def test_the_side_is_a_fair_coin_from_the_episode_seed():
     np.testing.assert_array_equal(a["state"][:25], b["state"][:25])
     with pytest.raises(ValueError, match="peek_side"):
         env.reset(seed=0, options={"peek_side": 0})
+    with pytest.raises(ValueError, match="peek_push only"):
+        robo_asym.make("push", obs_mode="state").reset(seed=0, options={"peek_side": 1})
 
 
 @pytest.mark.parametrize("split,least", [("train", 0.95), ("heldout", 0.9)])  # 100 episodes: eval/RESULTS.md
