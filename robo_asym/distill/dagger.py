@@ -131,6 +131,7 @@ class Distiller:
         self.pool = EnvPool(cfg.env, cfg.num_envs, seeds["envs"])
         self.iteration, self.env_steps, self.episodes, self.updates = 0, 0, 0, 0
         self.wall_before = 0.0  # seconds of the sittings before this one (set by a resume)
+        self.t_start: float | None = None  # when this sitting's run() began
         self.evals: list[dict[str, Any]] = []
         self.progress = progress
         self._aggregate: str | None = None  # the aggregate file of the last checkpoint
@@ -304,8 +305,7 @@ class Distiller:
 
     def wall_s(self) -> float:
         """Wall time of the whole distillation so far: earlier sittings (resumes) plus this one."""
-        t_start = getattr(self, "t_start", None)
-        return self.wall_before + (time.perf_counter() - t_start if t_start is not None else 0.0)
+        return self.wall_before + (time.perf_counter() - self.t_start if self.t_start is not None else 0.0)
 
     def close(self) -> None:
         self.logger.close()

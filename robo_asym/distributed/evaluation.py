@@ -5,11 +5,21 @@ as the serial backend, so the figures are identical."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
 from robo_asym.distributed.session import require_ray
 from robo_asym.envs.config import EnvConfig
+
+
+class _Kept(gym.Wrapper):
+    """A worker's kept env as ``evaluate`` sees it: ``evaluate`` closes its env, and this one outlives the call."""
+
+    def close(self) -> None:
+        pass
 
 
 class _EvalWorker:
@@ -25,21 +35,12 @@ class _EvalWorker:
         self._env: Any = None
 
     def _env_for(self, env: EnvConfig) -> Any:
-        import json
-
-        import gymnasium as gym
-
         import robo_asym
 
         world = json.dumps(env.to_dict(), sort_keys=True)
         if world != self._world:
             self.close()
             self._env, self._world = robo_asym.make(env), world
-
-        class _Kept(gym.Wrapper):
-            def close(self) -> None:  # evaluate() closes its env; this one outlives the call
-                pass
-
         return _Kept(self._env)
 
     def episodes(self, env: EnvConfig, seed: int, start: int, count: int) -> list[dict[str, Any]]:

@@ -204,8 +204,11 @@ class FetchEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """``options={"peek_side": -1 | 1}`` (peek_push only) fixes which pad counts instead of the coin."""
-        if options and "peek_side" in options and self.peek is None:
+        side = (options or {}).get("peek_side")
+        if side is not None and self.peek is None:
             raise ValueError(f"options['peek_side'] is for peek_push only; this env's task is {self.task.name!r}")
+        if side is not None and side not in (-1, 1):
+            raise ValueError(f"options['peek_side'] must be -1 or 1 (or absent: a fair coin), got {side!r}")
         super().reset(seed=seed)
         # Two streams per episode, drawn with a fixed number of calls from np_random: the task layout
         # (object, goal) for a seed is then the same under every split and strength (paired transfer
@@ -242,10 +245,7 @@ class FetchEnv(gym.Env):
             block_xy = xy
         self.goal = self._sample_goal(rng)
         if self.peek is not None:
-            side = options.get("peek_side") if options else None
             drawn = 1.0 if rng.uniform() < 0.5 else -1.0  # drawn even when overridden: same stream either way
-            if side is not None and side not in (-1, 1):
-                raise ValueError(f"options['peek_side'] must be -1 or 1 (or absent: a fair coin), got {side!r}")
             self.peek_side = float(drawn if side is None else side)
             self.goal_offset = np.array([0.0, self.peek_side * self.peek.pad_offset, 0.0])
         self._place_distractors(block_xy)
@@ -255,13 +255,11 @@ class FetchEnv(gym.Env):
         return obs, {"is_success": self._success(obs), "domain": dict(self.domain.summary), "flicker": self._flickered}
 
     def _place_marker(self, rng: np.random.Generator) -> None:
-        """peek_push: put the marker on the table top for this episode, flags hidden."""
+        """peek_push: put the marker on the table top for this episode (``_observe`` sets the flags)."""
         p = self.peek
         jitter = rng.uniform(-p.marker_jitter, p.marker_jitter, size=2)
         self.marker_xy = self.initial_gripper_xpos[:2] + np.asarray(p.marker_offset) + jitter
         self.data.mocap_pos[self._marker_mocap] = [*self.marker_xy, self._table_top()]
-        self.revealed = False
-        self._show_flag(None)
 
     def _near_marker(self, xy: np.ndarray) -> bool:
         return self.peek is not None and bool(np.linalg.norm(xy - self.marker_xy) < self.peek.marker_clearance)

@@ -7,6 +7,7 @@ with published HER numbers: 5 cm success threshold, sparse reward -1/0, 50-step 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +65,18 @@ class TaskSpec:
 _ROBOT_QPOS = {"robot0:slide0": (0.405,), "robot0:slide1": (0.48,), "robot0:slide2": (0.0,)}
 _OBJECT_QPOS = {"object0:joint": (1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0)}
 
+_PUSH = TaskSpec(
+    name="push",
+    has_object=True,
+    block_gripper=True,
+    gripper_extra_height=0.0,
+    target_in_the_air=False,
+    target_offset=(0.0, 0.0, 0.0),
+    obj_range=0.15,
+    target_range=0.15,
+    initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
+)
+
 TASKS: dict[str, TaskSpec] = {
     "reach": TaskSpec(
         name="reach",
@@ -76,44 +89,13 @@ TASKS: dict[str, TaskSpec] = {
         target_range=0.15,
         initial_qpos={**_ROBOT_QPOS, "robot0:slide0": (0.4049,)},
     ),
-    "push": TaskSpec(
-        name="push",
-        has_object=True,
-        block_gripper=True,
-        gripper_extra_height=0.0,
-        target_in_the_air=False,
-        target_offset=(0.0, 0.0, 0.0),
-        obj_range=0.15,
-        target_range=0.15,
-        initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
-    ),
+    "push": _PUSH,
     # push with two look-alike goal pads and a marker that tells which one counts (see PeekSpec). The
     # actor's goal is the midpoint of the pads, so target_range bounds the midpoint's x; its y range is
     # narrowed by pad_offset so that both pads stay where push's goals lie. 60 steps leave the detour time.
-    "peek_push": TaskSpec(
-        name="peek_push",
-        has_object=True,
-        block_gripper=True,
-        gripper_extra_height=0.0,
-        target_in_the_air=False,
-        target_offset=(0.0, 0.0, 0.0),
-        obj_range=0.15,
-        target_range=0.15,
-        max_episode_steps=60,
-        initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
-        peek=PeekSpec(),
-    ),
-    "pick_and_place": TaskSpec(
-        name="pick_and_place",
-        has_object=True,
-        block_gripper=False,
-        gripper_extra_height=0.2,
-        target_in_the_air=True,
-        target_offset=(0.0, 0.0, 0.0),
-        obj_range=0.15,
-        target_range=0.15,
-        initial_qpos={**_ROBOT_QPOS, **_OBJECT_QPOS},
-    ),
+    "peek_push": dataclasses.replace(_PUSH, name="peek_push", max_episode_steps=60, peek=PeekSpec()),
+    "pick_and_place": dataclasses.replace(_PUSH, name="pick_and_place", block_gripper=False,
+                                          gripper_extra_height=0.2, target_in_the_air=True),
 }
 
 
