@@ -6,14 +6,27 @@ error (cm) on every split: a train-on x test-on table. A recipe (randomisation, 
 image size, camera) whose encoder reads the block on unseen splits is a candidate for a policy
 run; one that cannot is not. Choose with the `val` split; report heldout once.
 
-    .venv/bin/python eval/perception_probe.py --train-split train --test-splits train,val,heldout,none \
-        [--frames 3000] [--updates 2500] [--augment shift|shift+conv|none] [--image-size 84] \
-        [--camera front] [--seed 0] [--json eval/results/probe_train.json]
+    .venv/bin/python eval/perception_probe.py --train-split train --test-splits train,val,none \
+        [--frames 3000] [--updates 2500] [--augment shift|shift+conv|none] [--pad 4] \
+        [--rotate-deg 0] [--zoom 0] [--target block|block-gripper] [--image-size 84] \
+        [--camera front] [--seed 0] [--cache DIR] [--json eval/results/probe_train.json]
+
+The augmentation is the learner's own (an AgentConfig with augment, aug_pad, aug_rotate_deg, aug_zoom
+and random_conv 0.5 for "shift+conv", through weak_augment and random_conv), so a probe result
+names a setting the train and distill commands take as flags.
+
+Targets: "block" is the block's world position; "block-gripper" is the block relative to the
+gripper, which the image shows directly (both are in it) and which a policy can turn into the world
+position with its proprioception. A camera that moves changes where the block appears but not
+much how far it is from the gripper, so the two targets separate "cannot find the block" from
+"cannot place the image in the world".
 
 Frames: each episode is reset (a new domain sample and block/goal layout), then driven by random
 actions; frames are taken at steps 0, 5 and 10, so the gripper is in several places and sometimes
-occludes or moves the block. Test frames use other env seeds than training frames. Not a test: it
-prints a table and writes JSON (with seed, revision and machine).
+occludes or moves the block. Test frames use other env seeds than training frames. With --cache,
+the frames of each (task, split, image size, camera, count, seed) are kept as .npz files and read
+back, so several augmentation settings train on identical data. Not a test: it prints a table and
+writes JSON (with seed, revision and machine).
 """
 
 from __future__ import annotations
@@ -27,19 +40,31 @@ import torch
 from torch import nn
 
 import robo_asym
+from robo_asym.algorithms.config import AgentConfig
+from robo_asym.algorithms.learner import weak_augment
 from robo_asym.envs import EnvConfig
-from robo_asym.io import atomic_write_json, git_revision, machine_info
+from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.networks import init_weights_
-from robo_asym.networks.encoders import ConvEncoder, random_conv, random_shift
+from robo_asym.networks.encoders import ConvEncoder, random_conv
+from robo_asym.specs import PROPRIO_LAYOUT
 
 AUGMENTS = ("shift", "shift+conv", "none")
+TARGETS = ("block", "block-gripper")
 FRAME_STEPS = (0, 5, 10)
 
 
-def collect(env: EnvConfig, frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """``frames`` (image uint8 (N, H, W, 3), block position float32 (N, 3)) from episodes seeded seed, seed+1..."""
+def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``frames`` (image uint8 (N, H, W, 3), block and gripper positions float32 (N, 6)) from episodes
+    seeded seed, seed+1...; read from / written to ``cache`` when given."""
+    path = None
+    if cache is not None:
+        path = cache / f"{env.task}_{env.randomization}_{env.image_size}_{env.camera}_{frames}_{seed}.npz"
+        if path.exists():
+            with np.load(path) as z:
+                return z["images"], z["targets"]
     sim = robo_asym.make(env)
     rng = np.random.default_rng(seed)
+    grip = slice(*PROPRIO_LAYOUT["grip_pos"])
     images, targets = [], []
     ep = 0
     try:
@@ -49,12 +74,28 @@ def collect(env: EnvConfig, frames: int, seed: int) -> tuple[np.ndarray, np.ndar
             for t in range(FRAME_STEPS[-1] + 1):
                 if t in FRAME_STEPS and len(images) < frames:
                     images.append(obs["image"])
-                    targets.append(obs["achieved_goal"])
+                    targets.append(np.concatenate([obs["achieved_goal"], obs["proprio"][grip]]))
                 if t < FRAME_STEPS[-1]:
                     obs, *_ = sim.step(rng.uniform(-1, 1, 4).astype(np.float32))
     finally:
         sim.close()
-    return np.stack(images), np.stack(targets).astype(np.float32)
+    out = np.stack(images), np.stack(targets).astype(np.float32)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, lambda f: np.savez(f, images=out[0], targets=out[1]))
+    return out
+
+
+def target_of(positions: np.ndarray, target: str) -> np.ndarray:
+    """The regressed quantity (N, 3) from :func:`collect`'s (N, 6) block and gripper positions."""
+    return positions[:, :3] if target == "block" else positions[:, :3] - positions[:, 3:]
+
+
+def augmentation(args: argparse.Namespace) -> AgentConfig:
+    """The learner's augmentation settings that ``--augment/--pad/--rotate-deg/--zoom`` name."""
+    on = args.augment != "none"
+    return AgentConfig(augment=on, aug_pad=args.pad, aug_rotate_deg=args.rotate_deg if on else 0.0,
+                       aug_zoom=args.zoom if on else 0.0, random_conv=0.5 if args.augment == "shift+conv" else 0.0)
 
 
 class Probe(nn.Module):
@@ -78,11 +119,9 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
     y = torch.from_numpy((targets - mean) / std)
     for _ in range(args.updates):
         idx = torch.randint(0, len(x), (args.batch,), generator=gen)
-        batch = x[idx]
-        if args.augment != "none":
-            batch = random_shift(batch, 4, gen)
-        if args.augment == "shift+conv":
-            batch = random_conv(batch, 0.5, gen)
+        batch = weak_augment(x[idx], args.aug, gen)
+        if args.aug.random_conv > 0:
+            batch = random_conv(batch, args.aug.random_conv, gen)
         loss = (probe(batch) - y[idx]).pow(2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -107,6 +146,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--updates", type=int, default=2500)
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--augment", default="shift", choices=AUGMENTS)
+    p.add_argument("--pad", type=int, default=4, help="random-shift padding (pixels), as --aug-pad")
+    p.add_argument("--rotate-deg", type=float, default=0.0, help="random rotation range, as --aug-rotate-deg")
+    p.add_argument("--zoom", type=float, default=0.0, help="random zoom (log factor), as --aug-zoom")
+    p.add_argument("--target", default="block", choices=TARGETS)
+    p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
     p.add_argument("--image-size", type=int, default=84)
     p.add_argument("--camera", default="front")
     p.add_argument("--seed", type=int, default=0)
@@ -116,6 +160,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     for name in ("frames", "test_frames", "updates", "batch"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.augment == "none" and (args.rotate_deg or args.zoom):
+        p.error("--rotate-deg and --zoom need an augmentation: --augment shift or shift+conv")
+    try:
+        args.aug = augmentation(args)
+    except ValueError as exc:
+        p.error(str(exc))
     # every split and env option checked before any frame is rendered
     args.env = EnvConfig(task=args.task, randomization=args.train_split, image_size=args.image_size,
                          camera=args.camera)
@@ -129,27 +179,33 @@ def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
     torch.set_num_threads(args.torch_threads)
     t0 = time.time()
-    images, targets = collect(args.env, args.frames, seed=args.seed * 1_000_003)
+    cache = Path(args.cache) if args.cache else None
+    images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache)
+    targets = target_of(positions, args.target)
     t_collect = time.time() - t0
     probe, norm = train_probe(images, targets, args)
     t_train = time.time() - t0 - t_collect
     rows = {}
     for split in args.tests:
-        test_images, test_targets = collect(args.env.replace(randomization=split), args.test_frames,
-                                            seed=10_000_000 + args.seed * 1_000_003)
+        test_images, test_positions = collect(args.env.replace(randomization=split), args.test_frames,
+                                              seed=10_000_000 + args.seed * 1_000_003, cache=cache)
+        test_targets = target_of(test_positions, args.target)
         rows[split] = {"error_cm": error_cm(probe, norm, test_images, test_targets),
                        "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
-        "augment": args.augment, "image_size": args.image_size, "camera": args.camera, "frames": args.frames,
+        "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
+        "aug_zoom": args.aug.aug_zoom, "target": args.target, "image_size": args.image_size,
+        "camera": args.camera, "frames": args.frames,
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
         "final_loss": norm["final_loss"], "collect_s": t_collect, "train_s": t_train, "results": rows,
         "revision": git_revision(), "machine": machine_info(),
     }
-    path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.augment.replace('+', '-')}.json")
+    tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"
+    path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)
-    print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {args.augment}) "
-          f"in {t_train:.0f} s; block position error (cm):")
+    print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "
+          f"in {t_train:.0f} s; {args.target} position error (cm):")
     print("| tested on | error (cm) | predicting the mean (cm) |\n|---|---|---|")
     for split, r in rows.items():
         print(f"| {split} | {r['error_cm']:.1f} | {r['mean_baseline_cm']:.1f} |")

@@ -159,6 +159,14 @@ class AgentConfig:
     """DrQ random-shift augmentation of training images (never applied in act())."""
     aug_pad: int = 4
     """Random-shift padding in pixels (DrQ: 4 at 84x84)."""
+    aug_rotate_deg: float = 0.0
+    """Random rotation of training images about their centre, uniform in +-aug_rotate_deg degrees,
+    one angle per sampled sequence, before the shift (with `augment`; never in act()). Aimed at a
+    camera that is not where it was in training (0: off)."""
+    aug_zoom: float = 0.0
+    """Random zoom of training images, a factor exp(U(-aug_zoom, aug_zoom)) per sampled sequence,
+    drawn with the rotation (with `augment`; never in act()). Aimed at a changed field of view or
+    camera distance (0: off; 0.1 is about +-10%)."""
     random_conv: float = 0.0
     """Probability per sampled sequence of passing its training images through a random 3x3 colour
     convolution (Lee et al. 2020; after the shift; never in act()). Aimed at unseen textures and
@@ -225,6 +233,13 @@ class AgentConfig:
             raise ValueError(f"AgentConfig.mlp_hidden sizes must be >= 1, got {self.mlp_hidden}")
         if not isinstance(self.aug_pad, int) or self.aug_pad < 0:
             raise ValueError(f"AgentConfig.aug_pad must be an integer >= 0, got {self.aug_pad!r}")
+        if not 0.0 <= self.aug_rotate_deg <= 45.0:
+            raise ValueError(f"AgentConfig.aug_rotate_deg must be in [0, 45] degrees, got {self.aug_rotate_deg!r}")
+        if not 0.0 <= self.aug_zoom <= 0.5:
+            raise ValueError(f"AgentConfig.aug_zoom must be in [0, 0.5] (a log factor), got {self.aug_zoom!r}")
+        if (self.aug_rotate_deg or self.aug_zoom) and not self.augment:
+            raise ValueError("AgentConfig.aug_rotate_deg and aug_zoom apply only with augment=True; "
+                             "set augment=True or leave them at 0")
 
     def _check_rates(self) -> None:
         if not 0.0 < self.gamma < 1.0:

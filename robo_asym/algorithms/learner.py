@@ -60,8 +60,10 @@ the actor, as in TD3 (every update for DDPG).
 
 DrQ random shifts (Kostrikov et al. 2020) are applied once to the batch's images, one shift
 per sequence shared along time, and all networks (online and target) see the same shifted
-frames; ``act`` never augments.  Draws from the generator in one update, in order: the random
-shift, the random convolution, the target smoothing noise.
+frames; ``act`` never augments.  ``aug_rotate_deg`` / ``aug_zoom`` add a random rotation and zoom
+before the shift, drawn the same way (:func:`weak_augment`).  Draws from the generator in one
+update, in order: the rotation and zoom (only when configured), the random shift, the random
+convolution, the target smoothing noise.
 
 Strong augmentation (``strong_aug_mode``)
 -----------------------------------------
@@ -104,11 +106,22 @@ from robo_asym.networks import (
     apply_random_conv,
     draw_random_conv,
     init_weights_,
+    random_affine,
     random_conv,
     random_shift,
     set_encoder_precision,
 )
 from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PROPRIO, STATE
+
+
+def weak_augment(image: Tensor, cfg: AgentConfig, generator: torch.Generator) -> Tensor:
+    """The geometric augmentation every trained image gets with ``cfg.augment``: the random rotation and
+    zoom (``aug_rotate_deg``, ``aug_zoom``; no draws when both are 0), then the DrQ shift (``aug_pad``).
+    Returns ``image`` unchanged without ``cfg.augment``. The learner and the distiller both call it."""
+    if not cfg.augment:
+        return image
+    image = random_affine(image, cfg.aug_rotate_deg, cfg.aug_zoom, generator)
+    return random_shift(image, cfg.aug_pad, generator)
 
 
 class NonFiniteLossError(RuntimeError):
@@ -377,7 +390,8 @@ class Learner:
         """The inputs every network reads over ``(B, T+1)`` frames given ``(B, T)`` actions.
 
         ``prev_action`` is ``a_{t-1}`` (zero at ``t = 0``) and column 0 is an episode start.
-        With ``augment``, images get the DrQ shift and, with ``strong_aug_mode="all"``, the random
+        With ``augment``, images get :func:`weak_augment` (rotation and zoom when configured, then the
+        DrQ shift) and, with ``strong_aug_mode="all"``, the random
         convolution (in that order; "svea" convolves a copy in :meth:`svea_views`).
         """
         cfg = self.cfg
@@ -386,8 +400,8 @@ class Learner:
             image = obs.get(IMAGE)
             if image is None:
                 raise ValueError("this agent's networks need obs['image'] (B, S+1, H, W, 3)")
-            if augment and cfg.augment:
-                image = random_shift(image, cfg.aug_pad, self.policy.generator)
+            if augment:
+                image = weak_augment(image, cfg, self.policy.generator)
             if augment and cfg.random_conv > 0 and cfg.strong_aug_mode == "all":
                 image = random_conv(image, cfg.random_conv, self.policy.generator)
             picked[IMAGE] = image

@@ -31,9 +31,10 @@ class DistillConfig:
     obs_mode is always pixels (the student reads the camera). Evaluation uses it with only the split changed."""
     agent: AgentConfig = field(default_factory=_student_agent)
     """The student's architecture: only the actor fields are read (actor, core, encoder, MLP sizes,
-    augment, aug_pad, random_conv, strong_aug_mode, svea_alpha/beta, grad_clip_norm, tau). The actor must
-    be a pixel kind (recurrent or frame-stack): the student never reads privileged state. critic is set
-    to "state" and bc_weight to 0: the saved agent's critic is an untrained stub."""
+    augment, aug_pad, aug_rotate_deg, aug_zoom, random_conv, strong_aug_mode, svea_alpha/beta,
+    grad_clip_norm, tau). The actor must be a pixel kind (recurrent or frame-stack): the student never
+    reads privileged state. critic is set to "state" and bc_weight to 0: the saved agent's critic is an
+    untrained stub."""
     iterations: int = 8
     """DAgger iterations i = 0 .. iterations-1: each collects, aggregates, then trains."""
     episodes_per_iteration: int = 8

@@ -16,10 +16,11 @@ real steps of each window; the burn-in runs without gradient)::
 
 ``h_t`` is the student's history built only from :func:`robo_asym.specs.actor_view` keys (image,
 proprio, desired goal) and the executed previous actions; no privileged key (``state``,
-``achieved_goal``) reaches it. Images get the DrQ random shift (Kostrikov et al. 2020) when
-``agent.augment``, then the random convolution (Lee et al. 2020) with probability ``agent.random_conv``
-per sequence: ``strong_aug_mode="all"`` trains on the convolved batch, ``"svea"`` on both views with
-weights ``svea_alpha`` / ``svea_beta`` (Hansen, Su & Wang 2021).
+``achieved_goal``) reaches it. Images get the learner's geometric augmentation when
+``agent.augment`` (:func:`~robo_asym.algorithms.learner.weak_augment`: rotation and zoom if configured,
+then the DrQ random shift of Kostrikov et al. 2020), then the random convolution (Lee et al. 2020)
+with probability ``agent.random_conv`` per sequence: ``strong_aug_mode="all"`` trains on the convolved
+batch, ``"svea"`` on both views with weights ``svea_alpha`` / ``svea_beta`` (Hansen, Su & Wang 2021).
 """
 
 from __future__ import annotations
@@ -32,10 +33,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robo_asym.algorithms.learner import bc_loss
+from robo_asym.algorithms.learner import bc_loss, weak_augment
 from robo_asym.algorithms.policy import ActorPolicy
 from robo_asym.io import atomic_write
-from robo_asym.networks import apply_random_conv, draw_random_conv, random_conv, random_shift
+from robo_asym.networks import apply_random_conv, draw_random_conv, random_conv
 from robo_asym.replay import EpisodeReplay, SequenceSample
 from robo_asym.specs import ACTOR_KEYS, IMAGE, ObsSpec
 
@@ -100,8 +101,7 @@ class LabelledReplay:
 def _image_views(policy: ActorPolicy, image: Tensor) -> list[tuple[Tensor, float]]:
     """The augmented image batches the student trains on, each with its loss weight."""
     cfg, gen = policy.cfg, policy.generator
-    if cfg.augment:
-        image = random_shift(image, cfg.aug_pad, gen)
+    image = weak_augment(image, cfg, gen)
     if cfg.random_conv > 0 and cfg.strong_aug_mode == "svea":
         strong = apply_random_conv(image, *draw_random_conv(image.shape[0], cfg.random_conv, gen))
         return [(image, cfg.svea_alpha), (strong, cfg.svea_beta)]

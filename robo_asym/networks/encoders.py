@@ -1,4 +1,4 @@
-"""Pixel encoder, DrQ random-shift augmentation and the MLP builder.
+"""Pixel encoder, the image augmentations (shift, rotation and zoom, random convolution) and the MLP builder.
 
 Pixel encoder
     Yarats et al. 2021, "Mastering Visual Continuous Control: Improved Data-Augmented
@@ -29,6 +29,15 @@ Random shift (DrQ)
     padding buffer and no bilinear ``grid_sample``.  One offset is drawn per leading-batch
     element and shared by every frame along the other leading dims, so a whole history
     ``(B, T, H, W, 3)`` moves together (as the stacked frames of a DrQ frame-stack do).
+
+Random rotation and zoom
+    A camera that sits a few degrees or centimetres away from where it was in training moves,
+    rotates and scales the whole picture.  The shift covers the first; :func:`random_affine` adds
+    the other two: each leading-batch element gets an angle ``theta ~ U(-r, r)`` (degrees) and a
+    zoom ``z = exp(u)``, ``u ~ U(-s, s)``, and output pixel ``p = (x, y)`` (in pixels from the image
+    centre) reads the input at ``R(theta) p / z``, bilinearly, borders replicated.  Shared by every
+    frame along the other leading dims, like the shift.  With ``r = s = 0`` nothing is drawn and the
+    images come back as they are.
 
 Random convolution
     Lee et al. 2020, "Network Randomization: A Simple Technique for Generalization in Deep
@@ -223,6 +232,41 @@ def apply_random_conv(images: Tensor, chosen: Tensor, weight: Tensor) -> Tensor:
     out = images.clone()
     out[idx] = y5.mul_(255.0).round_().to(torch.uint8).permute(1, 0, 3, 4, 2).reshape(n, *images.shape[1:])
     return out
+
+
+def random_affine(images: Tensor, rotate_deg: float, zoom: float, generator: torch.Generator) -> Tensor:
+    """Random rotation (``U(-rotate_deg, rotate_deg)`` degrees) and zoom (``exp(U(-zoom, zoom))``) about
+    the centre of ``(B, ..., H, W, C)`` images, one draw per ``B`` (module docstring).
+
+    uint8 images come back as rounded uint8, float images as float; same shape.  Both draws come from
+    ``generator`` (angles, then zooms), and none is made when both ranges are 0.
+    """
+    if not (0.0 <= rotate_deg <= 180.0 and 0.0 <= zoom <= 1.0):
+        raise ValueError(f"need 0 <= rotate_deg <= 180 and 0 <= zoom <= 1, got {rotate_deg}, {zoom}")
+    if images.dim() < 4:
+        raise ValueError(f"expected (B, ..., H, W, C) images, got shape {tuple(images.shape)}")
+    if rotate_deg == 0.0 and zoom == 0.0:
+        return images
+    b, h, w, c = images.shape[0], images.shape[-3], images.shape[-2], images.shape[-1]
+    dev = generator.device
+    angle = (torch.rand(b, generator=generator, device=dev) * 2 - 1) * (rotate_deg * torch.pi / 180.0)
+    scale = torch.exp(-(torch.rand(b, generator=generator, device=dev) * 2 - 1) * zoom)  # 1 / z
+    angle, scale = angle.to(images.device), scale.to(images.device)
+    cos, sin = torch.cos(angle) * scale, torch.sin(angle) * scale
+    # affine_grid works in [-1, 1] coordinates per axis; a rotation in pixels needs the aspect ratio.
+    theta = torch.zeros(b, 2, 3, device=images.device)
+    theta[:, 0, 0], theta[:, 0, 1] = cos, -sin * h / w
+    theta[:, 1, 0], theta[:, 1, 1] = sin * w / h, cos
+    frames = images.reshape(b, -1, h, w, c)
+    t = frames.shape[1]
+    x = frames.reshape(b * t, h, w, c).permute(0, 3, 1, 2).float()
+    grid = torch.nn.functional.affine_grid(theta.repeat_interleave(t, dim=0), [b * t, c, h, w],
+                                           align_corners=False)
+    y = torch.nn.functional.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    y = y.permute(0, 2, 3, 1)
+    if images.dtype == torch.uint8:
+        y = y.round_().clamp_(0, 255).to(torch.uint8)
+    return y.to(images.dtype).reshape(images.shape)
 
 
 def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor:

@@ -115,7 +115,8 @@ def _synthetic_replay(spec, episodes: int = 3) -> LabelledReplay:
     return data
 
 
-@pytest.mark.parametrize("aug", [{}, {"random_conv": 0.5, "strong_aug_mode": "svea"}])
+@pytest.mark.parametrize("aug", [{}, {"random_conv": 0.5, "strong_aug_mode": "svea"},
+                                 {"aug_rotate_deg": 8.0, "aug_zoom": 0.1}])
 def test_the_student_never_receives_privileged_state(aug):
     spec = obs_spec_for(False, 32)
     cfg = dataclasses.replace(preset_base("debug").agent, **aug)
@@ -146,6 +147,25 @@ def test_the_student_never_receives_privileged_state(aug):
     b, _ = policy.act({k: v[:, 0] for k, v in poisoned.obs.items()}, policy.initial_hidden(4), np.ones(4, bool),
                       explore=False)
     np.testing.assert_array_equal(a, b)
+
+
+def test_the_student_trains_on_the_learners_augmentation_and_acts_on_raw_frames():
+    """With rotation and zoom on, the student's CNN reads exactly weak_augment(frames) of the learner."""
+    from robo_asym.algorithms.learner import weak_augment
+
+    spec = obs_spec_for(False, 32)
+    cfg = dataclasses.replace(preset_base("debug").agent, aug_rotate_deg=8.0, aug_zoom=0.1)
+    policy = ActorPolicy(cfg, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
+    sample, labels = _synthetic_replay(spec).sample(4, 8, np.random.default_rng(1), burn_in=2)
+    seen = []
+    policy.actor.encoder.register_forward_hook(lambda m, args, out: seen.append(args[0].clone()))
+    g = torch.Generator()
+    g.set_state(policy.generator.get_state())
+    student_loss(policy, sample, labels)
+    frames = torch.from_numpy(np.asarray(sample.obs["image"])[:, : labels.shape[1]])
+    want = weak_augment(frames, cfg, g)
+    assert not torch.equal(want, frames)
+    assert torch.equal(torch.cat(seen, dim=1).reshape(want.shape), want)
 
 
 def test_labels_follow_the_sampled_windows():

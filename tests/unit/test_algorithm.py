@@ -43,6 +43,7 @@ from robo_asym.networks import (
     EncoderPrecision,
     HistoryEncoder,
     apply_random_conv,
+    random_affine,
     random_shift,
 )
 from robo_asym.networks import random_conv as real_random_conv
@@ -315,6 +316,34 @@ def test_random_conv_recolours_the_training_images_only() -> None:
         assert torch.equal(seen[0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
     with pytest.raises(ValueError, match="random_conv must be a probability"):
         AgentConfig(random_conv=2.0)
+
+
+def test_rotation_and_zoom_reach_every_network_before_the_shift_in_the_documented_draw_order() -> None:
+    """aug_rotate_deg / aug_zoom: every CNN, targets included, trains on shift(affine(x)); act() never augments."""
+    agent = make_agent(actor="recurrent", critic="history-state", aug_rotate_deg=10.0, aug_zoom=0.1)
+    history, history_target = agent.critic.history, agent.critic_target.history
+    assert history is not None and history_target is not None
+    seen = _record_images({"actor": agent.actor.encoder, "actor_target": agent.actor_target.encoder,
+                           "critic": history.encoder, "critic_target": history_target.encoder})
+    batch = make_batch(b=4, burn_in=1, seq_len=3)
+    g = torch.Generator()
+    g.set_state(agent.generator.get_state())
+    agent.update(batch, update_actor=True)
+    raw = torch.from_numpy(batch.obs["image"])
+    s = raw.shape[1] - 1
+    warped = random_affine(raw, 10.0, 0.1, g)
+    want = random_shift(warped, agent.cfg.aug_pad, g)
+    assert not torch.equal(want, random_shift(raw, agent.cfg.aug_pad, torch.Generator().manual_seed(0)))
+    randn(g, (4, s, 4), CPU)  # the target smoothing noise
+    assert torch.equal(g.get_state(), agent.generator.get_state()), "the generator draws changed"
+    for name in ("actor_target", "critic_target"):
+        assert torch.equal(torch.cat(seen[name], dim=1), want), name
+    for name in ("actor", "critic"):
+        assert torch.equal(torch.cat(seen[name], dim=1), want[:, :s]), name
+    for network in seen.values():
+        network.clear()
+    agent.act(step_obs(batch, 0), agent.initial_hidden(4), np.ones(4, bool), explore=False)
+    assert torch.equal(seen["actor"][0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
 
 
 # ----------------------------------------------------------------------------- SVEA (Hansen, Su & Wang 2021)
@@ -876,6 +905,9 @@ def test_config_roundtrip_and_every_field_documented() -> None:
         (dict(strong_aug_mode="svea", random_conv=0.5, svea_beta=0.0), r"svea_beta > 0"),
         (dict(strong_aug_mode="svea", random_conv=0.5, actor="state", critic="state"), "reads images"),
         (dict(svea_alpha=-0.5), "svea_alpha must be >= 0"),
+        (dict(aug_rotate_deg=60.0), r"aug_rotate_deg must be in \[0, 45\]"),
+        (dict(aug_zoom=-0.1), r"aug_zoom must be in \[0, 0.5\]"),
+        (dict(augment=False, aug_zoom=0.1), "apply only with augment=True"),
     ],
 )
 def test_bad_config_values_raise(kw: dict[str, Any], match: str) -> None:

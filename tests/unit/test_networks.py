@@ -32,6 +32,7 @@ from robo_asym.networks import (
     draw_random_conv,
     init_weights_,
     mlp,
+    random_affine,
     random_conv,
     random_shift,
 )
@@ -160,6 +161,51 @@ def test_random_shift_is_an_integer_replicate_pad_crop_shared_over_time() -> Non
     assert random_shift(x, 0, gen(3)) is x
     with pytest.raises(ValueError):
         random_shift(x, -1, gen())
+
+
+def _bright_spot_centre(img: np.ndarray) -> np.ndarray:
+    """(row, col) centroid, relative to the image centre, of an (H, W, C) image's bright pixels."""
+    w = img[..., 0].astype(np.float64)
+    rows, cols = np.indices(w.shape)
+    h_, w_ = w.shape
+    return np.array([(w * rows).sum() / w.sum() - (h_ - 1) / 2, (w * cols).sum() / w.sum() - (w_ - 1) / 2])
+
+
+def test_random_affine_rotates_and_zooms_about_the_centre_with_its_drawn_values() -> None:
+    # One bright 3x3 blob up and right of the centre of a 41x61 image (not square: the rotation is in
+    # pixels, not in the [-1, 1] coordinates of each axis), the same in every frame.
+    x = torch.zeros(6, 2, 41, 61, 3, dtype=torch.uint8)
+    x[:, :, 9:12, 41:44] = 255  # centre (row -10, col +12) from the image centre
+    rot, zoom = 30.0, 0.3
+    out = random_affine(x, rot, zoom, gen(5))
+    assert out.shape == x.shape and out.dtype == torch.uint8
+    assert torch.equal(out[:, 0], out[:, 1])  # one draw per sequence, shared by its frames
+    g = gen(5)  # the documented draws: angles, then zooms
+    angle = ((torch.rand(6, generator=g) * 2 - 1) * rot).numpy()
+    z = torch.exp((torch.rand(6, generator=g) * 2 - 1) * zoom).numpy()
+    assert np.ptp(angle) > 10 and np.ptp(z) > 0.15
+    for b in range(6):
+        # output pixel p = (x, y) = (col, row) reads the input at R(angle) p / z, so the blob at
+        # c = (12, -10) lands at z R(-angle) c = z (12 cos a - 10 sin a, -12 sin a - 10 cos a)
+        a = np.deg2rad(angle[b])
+        expected = z[b] * np.array([-12.0 * np.sin(a) - 10.0 * np.cos(a), 12.0 * np.cos(a) - 10.0 * np.sin(a)])
+        assert np.allclose(_bright_spot_centre(out[b, 0].numpy()), expected, atol=0.6), b
+    assert torch.equal(random_affine(x, rot, zoom, gen(5)), out)  # generator-determined
+    assert not torch.equal(random_affine(x, rot, zoom, gen(6)), out)
+    floats = random_affine(x.float(), rot, zoom, gen(5))
+    assert floats.dtype == torch.float32 and torch.equal(floats.round().to(torch.uint8), out)
+
+
+def test_random_affine_off_returns_the_images_and_draws_nothing() -> None:
+    x = images((3, 8, 8, 3))
+    g = gen(1)
+    assert random_affine(x, 0.0, 0.0, g) is x
+    assert torch.equal(torch.rand(4, generator=g), torch.rand(4, generator=gen(1)))
+    for bad in ((-1.0, 0.0), (0.0, -0.1), (181.0, 0.0), (0.0, 1.5)):
+        with pytest.raises(ValueError):
+            random_affine(x, *bad, gen())
+    with pytest.raises(ValueError):
+        random_affine(x[0], 5.0, 0.0, gen())
 
 
 def test_random_conv_recolours_whole_sequences_and_keeps_the_rest_exact() -> None:
