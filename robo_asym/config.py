@@ -97,6 +97,13 @@ class TrainConfig:
     """torch intra-op threads (0: torch's default, which follows OMP_NUM_THREADS, capped at the CPUs
     this process may use: Ray's reservation inside a Ray worker). Beside other busy jobs, 1 (train
     warns when the load average says the cores are busy)."""
+    init_actor: str = ""
+    """A run directory or checkpoint (a distilled student, or another train run) whose actor starts this
+    run: its evaluated weights (its eval_weights) become the actor and the target actor, with its
+    normalisers; the critic starts fresh. "Distill, then fine-tune with the asymmetric critic". The
+    task, the observation shapes and the actor's architecture must match (refused, naming what
+    differs, before any env starts). Read once, at the start; a resumed run continues from its own
+    checkpoint. Empty: the actor starts from the seeded initialisation."""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """Agent hyper-parameters and kinds (actor, critic, algo)."""
 

@@ -85,6 +85,27 @@ ACTOR_BUILDERS: dict[ActorKind, Callable[[AgentConfig, ObsSpec], SequenceActor]]
 }
 
 
+#: The AgentConfig fields that fix what an actor's weights mean: two actors whose configs agree on
+#: these (and whose observation shapes agree) can take each other's weights.
+ACTOR_ARCHITECTURE_FIELDS: tuple[str, ...] = (
+    "actor", "core", "rnn_hidden_dim", "frame_stack", "mlp_hidden", "encoder_channels", "encoder_strides",
+    "feature_dim",
+)
+
+
+def actor_mismatch(a: AgentConfig, a_spec: ObsSpec, b: AgentConfig, b_spec: ObsSpec) -> list[str]:
+    """What keeps actor ``b``'s weights from fitting actor ``a`` (empty: they fit): each differing
+    architecture field and observation shape, as ``"field: a vs b"``."""
+    out = [f"{name}: {getattr(a, name)!r} vs {getattr(b, name)!r}" for name in ACTOR_ARCHITECTURE_FIELDS
+           if getattr(a, name) != getattr(b, name)]
+    for name in ("image_shape", "proprio_dim", "goal_dim", "action_dim"):
+        if getattr(a_spec, name) != getattr(b_spec, name):
+            out.append(f"{name}: {getattr(a_spec, name)!r} vs {getattr(b_spec, name)!r}")
+    if a.actor == "state" and a_spec.state_dim != b_spec.state_dim:
+        out.append(f"state_dim: {a_spec.state_dim!r} vs {b_spec.state_dim!r}")
+    return out
+
+
 def frozen_copy(module: nn.Module) -> nn.Module:
     """A deep copy of ``module`` without gradients (a target network)."""
     target = copy.deepcopy(module)
@@ -335,4 +356,15 @@ class ActorPolicy:
         """Restore :meth:`state_dict` output (extra keys, e.g. a whole agent checkpoint's, are ignored)."""
         self.actor.load_state_dict(d["actor"])
         self.actor_target.load_state_dict(d["actor_target"])
+        self.normalizers.load_state_dict(d["normalizers"])
+
+    def warm_start(self, d: Mapping[str, Any], weights: str = "online") -> None:
+        """Start from another policy's :meth:`state_dict` ``d`` (a distilled student, say): its ``weights``
+        actor (online or target) becomes both this actor and its target, and its normalisers are taken
+        too (the weights expect inputs scaled by them). The caller checks that the architectures fit
+        (:func:`actor_mismatch`)."""
+        check_actor_weights(weights)
+        source = d["actor" if weights == "online" else "actor_target"]
+        self.actor.load_state_dict(source)
+        self.actor_target.load_state_dict(source)
         self.normalizers.load_state_dict(d["normalizers"])

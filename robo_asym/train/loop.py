@@ -223,6 +223,27 @@ def _resumed_config(ckpt: dict[str, Any], total_steps: int | None, time_limit_mi
     )
 
 
+def read_init_actor(cfg: TrainConfig, obs_spec: Any) -> tuple[dict[str, Any], str, str]:
+    """``cfg.init_actor``'s (agent state, evaluated weights, checkpoint path), checked to fit this run's
+    actor (TrainConfig.init_actor); ValueError naming the problem when it cannot be read or does not fit."""
+    from robo_asym.algorithms.policy import actor_mismatch
+    from robo_asym.specs import ObsSpec
+
+    try:
+        ckpt = load_checkpoint(cfg.init_actor)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--init-actor {cfg.init_actor}: {exc}") from None
+    source = TrainConfig.from_dict(ckpt["config"])
+    if source.task != cfg.task:
+        raise ValueError(f"--init-actor {cfg.init_actor} is a {source.task!r} run and this run is {cfg.task!r}: "
+                         "an actor starts only a run of its own task")
+    differ = actor_mismatch(cfg.agent, obs_spec, source.agent, ObsSpec.from_dict(ckpt["obs_spec"]))
+    if differ:
+        raise ValueError(f"--init-actor {cfg.init_actor}: its actor does not fit this run's (this run vs it): "
+                         + "; ".join(differ))
+    return ckpt["agent"], source.eval_weights, str(ckpt.get("path", cfg.init_actor))
+
+
 class Trainer:
     """Builds everything for one run; :meth:`run` trains to ``cfg.total_steps``."""
 
@@ -243,12 +264,16 @@ class Trainer:
         self.task = get_task(cfg.task)
         obs_spec = self.task.obs_spec(cfg.env.image_size if cfg.obs_mode == "pixels" else None)
         self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
+        warm = read_init_actor(cfg, obs_spec) if ckpt is None and cfg.init_actor else None
         self.device = prepare_compute(cfg, self.run_dir, resume=resume, overwrite=overwrite)
         self.seeds = _derive_seeds(cfg.seed)
         self.generator = torch.Generator(device="cpu").manual_seed(self.seeds["torch"])
         self.rng = np.random.default_rng(self.seeds["replay"])
         self.warmup_rng = np.random.default_rng(self.seeds["warmup"])
         self.agent = AsymmetricAgent(cfg.agent, obs_spec, self.device, self.generator)
+        if warm is not None:
+            self.agent.policy.warm_start(warm[0], warm[1])
+            print(f"actor ({warm[1]} weights) and normalisers from {warm[2]}")
         self.replay = EpisodeReplay(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
         self.reward_fn = functools.partial(sparse_goal_reward, threshold=self.task.distance_threshold)
         self.obs_spec = obs_spec

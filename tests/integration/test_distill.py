@@ -338,3 +338,36 @@ def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, 
     text = (tmp_path / "reach-student.md").read_text()
     assert f"distilled with DAgger from the expert teacher ({ITERATIONS} iterations" in text
     assert "asymmetric learner" not in text and "| wall time | not recorded |" not in text
+
+
+def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_fit(distilled, tmp_path):
+    """`robo-asym train --init-actor RUN_DIR`: distill, then fine-tune with the asymmetric critic."""
+    from robo_asym.config import load_preset
+    from robo_asym.train.loop import Trainer
+
+    run_dir, _ = distilled
+    student, student_cfg, _ = load_agent(run_dir)
+    base = dataclasses.replace(load_preset("debug"), total_steps=100, warmup_steps=50, torch_threads=1)
+    cfg = dataclasses.replace(base, init_actor=str(run_dir))
+    cold = Trainer(base, tmp_path / "cold", progress=False)
+    cold_actor = cold.agent.actor.state_dict()
+    cold._close()
+    trainer = Trainer(cfg, tmp_path / "ft", progress=False)
+    taken = student.policy.actor_weights(student_cfg.eval_weights).state_dict()
+    assert any(not torch.equal(cold_actor[k], taken[k]) for k in taken)  # without it: the seeded init
+    for net in (trainer.agent.actor, trainer.agent.actor_target):
+        for key, value in net.state_dict().items():
+            assert torch.equal(value, taken[key]), key
+    for key, value in trainer.agent.policy.normalizers.state_dict().items():
+        assert torch.equal(value, student.policy.normalizers.state_dict()[key]), key
+    trainer.run()
+    assert json.loads((tmp_path / "ft" / "config.json").read_text())["config"]["init_actor"] == str(run_dir)
+    # refused before the run directory exists: another task, another architecture, no run at all
+    push = dataclasses.replace(cfg, env=cfg.env.replace(task="push"))
+    bigger = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, rnn_hidden_dim=32))
+    missing = dataclasses.replace(cfg, init_actor=str(tmp_path / "nowhere"))
+    for bad, match in ((push, r"'reach' run and this run is 'push'"), (bigger, r"rnn_hidden_dim: 32 vs 16"),
+                       (missing, "--init-actor")):
+        with pytest.raises(ValueError, match=match):
+            Trainer(bad, tmp_path / "refused", progress=False)
+        assert not (tmp_path / "refused").exists()
