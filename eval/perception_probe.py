@@ -9,7 +9,16 @@ run; one that cannot is not. Choose with the `val` split; report heldout once.
     .venv/bin/python eval/perception_probe.py --train-split train --test-splits train,val,none \
         [--frames 3000] [--updates 2500] [--augment shift|shift+conv|none] [--pad 4] \
         [--rotate-deg 0] [--zoom 0] [--target block|block-gripper] [--image-size 84] \
-        [--camera front] [--seed 0] [--cache DIR] [--json eval/results/probe_train.json]
+        [--camera front] [--seed 0] [--cache DIR] [--splits-file F] [--json eval/results/probe_train.json]
+
+Choosing a viewpoint recipe: val's camera lies inside train's range (its upper half), so a probe
+trained on train says nothing about a camera beyond train's range. eval/probe_splits.json adds
+train-inner (train's camera and light ranges halved) and train-outer-camera (train's world with
+val's camera): trained on train-inner and tested on train-outer-camera and val, a recipe must
+extrapolate the camera as a policy trained on train must to reach heldout's, without heldout:
+
+    .venv/bin/python eval/perception_probe.py --splits-file eval/probe_splits.json \
+        --train-split train-inner --test-splits train-inner,train-outer-camera,val --rotate-deg 5 --zoom 0.08
 
 The augmentation is the learner's own (an AgentConfig with augment, aug_pad, aug_rotate_deg, aug_zoom
 and random_conv 0.5 for "shift+conv", through weak_augment and random_conv), so a probe result
@@ -151,6 +160,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--zoom", type=float, default=0.0, help="random zoom (log factor), as --aug-zoom")
     p.add_argument("--target", default="block", choices=TARGETS)
     p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
+    p.add_argument("--splits-file", default=None,
+                   help="add the splits of a JSON file (e.g. eval/probe_splits.json: train-inner, train-outer-camera)")
     p.add_argument("--image-size", type=int, default=84)
     p.add_argument("--camera", default="front")
     p.add_argument("--seed", type=int, default=0)
@@ -160,6 +171,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     for name in ("frames", "test_frames", "updates", "batch"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.splits_file:
+        from robo_asym.randomisation import load_splits
+
+        try:
+            load_splits(args.splits_file)
+        except ValueError as exc:
+            p.error(str(exc))
     if args.augment == "none" and (args.rotate_deg or args.zoom):
         p.error("--rotate-deg and --zoom need an augmentation: --augment shift or shift+conv")
     try:
