@@ -41,6 +41,8 @@ writes JSON (with seed, revision and machine).
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import time
 from pathlib import Path
 
@@ -55,6 +57,7 @@ from robo_asym.envs import EnvConfig
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.networks import init_weights_
 from robo_asym.networks.encoders import ConvEncoder, random_conv
+from robo_asym.randomisation import get_split
 from robo_asym.specs import PROPRIO_LAYOUT
 
 AUGMENTS = ("shift", "shift+conv", "none")
@@ -67,7 +70,9 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None) -
     seeded seed, seed+1...; read from / written to ``cache`` when given."""
     path = None
     if cache is not None:
-        path = cache / f"{env.task}_{env.randomization}_{env.image_size}_{env.camera}_{frames}_{seed}.npz"
+        # the split's spec is in the key: an edited splits file never reads stale frames
+        spec = hashlib.sha1(json.dumps(get_split(env.randomization).to_dict(), sort_keys=True).encode()).hexdigest()
+        path = cache / f"{env.task}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}_{frames}_{seed}.npz"
         if path.exists():
             with np.load(path) as z:
                 return z["images"], z["targets"]
@@ -149,7 +154,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", default="push", choices=("push", "pick_and_place"))
     p.add_argument("--train-split", default="train")
-    p.add_argument("--test-splits", default="train,val,heldout,none")
+    p.add_argument("--test-splits", default="train,val,none",
+                   help="comma-separated; heldout belongs in the final report only, once a recipe is chosen")
     p.add_argument("--frames", type=int, default=3000, help="training frames")
     p.add_argument("--test-frames", type=int, default=600, help="frames per test split")
     p.add_argument("--updates", type=int, default=2500)
@@ -166,7 +172,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--camera", default="front")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--torch-threads", type=int, default=2)
-    p.add_argument("--json", default=None, help="default: eval/results/probe_<train split>_<augment>.json")
+    p.add_argument("--json", default=None,
+                   help="default: eval/results/probe_<split>_<target>_<augment>_pad<P>_rot<R>_zoom<Z>_seed<S>.json")
     args = p.parse_args(argv)
     for name in ("frames", "test_frames", "updates", "batch"):
         if getattr(args, name) < 1:
@@ -214,7 +221,8 @@ def main(argv: list[str] | None = None) -> dict:
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
         "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
         "aug_zoom": args.aug.aug_zoom, "target": args.target, "image_size": args.image_size,
-        "camera": args.camera, "frames": args.frames,
+        "camera": args.camera, "frames": args.frames, "splits_file": args.splits_file,
+        "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
         "final_loss": norm["final_loss"], "collect_s": t_collect, "train_s": t_train, "results": rows,
         "revision": git_revision(), "machine": machine_info(),

@@ -85,24 +85,27 @@ ACTOR_BUILDERS: dict[ActorKind, Callable[[AgentConfig, ObsSpec], SequenceActor]]
 }
 
 
-#: The AgentConfig fields that fix what an actor's weights mean: two actors whose configs agree on
-#: these (and whose observation shapes agree) can take each other's weights.
-ACTOR_ARCHITECTURE_FIELDS: tuple[str, ...] = (
-    "actor", "core", "rnn_hidden_dim", "frame_stack", "mlp_hidden", "encoder_channels", "encoder_strides",
-    "feature_dim",
-)
+_ENCODER_FIELDS = ("encoder_channels", "encoder_strides", "feature_dim")
+#: Per actor kind, the AgentConfig fields that fix what its weights mean (with the normalisers' clip and
+#: eps, which fix what its inputs mean): two actors of one kind whose configs agree on these, and whose
+#: observation shapes agree, can take each other's weights.
+ACTOR_ARCHITECTURE_FIELDS: dict[ActorKind, tuple[str, ...]] = {
+    "recurrent": ("core", "rnn_hidden_dim", "mlp_hidden", *_ENCODER_FIELDS, "norm_clip", "norm_eps"),
+    "frame-stack": ("frame_stack", "mlp_hidden", *_ENCODER_FIELDS, "norm_clip", "norm_eps"),
+    "state": ("mlp_hidden", "norm_clip", "norm_eps"),
+}
 
 
 def actor_mismatch(a: AgentConfig, a_spec: ObsSpec, b: AgentConfig, b_spec: ObsSpec) -> list[str]:
-    """What keeps actor ``b``'s weights from fitting actor ``a`` (empty: they fit): each differing
-    architecture field and observation shape, as ``"field: a vs b"``."""
-    out = [f"{name}: {getattr(a, name)!r} vs {getattr(b, name)!r}" for name in ACTOR_ARCHITECTURE_FIELDS
+    """What keeps actor ``b``'s weights from fitting actor ``a`` (empty: they fit): the actor kind, or
+    each differing architecture field and observation shape, as ``"field: a vs b"``."""
+    if a.actor != b.actor:
+        return [f"actor: {a.actor!r} vs {b.actor!r}"]
+    out = [f"{name}: {getattr(a, name)!r} vs {getattr(b, name)!r}" for name in ACTOR_ARCHITECTURE_FIELDS[a.actor]
            if getattr(a, name) != getattr(b, name)]
-    for name in ("image_shape", "proprio_dim", "goal_dim", "action_dim"):
-        if getattr(a_spec, name) != getattr(b_spec, name):
-            out.append(f"{name}: {getattr(a_spec, name)!r} vs {getattr(b_spec, name)!r}")
-    if a.actor == "state" and a_spec.state_dim != b_spec.state_dim:
-        out.append(f"state_dim: {a_spec.state_dim!r} vs {b_spec.state_dim!r}")
+    shapes = ("proprio_dim", "goal_dim", "action_dim") + (("state_dim",) if a.actor == "state" else ("image_shape",))
+    out += [f"{name}: {getattr(a_spec, name)!r} vs {getattr(b_spec, name)!r}" for name in shapes
+            if getattr(a_spec, name) != getattr(b_spec, name)]
     return out
 
 

@@ -50,12 +50,15 @@ def recipe_label(cfg: Mapping[str, Any]) -> str:
         parts.append("bf16")
     if agent.get("random_conv"):
         parts.append(f"rconv{agent['random_conv']:g}")
-    if agent.get("aug_rotate_deg"):
-        parts.append(f"rot{agent['aug_rotate_deg']:g}")
-    if agent.get("aug_zoom"):
-        parts.append(f"zoom{agent['aug_zoom']:g}")
-    if agent.get("aug_pad", 4) != 4:
-        parts.append(f"pad{agent['aug_pad']}")
+    if agent.get("augment", True):
+        if agent.get("aug_rotate_deg"):
+            parts.append(f"rot{agent['aug_rotate_deg']:g}")
+        if agent.get("aug_zoom"):
+            parts.append(f"zoom{agent['aug_zoom']:g}")
+        if agent.get("aug_pad", 4) != 4:
+            parts.append(f"pad{agent['aug_pad']}")
+    if cfg.get("init_actor"):
+        parts.append("from " + Path(str(cfg["init_actor"])).name)
     return " ".join(parts) or "no demos"
 
 

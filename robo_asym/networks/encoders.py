@@ -239,13 +239,14 @@ def random_affine(images: Tensor, rotate_deg: float, zoom: float, generator: tor
     the centre of ``(B, ..., H, W, C)`` images, one draw per ``B`` (module docstring).
 
     uint8 images come back as rounded uint8, float images as float; same shape.  Both draws come from
-    ``generator`` (angles, then zooms), and none is made when both ranges are 0.
+    ``generator`` (angles, then zooms), and none is made when both ranges are 0 (or there are no images).
+    Every frame is resampled bilinearly, so a warped frame is slightly smoother than a raw one.
     """
     if not (0.0 <= rotate_deg <= 180.0 and 0.0 <= zoom <= 1.0):
         raise ValueError(f"need 0 <= rotate_deg <= 180 and 0 <= zoom <= 1, got {rotate_deg}, {zoom}")
     if images.dim() < 4:
         raise ValueError(f"expected (B, ..., H, W, C) images, got shape {tuple(images.shape)}")
-    if rotate_deg == 0.0 and zoom == 0.0:
+    if (rotate_deg == 0.0 and zoom == 0.0) or images.numel() == 0:
         return images
     b, h, w, c = images.shape[0], images.shape[-3], images.shape[-2], images.shape[-1]
     dev = generator.device

@@ -332,8 +332,11 @@ def test_rotation_and_zoom_reach_every_network_before_the_shift_in_the_documente
     raw = torch.from_numpy(batch.obs["image"])
     s = raw.shape[1] - 1
     warped = random_affine(raw, 10.0, 0.1, g)
+    after_affine = g.get_state()
     want = random_shift(warped, agent.cfg.aug_pad, g)
-    assert not torch.equal(want, random_shift(raw, agent.cfg.aug_pad, torch.Generator().manual_seed(0)))
+    g_shift_only = torch.Generator()
+    g_shift_only.set_state(after_affine)
+    assert not torch.equal(want, random_shift(raw, agent.cfg.aug_pad, g_shift_only))  # the warp is visible
     randn(g, (4, s, 4), CPU)  # the target smoothing noise
     assert torch.equal(g.get_state(), agent.generator.get_state()), "the generator draws changed"
     for name in ("actor_target", "critic_target"):
@@ -344,6 +347,39 @@ def test_rotation_and_zoom_reach_every_network_before_the_shift_in_the_documente
         network.clear()
     agent.act(step_obs(batch, 0), agent.initial_hidden(4), np.ones(4, bool), explore=False)
     assert torch.equal(seen["actor"][0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
+
+
+def test_warm_start_takes_the_named_weights_and_the_normalisers() -> None:
+    from robo_asym.algorithms.policy import actor_mismatch
+
+    source = make_agent(seed=1, actor="recurrent")
+    with torch.no_grad():  # make the target differ from the online actor, and the normalisers non-trivial
+        for p in source.actor_target.parameters():
+            p.add_(0.5)
+    source.policy.update_normalizers({k: v.reshape(-1, *v.shape[2:]) for k, v in make_batch().obs.items()})
+    state = source.state_dict()
+    for weights, want in (("online", source.actor), ("target", source.actor_target)):
+        dest = make_agent(seed=2, actor="recurrent")
+        dest.policy.warm_start(state, weights)
+        for net in (dest.actor, dest.actor_target):
+            for (name, got), ref in zip(net.state_dict().items(), want.state_dict().values(), strict=True):
+                assert torch.equal(got, ref), (weights, name)
+        for (name, got), ref in zip(dest.policy.normalizers.state_dict().items(),
+                                    source.policy.normalizers.state_dict().values(), strict=True):
+            assert torch.equal(got, ref), name
+    with pytest.raises(ValueError, match="unknown actor weights"):
+        make_agent().policy.warm_start(state, "best")
+    cfg, spec = source.cfg, source.obs_spec
+    assert actor_mismatch(cfg, spec, cfg, spec) == []
+    # only what changes the actor's weights or inputs counts: a critic setting does not
+    assert actor_mismatch(cfg, spec, dataclasses.replace(cfg, critic="history", critic_lr=1e-4), spec) == []
+    assert actor_mismatch(cfg, spec, dataclasses.replace(cfg, norm_clip=3.0), spec) == ["norm_clip: 5.0 vs 3.0"]
+    assert actor_mismatch(cfg, spec, dataclasses.replace(cfg, actor="frame-stack"), spec) == [
+        "actor: 'recurrent' vs 'frame-stack'"]
+    stacked = dataclasses.replace(cfg, actor="frame-stack")
+    assert actor_mismatch(stacked, spec, dataclasses.replace(stacked, rnn_hidden_dim=7), spec) == []
+    wider = dataclasses.replace(spec, goal_dim=spec.goal_dim + 1)
+    assert actor_mismatch(cfg, spec, cfg, wider) == [f"goal_dim: {spec.goal_dim} vs {spec.goal_dim + 1}"]
 
 
 # ----------------------------------------------------------------------------- SVEA (Hansen, Su & Wang 2021)
