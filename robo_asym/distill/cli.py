@@ -22,7 +22,7 @@ from typing import Annotated
 import tyro
 
 from robo_asym.config import available_presets, load_preset
-from robo_asym.distill.config import DistillConfig
+from robo_asym.distill.config import DISTILL_AUX_WEIGHT, DistillConfig
 from robo_asym.train.cli import defaults_shown, tyro_parse
 
 
@@ -58,11 +58,13 @@ def _split_run_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]
 
 
 def preset_base(name: str | None) -> DistillConfig:
-    """DistillConfig defaults, with a training preset's world, student, batch and eval settings."""
+    """DistillConfig defaults, with a training preset's world, student, batch and eval settings (the
+    student's auxiliary weight stays the distillation's own, DISTILL_AUX_WEIGHT; --aux-weight sets it)."""
     if name is None:
         return DistillConfig()
     p = load_preset(name)
-    return DistillConfig(env=p.env, agent=p.agent, batch_size=p.batch_size, seq_len=p.seq_len, burn_in=p.burn_in,
+    agent = dataclasses.replace(p.agent, aux_weight=DISTILL_AUX_WEIGHT)  # the RL weight is for the RL actor's loss
+    return DistillConfig(env=p.env, agent=agent, batch_size=p.batch_size, seq_len=p.seq_len, burn_in=p.burn_in,
                          eval_episodes=p.eval_episodes, eval_splits=p.eval_splits, seed=p.seed, device=p.device,
                          torch_threads=p.torch_threads)
 

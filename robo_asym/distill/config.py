@@ -18,8 +18,16 @@ from robo_asym.envs.config import EnvConfig
 DEVICES = ("auto", "cpu", "cuda")
 
 
+#: The student's default auxiliary-loss weight (``agent.aux_weight``; the RL actor's default is 1). The
+#: action regression the student minimises is about 100x smaller than the RL actor's loss (0.005-0.04
+#: against O(1) Q-values), so at the RL weight the block-position regression would be nearly all of the
+#: gradient; at 0.1 the two terms are of one size. Measured on the tiny reach student (20 episodes):
+#: weight 0 succeeded 1.00, weight 1 0.95 (its action loss doubled), weight 0.1 0.95 (eval/RESULTS.md).
+DISTILL_AUX_WEIGHT = 0.1
+
+
 def _student_agent() -> AgentConfig:
-    return AgentConfig(actor="recurrent")
+    return AgentConfig(actor="recurrent", aux_weight=DISTILL_AUX_WEIGHT)
 
 
 @dataclass(frozen=True)
@@ -32,9 +40,10 @@ class DistillConfig:
     agent: AgentConfig = field(default_factory=_student_agent)
     """The student's architecture: only the actor fields are read (actor, core, encoder, MLP sizes,
     augment, aug_pad, aug_rotate_deg, aug_zoom, random_conv, strong_aug_mode, svea_alpha/beta,
-    grad_clip_norm, tau). The actor must be a pixel kind (recurrent or frame-stack): the student never
-    reads privileged state. critic is set to "state" and bc_weight to 0: the saved agent's critic is an
-    untrained stub."""
+    grad_clip_norm, tau, and aux_weight: the weight of the auxiliary block-position regression on the
+    student's image features, DISTILL_AUX_WEIGHT = 0.1 by default and with a preset; 0 turns it off).
+    The actor must be a pixel kind (recurrent or frame-stack): the student never reads privileged
+    state. critic is set to "state" and bc_weight to 0: the saved agent's critic is an untrained stub."""
     iterations: int = 8
     """DAgger iterations i = 0 .. iterations-1: each collects, aggregates, then trains."""
     episodes_per_iteration: int = 8

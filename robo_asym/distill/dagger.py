@@ -10,7 +10,8 @@ Iteration ``i`` (of ``iterations``):
    privileged ``state`` included; the student never does, see :mod:`robo_asym.distill.data`).
 3. **Aggregate**: every episode of every iteration is kept (:class:`~robo_asym.distill.data.LabelledReplay`),
    with its executed actions (the student's ``prev_action`` input) and the labels alongside.
-4. **Train** the student for ``updates_per_iteration`` Adam steps of the supervised loss on windows
+4. **Train** the student for ``updates_per_iteration`` Adam steps of the supervised loss (with the
+   auxiliary block-position regression, ``agent.aux_weight``; :mod:`robo_asym.distill.data`) on windows
    sampled as the RL replay samples them (``seq_len``, ``burn_in``), augmented as in RL training. The
    Polyak target actor follows the online one at rate ``agent.tau`` after every step.
 
@@ -125,7 +126,14 @@ class Distiller:
         # The critic exists only so that the checkpoint is an ordinary agent checkpoint; it is never trained.
         self.agent = AsymmetricAgent(self.train_cfg.agent, self.obs_spec, self.device, self.generator)
         self.policy = self.agent.policy
-        self.opt = torch.optim.Adam(self.policy.actor.parameters(), lr=cfg.lr, eps=cfg.agent.adam_eps)
+        # The auxiliary head is the agent's own (saved with it). A run checkpointed before the head was
+        # trained here resumes without it, as it ran.
+        self.aux_head = self.agent.learner.aux_head
+        if ckpt is not None and not ckpt["distill"].get("aux", False):
+            self.aux_head = None
+        self.params = list(self.policy.actor.parameters())
+        self.params += list(self.aux_head.parameters()) if self.aux_head is not None else []
+        self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=cfg.agent.adam_eps)
         self.data = LabelledReplay(self.obs_spec, self.train_cfg.replay_capacity // cfg.episode_steps,
                                    self.task.max_episode_steps)
         self.pool = EnvPool(cfg.env, cfg.num_envs, seeds["envs"])
@@ -219,21 +227,21 @@ class Distiller:
     # ------------------------------------------------------------------ training
     def train_student(self) -> dict[str, float]:
         """``updates_per_iteration`` Adam steps on windows of the aggregate; the mean loss."""
-        cfg, losses = self.cfg, []
-        params = list(self.policy.actor.parameters())
+        cfg, rows = self.cfg, []
         for _ in range(cfg.updates_per_iteration):
             sample, labels = self.data.sample(cfg.batch_size, cfg.seq_len, self.rng, burn_in=cfg.burn_in)
-            loss = student_loss(self.policy, sample, labels)
+            terms: dict[str, float] = {}
+            loss = student_loss(self.policy, sample, labels, self.aux_head, cfg.agent.aux_weight, terms)
             check_finite("losses/distill", loss)
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             if cfg.agent.grad_clip_norm is not None:
-                nn.utils.clip_grad_norm_(params, cfg.agent.grad_clip_norm)
+                nn.utils.clip_grad_norm_(self.params, cfg.agent.grad_clip_norm)
             self.opt.step()
             self.policy.soft_update_target(cfg.agent.tau)
             self.updates += 1
-            losses.append(float(loss.item()))
-        return {"losses/distill": float(np.mean(losses))} if losses else {}
+            rows.append(terms)
+        return {key: float(np.mean([r[key] for r in rows])) for key in rows[0]} if rows else {}
 
     def evaluate(self) -> dict[str, Any]:
         """Success and final distance of the student on each of ``eval_splits`` (as ``train`` evaluates)."""
@@ -253,7 +261,7 @@ class Distiller:
             "env_rng": self.pool.rng_states(), "has_replay": False, "replay_file": None, "evals": self.evals,
             "distill": {"config": self.cfg.to_dict(), "teacher": self.teacher_name, "iteration": self.iteration,
                         "updates": self.updates, "student_opt": self.opt.state_dict(), "wall_s": self.wall_s(),
-                        "aggregate": self._aggregate},
+                        "aggregate": self._aggregate, "aux": self.aux_head is not None},
         }
 
     def save(self, name: str = "latest.pt") -> Path:

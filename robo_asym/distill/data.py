@@ -13,6 +13,13 @@ Loss (Ross et al. 2011's supervised step, as the behaviour-cloning loss of
 real steps of each window; the burn-in runs without gradient)::
 
     L = sum_t m_t ||mu(h_t) - a*_t||^2 / (A sum_t m_t),     a*_t the teacher's label at step t
+      + aux_weight * sum_t m_t ||W z_t + b - norm(achieved_goal_t)||^2 / (3 sum_t m_t)
+
+The second term is the RL actor's auxiliary loss (``agent.aux_weight``; 0 turns it off): a linear
+head on the student's image features ``z_t`` regresses the block's (for reach, the gripper's)
+normalised position. ``achieved_goal`` is a regression target only, never an input. Without it
+the student must find the block from action labels alone; on push that did not leave the floor in
+2,700 updates (eval/RESULTS.md).
 
 ``h_t`` is the student's history built only from :func:`robo_asym.specs.actor_view` keys (image,
 proprio, desired goal) and the executed previous actions; no privileged key (``state``,
@@ -31,14 +38,14 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
-from robo_asym.algorithms.learner import bc_loss, weak_augment
+from robo_asym.algorithms.learner import aux_loss, bc_loss, weak_augment
 from robo_asym.algorithms.policy import ActorPolicy
 from robo_asym.io import atomic_write
 from robo_asym.networks import apply_random_conv, draw_random_conv, random_conv
 from robo_asym.replay import EpisodeReplay, SequenceSample
-from robo_asym.specs import ACTOR_KEYS, IMAGE, ObsSpec
+from robo_asym.specs import ACHIEVED_GOAL, ACTOR_KEYS, IMAGE, ObsSpec
 
 
 class LabelledReplay:
@@ -110,11 +117,15 @@ def _image_views(policy: ActorPolicy, image: Tensor) -> list[tuple[Tensor, float
     return [(image, 1.0)]
 
 
-def student_loss(policy: ActorPolicy, sample: SequenceSample, labels: np.ndarray) -> Tensor:
+def student_loss(policy: ActorPolicy, sample: SequenceSample, labels: np.ndarray, aux_head: nn.Module | None = None,
+                 aux_weight: float = 0.0, terms: dict[str, float] | None = None) -> Tensor:
     """The distillation loss (module docstring) of ``policy``'s online actor on one sampled batch.
 
-    Reads only the actor-view keys of ``sample.obs`` (frames ``0 .. S-1``), the executed actions
-    (as ``prev_action``), the episode-start flags and the train mask.
+    Reads only the actor-view keys of ``sample.obs`` (frames ``0 .. S-1``) as inputs, the executed
+    actions (as ``prev_action``), the episode-start flags and the train mask. With ``aux_head`` and
+    ``aux_weight > 0`` it adds ``aux_weight * L_aux``: the head reads the actor's image features and
+    regresses the normalised ``achieved_goal``, a target only (the RL actor's auxiliary loss,
+    :func:`robo_asym.algorithms.learner.aux_loss`). ``terms`` (if given) receives each term's value.
     """
     dev = policy.device
     s = labels.shape[1]
@@ -130,11 +141,24 @@ def student_loss(policy: ActorPolicy, sample: SequenceSample, labels: np.ndarray
     count = mask.sum().clamp_min(1.0)
     target = torch.as_tensor(labels, dtype=torch.float32, device=dev)
     views = _image_views(policy, obs[IMAGE]) if IMAGE in obs else [(None, 1.0)]
-    loss = torch.zeros((), device=dev)
+    use_aux = aux_head is not None and aux_weight > 0 and policy.actor.reads_image
+    aux_target = None
+    if use_aux:
+        if ACHIEVED_GOAL not in sample.obs:
+            raise ValueError("the auxiliary loss needs the samples' achieved_goal; set aux_weight=0 to disable")
+        aux_target = policy.goal_norm(torch.as_tensor(np.asarray(sample.obs[ACHIEVED_GOAL][:, :s]),
+                                                      dtype=torch.float32, device=dev))
+    bc, aux = torch.zeros((), device=dev), torch.zeros((), device=dev)
     for image, weight in views:
         if image is not None:
             obs[IMAGE] = image
         seq = policy.sequence_inputs(obs, prev, first)
-        pi = policy.unroll(policy.actor, seq, s, burn_in).action
-        loss = loss + weight * bc_loss(pi, target, mask, count)
-    return loss
+        out = policy.unroll(policy.actor, seq, s, burn_in)
+        bc = bc + weight * bc_loss(out.action, target, mask, count)
+        if use_aux and out.features is not None:
+            aux = aux + weight * aux_loss(aux_head(out.features), aux_target, mask, count)
+    if terms is not None:
+        terms["losses/distill"] = float(bc.item())
+        if use_aux:
+            terms["losses/aux"] = float(aux.item())
+    return bc + aux_weight * aux if use_aux else bc
