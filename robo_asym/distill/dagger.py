@@ -210,6 +210,8 @@ class Distiller:
                 action = np.where(teacher_drives[:, None], label, student).astype(np.float32)
             # the student's memory carries the executed action, as at deployment
             hidden = hidden._replace(prev_action=torch.as_tensor(action, device=self.device))
+            if hasattr(self.teacher, "executed"):  # a scripted teacher's memory follows what ran, too
+                self.teacher.executed(action)
             labels[:, t] = label
             obs, reward, done, info = self.pool.step(action)
             buf.add(action, reward, obs)

@@ -95,6 +95,7 @@ class _CollectWorker:
                 if self.demo_noise > 0:
                     action = action + self.demo_noise * self.rng.standard_normal(action.shape)
                 action = np.clip(action, -1.0, 1.0)
+                self.expert.executed(action[None])
             elif mode == "warmup":
                 action = self.rng.uniform(-1, 1, size=self.policy.obs_spec.action_dim).astype(np.float32)
             else:

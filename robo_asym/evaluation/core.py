@@ -67,6 +67,12 @@ class ExpertPolicy:
     def act(self, obs: Mapping[str, np.ndarray], first: np.ndarray) -> np.ndarray:
         return np.stack([e.act({k: v[i] for k, v in obs.items()}) for i, e in enumerate(self.experts)])
 
+    def executed(self, actions: np.ndarray) -> None:
+        """The ``(K, A)`` actions the envs were sent after :meth:`act`, when they were not the experts'
+        own (DAgger's student, demonstration noise): the experts' memories (latency detection) follow them."""
+        for e, a in zip(self.experts, np.asarray(actions), strict=True):
+            e.executed(a)
+
 
 def evaluate(
     policy: RolloutPolicy,

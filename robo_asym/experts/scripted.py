@@ -62,12 +62,20 @@ class LatencyDetector:
         self._prev_grip = np.array(grip, dtype=np.float64)
         self._prev_action = np.array(action[:3], dtype=np.float64)
 
+    def executed(self, action: np.ndarray) -> None:
+        """The action the env was actually sent this step, when it was not the expert's own (a student's
+        under DAgger, or the expert's plus noise): the next :meth:`observe` compares the motion with it."""
+        self._prev_action = np.array(action[:3], dtype=np.float64)
+
 
 class ReachExpert:
     """Move the gripper straight to the goal."""
 
     def reset(self) -> None:
         pass
+
+    def executed(self, action: np.ndarray) -> None:
+        """Nothing to update: reach's expert keeps no memory (the same interface as the others)."""
 
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         grip = obs[specs.PROPRIO][0:3].astype(np.float64)
@@ -93,6 +101,11 @@ class PushExpert:
     def reset(self) -> None:
         self.pushing = False
         self.latency.reset()
+
+    def executed(self, action: np.ndarray) -> None:
+        """Tell the expert what the env was sent after :meth:`act` (see :meth:`LatencyDetector.executed`);
+        without it, latency is judged against the expert's own command even when another one ran."""
+        self.latency.executed(action)
 
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         s = obs[specs.STATE].astype(np.float64)
@@ -194,6 +207,9 @@ class PickAndPlaceExpert:
         self.phase = "approach"
         self.close_steps = 0
 
+    def executed(self, action: np.ndarray) -> None:
+        """Nothing to update: the phases follow the observed state (the same interface as the others)."""
+
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         s = obs[specs.STATE].astype(np.float64)
         grip, obj, fingers = s[_GRIP], s[_OBJ], s[_FINGERS]
@@ -228,7 +244,8 @@ EXPERTS = {"reach": ReachExpert, "push": PushExpert, "peek_push": PeekPushExpert
 
 
 def scripted(task: str) -> ReachExpert | PushExpert | PeekPushExpert | PickAndPlaceExpert:
-    """The scripted expert of a task: an object with ``reset()`` and ``act(obs) -> np.ndarray (4,)``."""
+    """The scripted expert of a task: an object with ``reset()``, ``act(obs) -> np.ndarray (4,)`` and
+    ``executed(action)`` (call it after ``act`` when the env was sent another action than the expert's)."""
     if task not in EXPERTS:
         raise ValueError(f"no scripted expert for task {task!r}; valid: {sorted(EXPERTS)}")
     return EXPERTS[task]()

@@ -600,7 +600,9 @@ class Trainer:
         action = self.demo_policy.act(obs, first)
         if self.cfg.demo_noise > 0:
             action = action + self.cfg.demo_noise * self.warmup_rng.standard_normal(action.shape)
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+        action = np.clip(action, -1.0, 1.0).astype(np.float32)
+        self.demo_policy.executed(action)
+        return action
 
     def _progress_fields(self, t_start: float, steps_start: int) -> dict[str, float]:
         f = {"sps": (self.env_steps - steps_start) / max(time.perf_counter() - t_start, 1e-9)}

@@ -60,6 +60,7 @@ class SpyTeacher:
         self.expert = ExpertPolicy(task)
         self.seen: list[dict[str, np.ndarray]] = []
         self.labels: list[np.ndarray] = []
+        self.ran: list[np.ndarray] = []
 
     def reset(self, batch_size: int) -> None:
         self.expert.reset(batch_size)
@@ -69,6 +70,10 @@ class SpyTeacher:
         self.seen.append({k: np.array(v) for k, v in obs.items()})
         self.labels.append(np.array(action))
         return action
+
+    def executed(self, actions):
+        self.expert.executed(actions)
+        self.ran.append(np.array(actions))
 
 
 def _episodes_of(d: Distiller, n: int) -> list[dict]:
@@ -95,6 +100,8 @@ def test_labels_are_the_teachers_actions_at_the_states_the_mixture_visited(tmp_p
         assert STATE in spy.seen[calls[0]]  # the teacher's right: the privileged state
     # stored actions are the executed ones: the student's own in its episode, the teacher's in the other
     np.testing.assert_array_equal(teacher_ep["action"], teacher_ep["labels"])
+    # ... and the teacher is told what ran at every step (its memory follows the student's actions)
+    np.testing.assert_array_equal(np.concatenate(spy.ran)[:steps], student_ep["action"])
     assert np.abs(student_ep["action"] - student_ep["labels"]).max() > 0.1  # an untrained student
     assert d.policy.state_norm.count.item() == 0  # no privileged key reaches the student, not even its statistics
     assert d.policy.proprio_norm.count.item() == 2 * (steps + 1)
