@@ -8,7 +8,8 @@ run; one that cannot is not. Choose with the `val` split; report heldout once.
 
     .venv/bin/python eval/perception_probe.py --train-split train --test-splits train,val,none \
         [--frames 3000] [--updates 2500] [--augment shift|shift+conv|none] [--pad 4] \
-        [--rotate-deg 0] [--zoom 0] [--target block|block-gripper] [--image-size 84] \
+        [--rotate-deg 0] [--zoom 0] [--target block|block-gripper] [--encoder-head flatten|spatial-softmax] \
+        [--image-size 84] \
         [--camera front] [--seed 0] [--cache DIR] [--splits-file F] [--json eval/results/probe_train.json]
 
 Choosing a viewpoint recipe: val's camera lies inside train's range (its upper half), so a probe
@@ -52,6 +53,7 @@ from torch import nn
 
 import robo_asym
 from robo_asym.algorithms.config import AgentConfig
+from robo_asym.algorithms.kinds import ENCODER_HEADS
 from robo_asym.algorithms.learner import weak_augment
 from robo_asym.envs import EnvConfig
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
@@ -115,9 +117,9 @@ def augmentation(args: argparse.Namespace) -> AgentConfig:
 class Probe(nn.Module):
     """ConvEncoder (the actor's) + a linear head -> normalised block position."""
 
-    def __init__(self, image_size: int) -> None:
+    def __init__(self, image_size: int, head: str = "flatten") -> None:
         super().__init__()
-        self.encoder = ConvEncoder((image_size, image_size, 3))
+        self.encoder = ConvEncoder((image_size, image_size, 3), head=head)  # type: ignore[arg-type]
         self.head = nn.Linear(self.encoder.feature_dim, 3)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
@@ -126,7 +128,7 @@ class Probe(nn.Module):
 
 def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespace) -> tuple[Probe, dict]:
     gen = torch.Generator().manual_seed(args.seed)
-    probe = init_weights_(Probe(images.shape[1]), gen)
+    probe = init_weights_(Probe(images.shape[1], args.encoder_head), gen)
     opt = torch.optim.Adam(probe.parameters(), lr=1e-3)
     mean, std = targets.mean(0), targets.std(0) + 1e-6
     x = torch.from_numpy(images)
@@ -165,6 +167,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--rotate-deg", type=float, default=0.0, help="random rotation range, as --aug-rotate-deg")
     p.add_argument("--zoom", type=float, default=0.0, help="random zoom (log factor), as --aug-zoom")
     p.add_argument("--target", default="block", choices=TARGETS)
+    p.add_argument("--encoder-head", default="flatten", choices=ENCODER_HEADS, help="as --encoder-head")
     p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
     p.add_argument("--splits-file", default=None,
                    help="add the splits of a JSON file (e.g. eval/probe_splits.json: train-inner, train-outer-camera)")
@@ -220,7 +223,8 @@ def main(argv: list[str] | None = None) -> dict:
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
         "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
-        "aug_zoom": args.aug.aug_zoom, "target": args.target, "image_size": args.image_size,
+        "aug_zoom": args.aug.aug_zoom, "target": args.target, "encoder_head": args.encoder_head,
+        "image_size": args.image_size,
         "camera": args.camera, "frames": args.frames, "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
@@ -228,6 +232,7 @@ def main(argv: list[str] | None = None) -> dict:
         "revision": git_revision(), "machine": machine_info(),
     }
     tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"
+    tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)
     print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "

@@ -24,12 +24,14 @@ from robo_asym.algorithms.kinds import (
     CORE_KINDS,
     CRITIC_KINDS,
     CRITIC_READS,
+    ENCODER_HEADS,
     ENCODER_PRECISIONS,
     HISTORY_CRITIC_KINDS,
     PIXEL_ACTOR_KINDS,
     ActorKind,
     CoreKind,
     CriticKind,
+    EncoderHead,
     EncoderPrecision,
 )
 
@@ -99,6 +101,10 @@ class AgentConfig:
     """Conv strides, one per layer (DrQ-v2 uses (2,1,1,1); (2,2,1,1) is ~3x cheaper on CPU)."""
     feature_dim: int = 64
     """Width of the CNN trunk output (Linear -> LayerNorm -> tanh)."""
+    encoder_head: EncoderHead = "flatten"
+    """How every CNN's last feature map enters its trunk: "flatten" (DrQ-v2) or "spatial-softmax" (Levine
+    et al. 2016: the soft-argmax image position of each channel, 2 numbers per channel; robomimic's
+    image default), which reads where the block and gripper are with far fewer trunk weights."""
     encoder_precision: EncoderPrecision = "float32"
     """Compute precision of every CNN's conv stack: "float32", or "bfloat16" under torch.autocast
     (weights, trunk, recurrent cores, heads and losses stay float32). Exported actors run float32."""
@@ -208,6 +214,7 @@ class AgentConfig:
             "algo": ALGO_KINDS,
             "core": CORE_KINDS,
             "encoder_precision": ENCODER_PRECISIONS,
+            "encoder_head": ENCODER_HEADS,
             "strong_aug_mode": STRONG_AUG_MODES,
         }
         for field, valid in kinds.items():

@@ -22,6 +22,7 @@ __all__ = [
     "CORE_KINDS",
     "CRITIC_KINDS",
     "CRITIC_READS",
+    "ENCODER_HEADS",
     "ENCODER_PRECISIONS",
     "HISTORY_CRITIC_KINDS",
     "PIXEL_ACTOR_KINDS",
@@ -30,6 +31,7 @@ __all__ = [
     "CoreKind",
     "CriticKind",
     "CriticReads",
+    "EncoderHead",
     "EncoderPrecision",
 ]
 
@@ -84,3 +86,9 @@ CORE_KINDS: tuple[CoreKind, ...] = get_args(CoreKind)
 #: Compute precision of the conv stack: float32, or bfloat16 under autocast (weights stay float32).
 EncoderPrecision = Literal["float32", "bfloat16"]
 ENCODER_PRECISIONS: tuple[EncoderPrecision, ...] = get_args(EncoderPrecision)
+
+#: How the CNN's last feature map becomes a vector: "flatten" (DrQ-v2: every activation into the trunk)
+#: or "spatial-softmax" (Levine et al. 2016: each channel's soft-argmax image position, 2 numbers per
+#: channel, into the trunk).
+EncoderHead = Literal["flatten", "spatial-softmax"]
+ENCODER_HEADS: tuple[EncoderHead, ...] = get_args(EncoderHead)

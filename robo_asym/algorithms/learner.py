@@ -375,7 +375,7 @@ class Learner:
                 None if cfg.critic_share_actor_encoder else spec.image_shape,
                 spec.proprio_dim, spec.action_dim, core=cfg.core, rnn_hidden_dim=cfg.rnn_hidden_dim,
                 encoder_channels=cfg.encoder_channels, encoder_strides=cfg.encoder_strides,
-                feature_dim=cfg.feature_dim,
+                feature_dim=cfg.feature_dim, encoder_head=cfg.encoder_head,
             )
         critic = Critic(cfg.critic, self.num_q, spec.state_dim, spec.goal_dim, spec.action_dim, cfg.mlp_hidden, history)
         critic.to(device)

@@ -68,7 +68,7 @@ def _image_shape(spec: ObsSpec) -> tuple[int, int, int]:
 
 def _encoder_kwargs(cfg: AgentConfig) -> dict[str, Any]:
     return dict(encoder_channels=cfg.encoder_channels, encoder_strides=cfg.encoder_strides,
-                feature_dim=cfg.feature_dim)
+                feature_dim=cfg.feature_dim, encoder_head=cfg.encoder_head)
 
 
 #: How each actor kind is built from the config and the observation spec.
@@ -85,7 +85,7 @@ ACTOR_BUILDERS: dict[ActorKind, Callable[[AgentConfig, ObsSpec], SequenceActor]]
 }
 
 
-_ENCODER_FIELDS = ("encoder_channels", "encoder_strides", "feature_dim")
+_ENCODER_FIELDS = ("encoder_channels", "encoder_strides", "feature_dim", "encoder_head")
 #: Per actor kind, the AgentConfig fields that fix what its weights mean (with the normalisers' clip and
 #: eps, which fix what its inputs mean): two actors of one kind whose configs agree on these, and whose
 #: observation shapes agree, can take each other's weights.

@@ -23,6 +23,7 @@ from robo_asym.algorithms.kinds import (
     CORE_KINDS,
     CRITIC_KINDS,
     CRITIC_READS,
+    ENCODER_HEADS,
     ENCODER_PRECISIONS,
     HISTORY_CRITIC_KINDS,
     PIXEL_ACTOR_KINDS,
@@ -31,6 +32,7 @@ from robo_asym.algorithms.kinds import (
     CoreKind,
     CriticKind,
     CriticReads,
+    EncoderHead,
     EncoderPrecision,
 )
 from robo_asym.networks.actors import (
@@ -48,6 +50,7 @@ from robo_asym.networks.actors import (
 from robo_asym.networks.critics import Critic, HistoryEncoder
 from robo_asym.networks.encoders import (
     ConvEncoder,
+    SpatialSoftmax,
     apply_random_conv,
     conv_output_hw,
     draw_random_conv,
@@ -74,7 +77,9 @@ __all__ = [
     "CRITIC_READS",
     "ConvEncoder",
     "CoreKind",
+    "ENCODER_HEADS",
     "ENCODER_PRECISIONS",
+    "EncoderHead",
     "EncoderPrecision",
     "Critic",
     "CriticKind",
@@ -91,6 +96,7 @@ __all__ = [
     "RunningNormalizer",
     "SequenceActor",
     "SequenceInputs",
+    "SpatialSoftmax",
     "StateActor",
     "apply_random_conv",
     "conv_output_hw",
@@ -121,6 +127,7 @@ def init_weights_(module: nn.Module, generator: torch.Generator) -> nn.Module:
       ``sqrt(2)`` (ReLU), zero bias.
     * ``GRUCell`` / ``LSTMCell``: every tensor ``U(-1/sqrt(H), 1/sqrt(H))``.
     * ``LayerNorm``: weight 1, bias 0.
+    * ``SpatialSoftmax``: temperature 1.
 
     Samples are drawn on ``generator.device`` and copied, so a CPU generator initialises
     networks on any device.  A module type not listed above that owns parameters raises
@@ -143,9 +150,11 @@ def init_weights_(module: nn.Module, generator: torch.Generator) -> nn.Module:
                 _fill_(p, w)
         elif isinstance(m, nn.LayerNorm):
             m.reset_parameters()
+        elif isinstance(m, SpatialSoftmax):
+            m.log_temperature.zero_()  # temperature 1
         elif any(True for _ in m.parameters(recurse=False)) and not isinstance(m, _NO_RANDOM_PARAMS):
             raise ValueError(
                 f"init_weights_: no deterministic initialiser for {type(m).__name__} at {name!r}; "
-                "supported: Linear, Conv2d, GRUCell, LSTMCell, LayerNorm"
+                "supported: Linear, Conv2d, GRUCell, LSTMCell, LayerNorm, SpatialSoftmax"
             )
     return module

@@ -46,7 +46,7 @@ from torch import Tensor, nn
 
 from robo_asym.algorithms.kinds import ACTOR_KINDS as ACTOR_KINDS
 from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS as PIXEL_ACTOR_KINDS
-from robo_asym.algorithms.kinds import ActorKind, CoreKind
+from robo_asym.algorithms.kinds import ActorKind, CoreKind, EncoderHead
 from robo_asym.networks.encoders import ConvEncoder, mlp
 from robo_asym.networks.normalizer import RunningNormalizer
 from robo_asym.networks.recurrent import RecurrentCore
@@ -205,10 +205,11 @@ class RecurrentPixelActor(PixelActor):
         encoder_channels: int = 32,
         encoder_strides: Sequence[int] = (2, 2, 1, 1),
         feature_dim: int = 64,
+        encoder_head: EncoderHead = "flatten",
     ) -> None:
         super().__init__()
         self.proprio_dim, self.goal_dim, self.action_dim = proprio_dim, goal_dim, action_dim
-        self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim)
+        self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim, encoder_head)
         self.core = RecurrentCore(core, feature_dim + proprio_dim + goal_dim + action_dim, rnn_hidden_dim)
         self.head = mlp(rnn_hidden_dim, mlp_hidden, action_dim)
 
@@ -252,6 +253,7 @@ class FrameStackPixelActor(PixelActor):
         encoder_channels: int = 32,
         encoder_strides: Sequence[int] = (2, 2, 1, 1),
         feature_dim: int = 64,
+        encoder_head: EncoderHead = "flatten",
     ) -> None:
         super().__init__()
         if frame_stack < 1:
@@ -259,7 +261,7 @@ class FrameStackPixelActor(PixelActor):
         self.k = int(frame_stack)
         self.image_shape = tuple(int(v) for v in image_shape)
         self.proprio_dim, self.goal_dim, self.action_dim = proprio_dim, goal_dim, action_dim
-        self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim)
+        self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim, encoder_head)
         in_dim = self.k * (feature_dim + proprio_dim) + goal_dim + action_dim
         self.head = mlp(in_dim, mlp_hidden, action_dim)
 

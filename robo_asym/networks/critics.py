@@ -34,7 +34,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from robo_asym.algorithms.kinds import CRITIC_KINDS, CRITIC_READS, CoreKind, CriticKind
+from robo_asym.algorithms.kinds import CRITIC_KINDS, CRITIC_READS, CoreKind, CriticKind, EncoderHead
 from robo_asym.algorithms.kinds import HISTORY_CRITIC_KINDS as HISTORY_CRITIC_KINDS
 from robo_asym.algorithms.kinds import CriticReads as CriticReads
 from robo_asym.networks.encoders import ConvEncoder, mlp
@@ -59,11 +59,12 @@ class HistoryEncoder(nn.Module):
         encoder_channels: int = 32,
         encoder_strides: Sequence[int] = (2, 2, 1, 1),
         feature_dim: int = 64,
+        encoder_head: EncoderHead = "flatten",
     ) -> None:
         super().__init__()
         self.proprio_dim, self.action_dim, self.feature_dim = proprio_dim, action_dim, feature_dim
         self.encoder: ConvEncoder | None = (
-            ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim)
+            ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim, encoder_head)
             if image_shape is not None
             else None
         )

@@ -11,6 +11,15 @@ Pixel encoder
         -> conv stack -> (N, C, H', W') -> flatten (N, C*H'*W')
         -> Linear -> LayerNorm -> tanh -> (N, feature_dim)
 
+    ``head="spatial-softmax"`` (Levine, Finn, Darrell & Abbeel 2016, "End-to-End Training of Deep
+    Visuomotor Policies"; robomimic's default for image BC) replaces the flatten: each of the C
+    channels of the last map ``a_c(i, j)`` becomes the expected image position under its softmax,
+
+        p_c(i, j) = softmax_ij(a_c(i, j) / T),   (x_c, y_c) = sum_ij p_c(i, j) (u_j, v_i)
+
+    with ``u, v`` the pixel-centre coordinates in [-1, 1] and ``T`` a learned temperature (1 at
+    start), so the trunk reads 2C numbers that say *where* things are, e.g. the block, the gripper.
+
     The input stays HWC in memory and is viewed as NCHW with ``channels_last`` strides, which
     is what oneDNN's CPU convolutions are fastest on (measured ~1.8x over contiguous NCHW).
 
@@ -58,7 +67,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from robo_asym.algorithms.kinds import ENCODER_PRECISIONS, EncoderPrecision
+from robo_asym.algorithms.kinds import ENCODER_HEADS, ENCODER_PRECISIONS, EncoderHead, EncoderPrecision
 
 
 def mlp(
@@ -93,6 +102,24 @@ def conv_output_hw(hw: tuple[int, int], strides: Sequence[int], kernel: int = 3)
     return h, w
 
 
+class SpatialSoftmax(nn.Module):
+    """``(N, C, H, W)`` feature maps -> ``(N, 2C)`` expected (x, y) positions in [-1, 1], one per channel
+    (module docstring), with a learned temperature."""
+
+    def __init__(self, height: int, width: int) -> None:
+        super().__init__()
+        ys = (torch.arange(height, dtype=torch.float32) + 0.5) / height * 2 - 1
+        xs = (torch.arange(width, dtype=torch.float32) + 0.5) / width * 2 - 1
+        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+        self.register_buffer("pos", torch.stack([grid_x.flatten(), grid_y.flatten()], dim=1), persistent=False)
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+
+    def forward(self, maps: Tensor) -> Tensor:
+        n, c = maps.shape[:2]
+        logits = maps.float().reshape(n, c, -1) * torch.exp(-self.log_temperature)
+        return (torch.softmax(logits, dim=-1) @ self.pos).reshape(n, 2 * c)  # (N, C, HW) @ (HW, 2)
+
+
 class ConvEncoder(nn.Module):
     """DrQ-v2-style CNN: ``uint8 (N, H, W, 3) -> float (N, feature_dim)`` in ``(-1, 1)``.
 
@@ -105,8 +132,11 @@ class ConvEncoder(nn.Module):
         channels: int = 32,
         strides: Sequence[int] = (2, 2, 1, 1),
         feature_dim: int = 64,
+        head: EncoderHead = "flatten",
     ) -> None:
         super().__init__()
+        if head not in ENCODER_HEADS:
+            raise ValueError(f"unknown encoder head {head!r}; valid: {list(ENCODER_HEADS)}")
         if len(image_shape) != 3 or image_shape[2] != 3:
             raise ValueError(f"image_shape must be (H, W, 3), got {image_shape}")
         if channels <= 0 or feature_dim <= 0 or len(strides) == 0:
@@ -127,7 +157,9 @@ class ConvEncoder(nn.Module):
             c_in = channels
         self.convs = nn.Sequential(*layers)
         h, w = conv_output_hw(self.image_shape[:2], strides)
-        self.conv_out_dim = channels * h * w
+        self.head = head
+        self.keypoints = SpatialSoftmax(h, w) if head == "spatial-softmax" else None
+        self.conv_out_dim = channels * 2 if head == "spatial-softmax" else channels * h * w
         self.trunk = nn.Sequential(
             nn.Linear(self.conv_out_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
         )
@@ -150,7 +182,8 @@ class ConvEncoder(nn.Module):
             x = x.float()
         else:
             x = self.convs(x)
-        x = self.trunk(x.flatten(1))
+        x = self.keypoints(x) if self.keypoints is not None else x.flatten(1)
+        x = self.trunk(x)
         return x.reshape(*lead, self.feature_dim)
 
 

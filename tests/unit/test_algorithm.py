@@ -797,9 +797,12 @@ def test_checkpoint_roundtrip_reproduces_actions_and_updates(kw: dict[str, Any])
         make_agent(**kw, aux_weight=0.5).load_state_dict(agent.state_dict())
 
 
-@pytest.mark.parametrize("actor,core", [("recurrent", "gru"), ("recurrent", "lstm"), ("frame-stack", "gru")])
-def test_traced_export_matches_act(actor: str, core: str) -> None:
-    agent = make_agent(actor=actor, core=core)
+@pytest.mark.parametrize("actor,core,head", [
+    ("recurrent", "gru", "flatten"), ("recurrent", "lstm", "flatten"), ("frame-stack", "gru", "flatten"),
+    ("recurrent", "gru", "spatial-softmax"),
+])
+def test_traced_export_matches_act(actor: str, core: str, head: str) -> None:
+    agent = make_agent(actor=actor, core=core, encoder_head=head, critic="history-state")
     batch = make_batch(seed=3, b=2)
     agent.update_normalizers(batch.obs)
     agent.update(batch, update_actor=True)
@@ -941,6 +944,7 @@ def test_config_roundtrip_and_every_field_documented() -> None:
         (dict(strong_aug_mode="svea", random_conv=0.5, svea_beta=0.0), r"svea_beta > 0"),
         (dict(strong_aug_mode="svea", random_conv=0.5, actor="state", critic="state"), "reads images"),
         (dict(svea_alpha=-0.5), "svea_alpha must be >= 0"),
+        (dict(encoder_head="keypoints"), r"choose one of \('flatten', 'spatial-softmax'\)"),
         (dict(aug_rotate_deg=60.0), r"aug_rotate_deg must be in \[0, 45\]"),
         (dict(aug_zoom=-0.1), r"aug_zoom must be in \[0, 0.5\]"),
         (dict(augment=False, aug_zoom=0.1), "apply only with augment=True"),

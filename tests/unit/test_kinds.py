@@ -14,8 +14,8 @@ from robo_asym.networks import critics
 def test_networks_reexport_the_kinds_module():
     for name in kinds.__all__:
         assert getattr(networks, name) is getattr(kinds, name), name
-    for name in ("ActorKind", "CriticKind", "CoreKind", "EncoderPrecision", "ACTOR_KINDS", "CRITIC_KINDS",
-                 "CORE_KINDS", "ENCODER_PRECISIONS"):
+    for name in ("ActorKind", "CriticKind", "CoreKind", "EncoderPrecision", "EncoderHead", "ACTOR_KINDS",
+                 "CRITIC_KINDS", "CORE_KINDS", "ENCODER_PRECISIONS", "ENCODER_HEADS"):
         assert getattr(agent_config, name) is getattr(kinds, name), name
 
 

@@ -26,6 +26,7 @@ from robo_asym.networks import (
     RunningNormalizer,
     SequenceActor,
     SequenceInputs,
+    SpatialSoftmax,
     StateActor,
     apply_random_conv,
     conv_output_hw,
@@ -128,6 +129,36 @@ def test_conv_encoder_shapes_range_and_validation() -> None:
         ConvEncoder(HW, strides=(3, 1))
     with pytest.raises(ValueError, match="too small"):
         ConvEncoder((8, 8, 3), strides=(2, 2, 2, 2))
+
+
+def test_spatial_softmax_gives_each_channel_the_position_of_its_peak() -> None:
+    """Levine et al. 2016's soft-argmax: a channel with one strong peak reads out that pixel's centre in [-1, 1]."""
+    keypoints = init_weights_(SpatialSoftmax(5, 8), gen())
+    maps = torch.zeros(2, 3, 5, 8)
+    for n, c, i, j in ((0, 0, 0, 0), (0, 1, 4, 7), (0, 2, 2, 3), (1, 0, 1, 6), (1, 1, 3, 1), (1, 2, 0, 5)):
+        maps[n, c, i, j] = 50.0
+    out = keypoints(maps).reshape(2, 3, 2)  # (x, y) per channel
+    for n, c, i, j in ((0, 0, 0, 0), (0, 1, 4, 7), (0, 2, 2, 3), (1, 0, 1, 6), (1, 1, 3, 1), (1, 2, 0, 5)):
+        want = torch.tensor([(j + 0.5) / 8 * 2 - 1, (i + 0.5) / 5 * 2 - 1])
+        assert torch.allclose(out[n, c], want, atol=1e-4), (n, c)
+    flat = keypoints(torch.zeros(1, 1, 5, 8))  # no peak: the centre of the image
+    assert torch.allclose(flat, torch.zeros(1, 2), atol=1e-6)
+    with torch.no_grad():  # a hotter temperature spreads the softmax: the readout moves to the centre
+        keypoints.log_temperature.fill_(5.0)
+    assert keypoints(maps).abs().max() < out.abs().max()
+
+
+def test_conv_encoder_spatial_softmax_head_reads_two_numbers_per_channel() -> None:
+    enc = ConvEncoder(HW, channels=8, strides=(2, 2, 1, 1), feature_dim=16, head="spatial-softmax")
+    init_weights_(enc, gen())
+    assert enc.conv_out_dim == 16 and enc.trunk[0].in_features == 16
+    out = enc(images((2, 3, *HW)))
+    assert out.shape == (2, 3, 16) and out.abs().max() < 1.0
+    img = images((3, *HW))
+    x = img.permute(0, 3, 1, 2).float() / 255.0
+    assert torch.allclose(enc(img), enc.trunk(enc.keypoints(enc.convs(x))), atol=1e-6)
+    with pytest.raises(ValueError, match="valid: \\['flatten', 'spatial-softmax'\\]"):
+        ConvEncoder(HW, head="keypoints")  # type: ignore[arg-type]
 
 
 def test_conv_encoder_scales_pixels_to_unit_range() -> None:
