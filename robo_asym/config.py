@@ -42,7 +42,8 @@ class TrainConfig:
     seed: int = 0
     """Run seed: every generator (envs, replay sampling, networks, exploration) derives from it."""
     warmup_steps: int = 2_000
-    """Steps of uniform random actions before learning starts."""
+    """Steps before learning starts: uniform random actions, or the actor's own (with exploration noise)
+    when init_actor loaded one."""
     demo_episodes: int = 0
     """Episodes of the task's scripted expert (robo_asym.experts) put into the replay before warm-up
     (Nair et al. 2018 seed their replay with demonstrations). They are kept for the whole run (never

@@ -53,7 +53,7 @@ from robo_asym.distill.teacher import load_teacher
 from robo_asym.envs.tasks import get_task
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.logging import make_logger
-from robo_asym.specs import DESIRED_GOAL, PROPRIO
+from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, PROPRIO
 from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint, save_checkpoint
 from robo_asym.train.collect import EnvPool, EpisodeBuffer
 from robo_asym.train.loop import (
@@ -222,7 +222,9 @@ class Distiller:
         for i, ep in enumerate(buf.episodes()):
             ep.pop("reward")
             self.data.add(ep, labels[i, : buf.t])
-            self.policy.update_normalizers({PROPRIO: ep["obs"][PROPRIO], DESIRED_GOAL: ep["obs"][DESIRED_GOAL]})
+            # the goal normaliser sees achieved goals too, as the RL learner's does: it also scales the
+            # auxiliary loss's target (the block's position), which desired goals alone may not span
+            self.policy.update_normalizers({k: ep["obs"][k] for k in (PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL)})
         self.episodes += k
         return np.asarray(info["is_success"], dtype=float)
 

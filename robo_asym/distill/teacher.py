@@ -8,9 +8,9 @@ the student's. Two kinds:
   with its ``eval_weights`` and no exploration noise.
 
 The teacher is asked at every step, also where the student drives, so a stateful expert sees the
-states of the student's episodes. The push expert's latency detector then judges latency from the
-teacher's own (not the executed) commands, so under control latency its labels may use the
-un-halved gain; reach (stateless) and pick-and-place are unaffected.
+states of the student's episodes. The distiller then tells it the action that ran (``executed``), so a
+scripted expert's latency detector judges the robot's motion against what the robot was sent, not
+against the expert's own label.
 
 Both follow :class:`robo_asym.evaluation.core.RolloutPolicy`: ``reset(K)``, ``act(obs, first) -> (K, A)``.
 """

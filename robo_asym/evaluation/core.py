@@ -70,7 +70,11 @@ class ExpertPolicy:
     def executed(self, actions: np.ndarray) -> None:
         """The ``(K, A)`` actions the envs were sent after :meth:`act`, when they were not the experts'
         own (DAgger's student, demonstration noise): the experts' memories (latency detection) follow them."""
-        for e, a in zip(self.experts, np.asarray(actions), strict=True):
+        actions = np.asarray(actions)
+        if actions.ndim != 2 or len(actions) != len(self.experts):
+            raise ValueError(f"executed got actions of shape {actions.shape} for {len(self.experts)} experts; "
+                             "expected (K, action_dim) after reset(K)")
+        for e, a in zip(self.experts, actions, strict=True):
             e.executed(a)
 
 

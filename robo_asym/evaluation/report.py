@@ -50,6 +50,8 @@ def recipe_label(cfg: Mapping[str, Any]) -> str:
         parts.append("bf16")
     if agent.get("random_conv"):
         parts.append(f"rconv{agent['random_conv']:g}")
+    if agent.get("encoder_head") == "spatial-softmax":
+        parts.append("ssm")
     if agent.get("augment", True):
         if agent.get("aug_rotate_deg"):
             parts.append(f"rot{agent['aug_rotate_deg']:g}")

@@ -116,7 +116,7 @@ class SpatialSoftmax(nn.Module):
 
     def forward(self, maps: Tensor) -> Tensor:
         n, c = maps.shape[:2]
-        logits = maps.float().reshape(n, c, -1) * torch.exp(-self.log_temperature)
+        logits = maps.float().flatten(2) * torch.exp(-self.log_temperature)
         return (torch.softmax(logits, dim=-1) @ self.pos).reshape(n, 2 * c)  # (N, C, HW) @ (HW, 2)
 
 

@@ -3,7 +3,9 @@
 Owns stepping, replay, HER, the update schedule, evaluation, checkpoints and metrics; the agent
 (:class:`robo_asym.algorithms.td3.AsymmetricAgent`) owns only networks and update rules.
 
-Update schedule: after ``warmup_steps`` random steps, ``updates_per_step`` gradient updates per
+Update schedule: after ``warmup_steps`` random steps (steps of the loaded actor, with its exploration
+noise, when ``init_actor`` starts the run: uniform actions would fill the critic's first data with states a
+trained actor never visits), ``updates_per_step`` gradient updates per
 env step (fractions accumulate), each on ``batch_size`` sequences of ``seq_len`` transitions
 (+ ``burn_in``); the actor and targets update on every ``policy_delay``-th one (TD3). With the
 ``state`` critic a critic-only update touches no image gradient, which is what makes pixel
@@ -487,7 +489,7 @@ class Trainer:
         for _ in range(self.task.max_episode_steps):
             if demo:
                 action = self._demo_actions(obs, first)
-            elif self.env_steps < cfg.warmup_steps:
+            elif self.env_steps < cfg.warmup_steps and not cfg.init_actor:
                 action = self.warmup_rng.uniform(-1, 1, size=(K, self.obs_spec.action_dim)).astype(np.float32)
             else:
                 action, hidden = self.agent.act(obs, hidden, first, explore=True)
@@ -518,7 +520,8 @@ class Trainer:
             self._launched = (self.episodes, self.env_steps)
             col.broadcast(cpu_state(self.agent.policy.state_dict()), self.agent.num_updates, force=True)
         episodes, steps = self._launched
-        mode = "demo" if episodes < cfg.demo_episodes else "warmup" if steps < cfg.warmup_steps else "actor"
+        random_warmup = steps < cfg.warmup_steps and not cfg.init_actor  # a loaded actor collects its own warm-up
+        mode = "demo" if episodes < cfg.demo_episodes else "warmup" if random_warmup else "actor"
         col.launch(mode)
         self._remote_mode = mode
         self._launched = (episodes + col.num_envs, steps + col.num_envs * self.task.max_episode_steps)

@@ -58,10 +58,12 @@ def test_push_expert_detects_latency(latency):
         assert expert.latency.latency is bool(latency)
 
 
-@pytest.mark.parametrize("student,latency,want", [(0.1, 0.0, False), (0.8, 0.0, False), (0.8, 1.0, True)])
+@pytest.mark.parametrize("student,latency,want", [(0.1, 0.0, None), (0.8, 0.0, False), (0.8, 1.0, True)])
 def test_push_expert_judges_latency_by_the_action_that_ran(student, latency, want):
     """Under DAgger another policy drives while the expert labels. Told what ran (``executed``), the expert
-    judges latency by that action: a slow student on a prompt robot is not mistaken for a late robot."""
+    judges latency by that action: a slow student on a prompt robot is not mistaken for a late robot (a
+    command below the detector's minimum leaves it undecided, None; judged by the expert's own larger
+    command, the small motion would read as latency)."""
     dynamics = {**LATE_HELDOUT_DYNAMICS, "latency_prob": [latency, latency]}
     env = robo_asym.make("push", randomization={"groups": {"dynamics": dynamics}}, obs_mode="state")
     expert = scripted("push")
@@ -73,7 +75,7 @@ def test_push_expert_judges_latency_by_the_action_that_ran(student, latency, wan
             expert.act(obs)
             expert.executed(ran)
             obs, *_ = env.step(ran)
-        assert bool(expert.latency.latency) is want
+        assert expert.latency.latency is want
 
 
 def test_unknown_expert():

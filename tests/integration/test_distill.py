@@ -229,7 +229,8 @@ def test_a_short_distillation_learns_reach_from_pixels(distilled):
     assert [r["iteration"] for r in rows] == list(range(1, ITERATIONS + 1))
     assert [r["distill/beta"] for r in rows] == [0.5**i for i in range(ITERATIONS)]
     assert rows[0]["distill/teacher_episodes"] == 4  # beta_0 = 1: iteration 0 is the teacher's alone
-    assert all(r["losses/aux"] >= 0 for r in rows)  # the student's auxiliary loss (agent.aux_weight 0.1) trains
+    # the student's auxiliary block-position loss (agent.aux_weight 0.1) is logged and falls as it trains
+    assert all("losses/aux" in r for r in rows) and rows[-1]["losses/aux"] < rows[0]["losses/aux"]
     assert [("eval/train/success_rate" in r) for r in rows] == [False, True] * 3  # every 2nd iteration
     assert rows[-1]["updates"] == ITERATIONS * UPDATES and rows[-1]["env_steps"] == ITERATIONS * 4 * 50
     cfg = json.loads((run_dir / "config.json").read_text())
@@ -413,6 +414,12 @@ def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_f
             assert torch.equal(value, taken[key]), key
     for key, value in trainer.agent.policy.normalizers.state_dict().items():
         assert torch.equal(value, student.policy.normalizers.state_dict()[key]), key
+
+    class NoRandomWarmup:  # the loaded actor collects the warm-up: not one uniform random action is drawn
+        def uniform(self, *args, **kwargs):
+            raise AssertionError("a warm-started run took uniform random warm-up actions")
+
+    trainer.warmup_rng = NoRandomWarmup()
     trainer.run()
     assert json.loads((tmp_path / "ft" / "config.json").read_text())["config"]["init_actor"] == str(run_dir)
     # refused before the run directory exists: another task, another architecture, no run at all

@@ -49,6 +49,8 @@ def test_run_label_names_critic_recipe_and_seed():
     views = {"aug_rotate_deg": 5.0, "aug_zoom": 0.08, "aug_pad": 8}
     assert recipe_label({"agent": views, "init_actor": "runs/push-student"}) == "rot5 zoom0.08 pad8 from push-student"
     assert recipe_label({"agent": {**views, "augment": False}}) == "no demos"  # settings that do nothing
+    assert recipe_label({"agent": {"encoder_head": "spatial-softmax"}}) == "ssm"
+    assert recipe_label({"agent": {"encoder_head": "flatten"}}) == "no demos"
 
 
 def test_wilson_band_is_the_wilson_interval_of_each_point():
