@@ -48,7 +48,7 @@ from robo_asym.algorithms.learner import check_finite
 from robo_asym.algorithms.td3 import AsymmetricAgent
 from robo_asym.config import TrainConfig
 from robo_asym.distill.config import DistillConfig
-from robo_asym.distill.data import LabelledReplay, student_loss
+from robo_asym.distill.data import LabelledReplay, episode_error, student_loss
 from robo_asym.distill.teacher import load_teacher
 from robo_asym.envs.tasks import get_task
 from robo_asym.io import atomic_write_json, git_revision, machine_info
@@ -138,6 +138,7 @@ class Distiller:
                                    self.task.max_episode_steps)
         self.pool = EnvPool(cfg.env, cfg.num_envs, seeds["envs"])
         self.iteration, self.env_steps, self.episodes, self.updates = 0, 0, 0, 0
+        self._new_slots: list[int] = []  # aggregate slots of the iteration being collected
         self.wall_before = 0.0  # seconds of the sittings before this one (set by a resume)
         self.t_start: float | None = None  # when this sitting's run() began
         self.evals: list[dict[str, Any]] = []
@@ -181,6 +182,7 @@ class Distiller:
         """Roll out ``episodes_per_iteration`` mixture episodes (rounded up to ``num_envs``) and aggregate them."""
         k = self.cfg.num_envs
         drove, success = [], []
+        self._new_slots = []
         for _ in range(math.ceil(self.cfg.episodes_per_iteration / k)):
             teacher_drives = self.mix_rng.random(k) < beta
             success.extend(self._collect_episode(teacher_drives).tolist())
@@ -189,6 +191,8 @@ class Distiller:
         out = {"rollout/success_rate": float(success_a.mean()), "distill/teacher_episodes": float(drove_a.sum())}
         if (~drove_a).any():
             out["rollout/student_success_rate"] = float(success_a[~drove_a].mean())
+        if self.updates > 0:  # the student's error on episodes it has not trained on yet (held out)
+            out["losses/distill_new_episodes"] = episode_error(self.policy, self.data, self._new_slots)
         return out
 
     def _collect_episode(self, teacher_drives: np.ndarray) -> np.ndarray:
@@ -221,7 +225,7 @@ class Distiller:
                 break
         for i, ep in enumerate(buf.episodes()):
             ep.pop("reward")
-            self.data.add(ep, labels[i, : buf.t])
+            self._new_slots.append(self.data.add(ep, labels[i, : buf.t]))
             # the goal normaliser sees achieved goals too, as the RL learner's does: it also scales the
             # auxiliary loss's target (the block's position), which desired goals alone may not span
             self.policy.update_normalizers({k: ep["obs"][k] for k in (PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL)})

@@ -32,7 +32,7 @@ batch, ``"svea"`` on both views with weights ``svea_alpha`` / ``svea_beta`` (Han
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +103,35 @@ class LabelledReplay:
         labels = self.labels[sample.episode_index[:, None], np.maximum(steps, 0)]
         labels[steps < 0] = 0.0
         return sample, labels
+
+
+@torch.no_grad()
+def episode_error(policy: ActorPolicy, data: LabelledReplay, slots: Sequence[int]) -> float:
+    """The student's action error on whole stored episodes, unrolled as at deployment (from a zero
+    memory at the first step, un-augmented images, the executed previous actions): the mean over steps
+    of ``||mu(h_t) - a*_t||^2 / A``, the loss's action term without its window sampling.
+
+    On episodes the student has not trained on (DAgger's freshly collected ones, before the update)
+    this is a held-out error: far above the training loss, the student memorises its aggregate
+    instead of reading the scene."""
+    if len(slots) == 0:
+        raise ValueError("episode_error needs at least one episode slot")
+    dev, total, steps = policy.device, 0.0, 0
+    for slot in slots:  # one unroll per episode: no padding enters the mean
+        ep = data.episode(slot)
+        t = len(ep["action"])
+        obs = {k: torch.as_tensor(np.array(ep["obs"][k][:t])[None], device=dev,
+                                  dtype=torch.uint8 if k == IMAGE else torch.float32)
+               for k in ACTOR_KEYS if k in ep["obs"]}
+        action = torch.as_tensor(np.array(ep["action"])[None], dtype=torch.float32, device=dev)
+        prev = torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], dim=1)
+        first = torch.zeros(1, t, dtype=torch.bool, device=dev)
+        first[:, 0] = True
+        out = policy.unroll(policy.actor, policy.sequence_inputs(obs, prev, first), t, t)
+        label = torch.as_tensor(np.array(ep["labels"]), dtype=torch.float32, device=dev)
+        total += float(((out.action[0] - label) ** 2).mean(dim=-1).sum())
+        steps += t
+    return total / steps
 
 
 def _image_views(policy: ActorPolicy, image: Tensor) -> list[tuple[Tensor, float]]:

@@ -21,6 +21,7 @@ from robo_asym.distill import DistillConfig, Distiller, LabelledReplay, load_tea
 from robo_asym.distill import dagger as dagger_mod
 from robo_asym.distill.cli import preset_base
 from robo_asym.distill.config import DISTILL_AUX_WEIGHT
+from robo_asym.distill.data import episode_error
 from robo_asym.envs.config import EnvConfig
 from robo_asym.evaluation import ExpertPolicy
 from robo_asym.evaluation.cli import eval_main
@@ -111,6 +112,9 @@ def test_labels_are_the_teachers_actions_at_the_states_the_mixture_visited(tmp_p
         obs = {k: np.array(v[t][None]) for k, v in student_ep["obs"].items()}
         a, hidden = policy.act(obs, hidden, np.array([t == 0]), explore=False)
         np.testing.assert_allclose(a[0], student_ep["action"][t], rtol=1e-5, atol=1e-6)
+    # the held-out error unrolls a stored episode as the student drove it: its actions against the labels
+    want = float(((student_ep["action"] - student_ep["labels"]) ** 2).mean())
+    assert episode_error(policy, d.data, [0]) == pytest.approx(want, rel=1e-4)
 
 
 def _synthetic_replay(spec, episodes: int = 3) -> LabelledReplay:
@@ -229,6 +233,8 @@ def test_a_short_distillation_learns_reach_from_pixels(distilled):
     assert [r["iteration"] for r in rows] == list(range(1, ITERATIONS + 1))
     assert [r["distill/beta"] for r in rows] == [0.5**i for i in range(ITERATIONS)]
     assert rows[0]["distill/teacher_episodes"] == 4  # beta_0 = 1: iteration 0 is the teacher's alone
+    # each iteration after the first logs the student's error on its new episodes before it trains on them
+    assert ["losses/distill_new_episodes" in r for r in rows] == [False] + [True] * (ITERATIONS - 1)
     # the student's auxiliary block-position loss (agent.aux_weight 0.1) is logged and falls as it trains
     assert all("losses/aux" in r for r in rows) and rows[-1]["losses/aux"] < rows[0]["losses/aux"]
     assert [("eval/train/success_rate" in r) for r in rows] == [False, True] * 3  # every 2nd iteration
