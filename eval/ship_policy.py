@@ -54,7 +54,9 @@ def _training_facts(run: Path, ckpt: dict[str, Any]) -> dict[str, Any]:
     distill = ckpt.get("distill")
     if distill is not None:  # a robo-asym distill run: DAgger from a teacher, no critic
         d = distill["config"]
+        # its gradient steps are the student's (the agent's own counter is the never-trained critic's)
         facts.update(route="distillation", teacher=distill["teacher"], iterations=distill["iteration"],
+                     updates=distill["updates"],
                      beta=f"{d['beta0']:g} x {d['beta_decay']:g}^i", train_wall_s=distill.get("wall_s"),
                      segments=None)
     return facts

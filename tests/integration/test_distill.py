@@ -394,6 +394,7 @@ def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, 
     card = ship.main([str(run_dir), "--name", "reach-student", "--episodes", "2", "--splits", "train",
                       "--out-dir", str(tmp_path)])
     assert card["route"] == "distillation" and card["teacher"] == "expert" and card["iterations"] == ITERATIONS
+    assert card["updates"] == ITERATIONS * UPDATES  # the student's gradient steps
     assert card["train_wall_s"] == pytest.approx(summary["wall_s"], rel=0.5) and summary["wall_s"] > 0
     text = (tmp_path / "reach-student.md").read_text()
     assert f"distilled with DAgger from the expert teacher ({ITERATIONS} iterations" in text
