@@ -32,9 +32,10 @@ def _free_port() -> int:
 def head():
     """``ray start --head`` on 127.0.0.1 with 2 CPUs; stopped at the end of the module."""
     port = _free_port()
-    subprocess.run([RAY, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
-                    "--include-dashboard", "false", "--disable-usage-stats"], check=True, capture_output=True,
-                   timeout=120)
+    started = subprocess.run([RAY, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
+                              "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats"],
+                             capture_output=True, text=True, timeout=120)
+    assert started.returncode == 0, f"ray start --head failed:\n{started.stdout[-2000:]}\n{started.stderr[-2000:]}"
     try:
         yield f"127.0.0.1:{port}"
     finally:
