@@ -318,9 +318,10 @@ def test_random_conv_recolours_the_training_images_only() -> None:
         AgentConfig(random_conv=2.0)
 
 
-def test_rotation_and_zoom_reach_every_network_before_the_shift_in_the_documented_draw_order() -> None:
-    """aug_rotate_deg / aug_zoom: every CNN, targets included, trains on shift(affine(x)); act() never augments."""
-    agent = make_agent(actor="recurrent", critic="history-state", aug_rotate_deg=10.0, aug_zoom=0.1)
+def _recorded_update(**aug):
+    """One update of a recurrent actor / history-state critic agent with augmentation ``aug``, every CNN's
+    input images recorded: (agent, seen, batch, a generator at the update's starting state, raw images, S)."""
+    agent = make_agent(actor="recurrent", critic="history-state", **aug)
     history, history_target = agent.critic.history, agent.critic_target.history
     assert history is not None and history_target is not None
     seen = _record_images({"actor": agent.actor.encoder, "actor_target": agent.actor_target.encoder,
@@ -330,7 +331,12 @@ def test_rotation_and_zoom_reach_every_network_before_the_shift_in_the_documente
     g.set_state(agent.generator.get_state())
     agent.update(batch, update_actor=True)
     raw = torch.from_numpy(batch.obs["image"])
-    s = raw.shape[1] - 1
+    return agent, seen, batch, g, raw, raw.shape[1] - 1
+
+
+def test_rotation_and_zoom_reach_every_network_before_the_shift_in_the_documented_draw_order() -> None:
+    """aug_rotate_deg / aug_zoom: every CNN, targets included, trains on shift(affine(x)); act() never augments."""
+    agent, seen, batch, g, raw, s = _recorded_update(aug_rotate_deg=10.0, aug_zoom=0.1)
     warped = random_affine(raw, 10.0, 0.1, g)
     after_affine = g.get_state()
     want = random_shift(warped, agent.cfg.aug_pad, g)
@@ -397,17 +403,7 @@ def test_strong_aug_mode_routes_the_views_and_keeps_the_draws(mode: StrongAugMod
     """"all": every CNN, targets included, sees conv(shift(x)); "svea": the targets see shift(x) and the
     online networks [shift(x); conv(shift(x))] over frames 0..S-1. The same draws, in the documented order."""
     assert AgentConfig().strong_aug_mode == "all"
-    agent = make_agent(actor="recurrent", critic="history-state", random_conv=0.5, strong_aug_mode=mode)
-    history, history_target = agent.critic.history, agent.critic_target.history
-    assert history is not None and history_target is not None
-    seen = _record_images({"actor": agent.actor.encoder, "actor_target": agent.actor_target.encoder,
-                           "critic": history.encoder, "critic_target": history_target.encoder})
-    batch = make_batch(b=4, burn_in=1, seq_len=3)
-    g = torch.Generator()
-    g.set_state(agent.generator.get_state())
-    agent.update(batch, update_actor=True)
-    raw = torch.from_numpy(batch.obs["image"])
-    s = raw.shape[1] - 1
+    agent, seen, batch, g, raw, s = _recorded_update(random_conv=0.5, strong_aug_mode=mode)
     shifted = random_shift(raw, agent.cfg.aug_pad, g)
     if mode == "all":
         conv = real_random_conv(shifted, 0.5, g)
