@@ -10,7 +10,8 @@ run; one that cannot is not. Choose with the `val` split; report heldout once.
         [--frames 3000] [--updates 2500] [--augment shift|shift+conv|none] [--pad 4] \
         [--rotate-deg 0] [--zoom 0] [--target block|block-gripper] [--encoder-head flatten|spatial-softmax] \
         [--image-size 84] \
-        [--camera front] [--seed 0] [--cache DIR] [--splits-file F] [--json eval/results/probe_train.json]
+        [--camera front] [--camera-fovy DEG] [--seed 0] [--cache DIR] [--splits-file F] \
+        [--json eval/results/probe_train.json]
 
 Choosing a viewpoint recipe: val's camera lies inside train's range (its upper half), so a probe
 trained on train says nothing about a camera beyond train's range. eval/probe_splits.json adds
@@ -73,8 +74,10 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None) -
     path = None
     if cache is not None:
         # the split's spec is in the key: an edited splits file never reads stale frames
+        fov = "" if env.camera_fovy is None else f"-fovy{env.camera_fovy:g}"
         spec = hashlib.sha1(json.dumps(get_split(env.randomization).to_dict(), sort_keys=True).encode()).hexdigest()
-        path = cache / f"{env.task}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}_{frames}_{seed}.npz"
+        name = f"{env.task}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}{fov}_{frames}_{seed}.npz"
+        path = cache / name
         if path.exists():
             with np.load(path) as z:
                 return z["images"], z["targets"]
@@ -173,6 +176,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="add the splits of a JSON file (e.g. eval/probe_splits.json: train-inner, train-outer-camera)")
     p.add_argument("--image-size", type=int, default=84)
     p.add_argument("--camera", default="front")
+    p.add_argument("--camera-fovy", type=float, default=None,
+                   help="the camera's field of view in degrees, as --camera-fovy (default: the scene's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--torch-threads", type=int, default=2)
     p.add_argument("--json", default=None,
@@ -195,11 +200,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     except ValueError as exc:
         p.error(str(exc))
     # every split and env option checked before any frame is rendered
-    args.env = EnvConfig(task=args.task, randomization=args.train_split, image_size=args.image_size,
-                         camera=args.camera)
     args.tests = [s.strip() for s in args.test_splits.split(",") if s.strip()]
-    for split in args.tests:
-        args.env.replace(randomization=split)
+    try:
+        args.env = EnvConfig(task=args.task, randomization=args.train_split, image_size=args.image_size,
+                             camera=args.camera, camera_fovy=args.camera_fovy)
+        for split in args.tests:
+            args.env.replace(randomization=split)
+    except ValueError as exc:
+        p.error(str(exc))
     return args
 
 
@@ -225,7 +233,7 @@ def main(argv: list[str] | None = None) -> dict:
         "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
         "aug_zoom": args.aug.aug_zoom, "target": args.target, "encoder_head": args.encoder_head,
         "image_size": args.image_size,
-        "camera": args.camera, "frames": args.frames, "splits_file": args.splits_file,
+        "camera": args.camera, "camera_fovy": args.camera_fovy, "frames": args.frames, "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
         "final_loss": norm["final_loss"], "collect_s": t_collect, "train_s": t_train, "results": rows,
@@ -233,6 +241,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"
     tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
+    tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)
     print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "

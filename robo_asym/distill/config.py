@@ -56,6 +56,11 @@ class DistillConfig:
     """Labelled transitions per sampled sequence (the part the loss uses)."""
     burn_in: int = 0
     """Extra leading steps per sequence that only warm up the recurrent state (no gradient; R2D2)."""
+    strength_ramp: int = 0
+    """A randomisation curriculum: iteration i collects at strength ``env.strength * min(1, i / strength_ramp)``,
+    so iteration 0 runs in the canonical scene and iteration ``strength_ramp`` on the full split
+    (0: the full strength from iteration 0). Every group's ranges scale with it (as ``--strength``).
+    In-run and final evaluations always use the full strength."""
     beta0: float = 1.0
     """Teacher probability of iteration 0 (DAgger: 1, i.e. iteration 0 is pure behaviour cloning)."""
     beta_decay: float = 0.5
@@ -99,7 +104,7 @@ class DistillConfig:
     def _check_counts(self) -> None:
         for name, minimum in (("iterations", 1), ("episodes_per_iteration", 1), ("updates_per_iteration", 0),
                               ("batch_size", 1), ("seq_len", 1), ("burn_in", 0), ("num_envs", 1),
-                              ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 0)):
+                              ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 0), ("strength_ramp", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                 raise ValueError(f"{name} must be a whole number >= {minimum}, got {v!r}")
@@ -144,6 +149,12 @@ class DistillConfig:
     def beta(self, iteration: int) -> float:
         """``beta_i = beta0 * beta_decay**i``: the teacher's share of iteration ``i``'s episodes."""
         return float(self.beta0 * self.beta_decay**iteration)
+
+    def collect_strength(self, iteration: int) -> float:
+        """The randomisation strength of iteration ``iteration``'s episodes (see ``strength_ramp``)."""
+        if self.strength_ramp == 0:
+            return self.env.strength
+        return self.env.strength * min(1.0, iteration / self.strength_ramp)
 
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}

@@ -303,8 +303,10 @@ class Distiller:
         row: dict[str, Any] = {}
         try:
             while self.iteration < cfg.iterations:
-                beta = cfg.beta(self.iteration)
-                row = {"distill/beta": beta, **self.collect(beta), **self.train_student()}
+                beta, strength = cfg.beta(self.iteration), cfg.collect_strength(self.iteration)
+                self.pool.set_strength(strength)
+                row = {"distill/beta": beta, "distill/strength": strength, **self.collect(beta),
+                       **self.train_student()}
                 self.iteration += 1
                 last = self.iteration == cfg.iterations
                 if last or (cfg.eval_every and self.iteration % cfg.eval_every == 0):

@@ -36,6 +36,10 @@ class EnvConfig:
     """Actor camera resolution (square, pixels)."""
     camera: str = "front"
     """Actor camera: front, side or wrist."""
+    camera_fovy: float | None = None
+    """The actor camera's vertical field of view in degrees before randomisation (None: the scene's own,
+    front 45, side 55). A narrower view frames the workspace tighter, so the block covers more pixels;
+    the camera group's fovy offsets are added to it."""
     randomization: str = "train"
     """Randomisation split (a registered name; library callers may also pass a Split or a dict spec)."""
     strength: float = 1.0
@@ -52,7 +56,6 @@ class EnvConfig:
     def __post_init__(self) -> None:
         from robo_asym.envs.tasks import get_task
         from robo_asym.randomisation import GROUPS, Split, get_split
-        from robo_asym.rendering.renderer import CAMERAS
 
         get_task(self.task)
         if not isinstance(self.randomization, (str, Split, Mapping)):
@@ -63,8 +66,7 @@ class EnvConfig:
         size = self.image_size
         if isinstance(size, bool) or not isinstance(size, int) or not 16 <= size <= 1024:
             raise ValueError(f"image_size must be a whole number in 16..1024, got {size!r}")
-        if self.camera not in CAMERAS:
-            raise ValueError(f"unknown camera {self.camera!r}; valid: {sorted(CAMERAS)}")
+        self._check_camera()
         flicker = self.flicker
         if isinstance(flicker, bool) or not isinstance(flicker, (int, float)) or not 0.0 <= flicker <= 1.0:
             raise ValueError(f"flicker must be a probability in [0, 1], got {flicker!r}")
@@ -85,6 +87,18 @@ class EnvConfig:
         object.__setattr__(self, "group_strength", {
             g: _finite_at_least_zero(f"group_strength[{g!r}]", v) for g, v in self.group_strength.items()
         })
+
+    def _check_camera(self) -> None:
+        from robo_asym.rendering.renderer import CAMERAS
+
+        if self.camera not in CAMERAS:
+            raise ValueError(f"unknown camera {self.camera!r}; valid: {sorted(CAMERAS)}")
+        fovy = self.camera_fovy
+        if fovy is not None:
+            if isinstance(fovy, bool) or not isinstance(fovy, (int, float)) or not 10.0 <= fovy <= 120.0:
+                raise ValueError(f"camera_fovy must be None (the scene's field of view) or degrees in [10, 120], "
+                                 f"got {fovy!r}")
+            object.__setattr__(self, "camera_fovy", float(fovy))
 
     # ------------------------------------------------------------------ derived
     @property
@@ -118,7 +132,8 @@ class EnvConfig:
         if isinstance(rand, (Split, Mapping)):
             rand = get_split(rand).to_dict()
         return {
-            "task": self.task, "image_size": self.image_size, "camera": self.camera, "randomization": rand,
+            "task": self.task, "image_size": self.image_size, "camera": self.camera,
+            "camera_fovy": self.camera_fovy, "randomization": rand,
             "strength": self.strength, "group_strength": dict(self.group_strength),
             "groups": None if self.groups is None else list(self.groups), "flicker": self.flicker,
             "obs_mode": self.obs_mode,

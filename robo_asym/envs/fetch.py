@@ -114,6 +114,9 @@ class FetchEnv(gym.Env):
         self.peek = self.task.peek
         self.model = build_model(has_object=self.task.has_object, gripper_actuated=self.task.gripper_actuated,
                                  peek=self.peek is not None)
+        if config.camera_fovy is not None:  # before _bind_model, so the camera group's defaults include it
+            cam = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[self.camera])
+            self.model.cam_fovy[cam] = config.camera_fovy
         self.data = mujoco.MjData(self.model)
         self._bind_model()
         self._env_setup()
@@ -135,6 +138,12 @@ class FetchEnv(gym.Env):
         self._pending_action = np.zeros(specs.ACTION_DIM)
         if seed is not None:
             self.np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
+
+    def set_strength(self, strength: float) -> None:
+        """Scale every randomisation range by ``strength`` from the next reset on (a curriculum's knob; the
+        config's ``group_strength`` and ``groups`` still apply)."""
+        self.config = self.config.replace(strength=strength)
+        self.strengths = self.config.strengths()
 
     def _bind_model(self) -> None:
         """Look up the ids the env uses and bind the renderer and the randomisation groups to the model."""

@@ -77,6 +77,13 @@ class EnvPool:
         obs, r, term, trunc, info = self._vec.step(actions)
         return dict(obs), np.asarray(r), np.logical_or(term, trunc), _vector_info(info, self.num_envs)
 
+    def set_strength(self, strength: float) -> None:
+        """Every env's randomisation strength from its next reset on (``FetchEnv.set_strength``)."""
+        if self._vec is None:
+            self._env.unwrapped.set_strength(strength)
+        else:
+            self._vec.call("set_strength", strength)
+
     def rng_states(self) -> list[dict]:
         """Each env's generator state (to resume exactly at an episode boundary)."""
         if self._vec is None:

@@ -28,6 +28,8 @@ def no_model_building(monkeypatch):
         ({"image_size": 8}, "16..1024"),
         ({"image_size": 2048}, "16..1024"),
         ({"image_size": 84.0}, "16..1024"),
+        ({"camera_fovy": 5}, "camera_fovy must be None (the scene's field of view) or degrees in [10, 120]"),
+        ({"camera_fovy": "wide"}, "camera_fovy must be"),
         ({"flicker": 1.5}, "[0, 1]"),
         ({"flicker": -0.1}, "[0, 1]"),
         ({"obs_mode": "rgb"}, "valid: ['pixels', 'state']"),

@@ -220,3 +220,45 @@ def test_non_finite_action_is_refused_before_stepping():
     np.testing.assert_array_equal(env.data.qpos, qpos)  # nothing moved
     env.step(np.zeros(4, np.float32))  # and the env still works
     env.close()
+
+
+def _block_pixels(env) -> int:
+    """Pixels of the actor's image that show the block (segmentation render of the actor camera)."""
+    import mujoco
+
+    u = env.unwrapped
+    block = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_GEOM, "object0")
+    with mujoco.Renderer(u.model, u.image_size, u.image_size) as r:
+        r.enable_segmentation_rendering()
+        r.update_scene(u.data, camera=u.renderer.camera_name)
+        seg = r.render()
+    return int(np.sum((seg[..., 0] == block) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM)))
+
+
+def test_camera_fovy_frames_the_workspace_tighter():
+    """camera_fovy replaces the actor camera's field of view; the camera group's fovy offsets add to it,
+    and the block covers more of the image. The setting travels with the config."""
+    import mujoco
+
+    default = robo_asym.make("push", randomization="none")
+    narrow = robo_asym.make("push", randomization="none", camera_fovy=30)
+    cam = mujoco.mj_name2id(narrow.unwrapped.model, mujoco.mjtObj.mjOBJ_CAMERA, "front")
+    ratios = []
+    for seed in range(3):
+        default.reset(seed=seed)
+        narrow.reset(seed=seed)
+        assert narrow.unwrapped.model.cam_fovy[cam] == 30.0
+        ratios.append(_block_pixels(narrow) / max(_block_pixels(default), 1))
+    assert default.unwrapped.model.cam_fovy[cam] == 45.0
+    # (tan 22.5 / tan 15)^2 = 2.4 for the area
+    assert min(ratios) > 1.8
+    train = robo_asym.make("push", randomization="train", camera_fovy=30)
+    fovs = []
+    for seed in range(10):
+        train.reset(seed=seed)
+        fovs.append(float(train.unwrapped.model.cam_fovy[cam]))
+    assert min(fovs) >= 30.0 - 4.5 - 1e-9 and max(fovs) <= 30.0 + 4.5 + 1e-9 and np.ptp(fovs) > 0.5
+    cfg = narrow.unwrapped.config
+    assert type(cfg).from_dict(cfg.to_dict()) == cfg and cfg.to_dict()["camera_fovy"] == 30.0
+    for e in (default, narrow, train):
+        e.close()

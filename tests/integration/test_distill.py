@@ -300,6 +300,7 @@ def no_env(monkeypatch):
     ({"beta_decay": -1.0}, "beta_decay"), ({"iterations": 0}, "iterations"),
     ({"episodes_per_iteration": 0}, "episodes_per_iteration"), ({"updates_per_iteration": -1}, "updates"),
     ({"seq_len": 40, "burn_in": 20}, "50-step"), ({"lr": 0.0}, "lr"), ({"eval_splits": ("nope",)}, "nope"),
+    ({"strength_ramp": -1}, "strength_ramp"), ({"strength_ramp": 1.5}, "strength_ramp"),
 ])
 def test_bad_settings_are_refused(changes, match, no_env):
     with pytest.raises(ValueError, match=match):
@@ -359,7 +360,8 @@ class InterruptingTeacher(ExpertPolicy):
 
 
 def test_resume_after_an_interrupt_is_exact(tmp_path):
-    cfg = tiny(iterations=2, updates_per_iteration=3, batch_size=4, seq_len=4, eval_episodes=1)
+    # with a strength curriculum: the resumed pool is rebuilt at full strength and must collect at iteration 1's
+    cfg = tiny(iterations=2, updates_per_iteration=3, batch_size=4, seq_len=4, eval_episodes=1, strength_ramp=2)
     Distiller(cfg, tmp_path / "full", teacher=ExpertPolicy("reach"), progress=False).run()
     with pytest.raises(KeyboardInterrupt):  # in the second iteration's rollout: latest.pt is the first's
         Distiller(cfg, tmp_path / "cut", teacher=InterruptingTeacher("reach", stop_at=2), progress=False).run()
@@ -389,6 +391,37 @@ def test_resume_after_an_interrupt_is_exact(tmp_path):
         return [{k: v for k, v in r.items() if k != "charts/elapsed_s"} for r in read_metrics(tmp_path / name)]
 
     assert rows("full") == rows("cut") and len(rows("cut")) == 2
+
+
+@pytest.mark.parametrize("num_envs", [1, 2])
+def test_the_strength_ramp_widens_the_worlds_over_iterations(tmp_path, monkeypatch, num_envs):
+    """strength_ramp 2: iteration 0 collects in the canonical scene, 1 at half strength, 2 on the full split
+    (in every env worker); the in-run evaluation is on the full split throughout."""
+    seen, evaluated = [], []
+    collect, evaluate_splits = Distiller.collect, dagger_mod.evaluate_splits
+
+    def spy_collect(self, beta):
+        out = collect(self, beta)
+        pool = self.pool
+        domains = [pool._env.unwrapped.domain] if pool._vec is None else pool._vec.get_attr("domain")
+        assert len({tuple(sorted(d.strengths.items())) for d in domains}) == 1
+        seen.append(dict(domains[0].strengths))
+        return out
+
+    def spy_evaluate(agent, train_cfg):
+        evaluated.append(train_cfg.env.strength)
+        return evaluate_splits(agent, train_cfg)
+
+    monkeypatch.setattr(Distiller, "collect", spy_collect)
+    monkeypatch.setattr(dagger_mod, "evaluate_splits", spy_evaluate)
+    cfg = tiny(iterations=3, strength_ramp=2, eval_every=1, eval_episodes=1, num_envs=num_envs,
+               episodes_per_iteration=num_envs)
+    Distiller(cfg, tmp_path / "ramp", progress=False).run()
+    full = cfg.env.strengths()
+    assert [set(s.values()) for s in seen[:1]] == [{0.0}]
+    assert seen[1] == {g: v / 2 for g, v in full.items()} and seen[2] == full and max(full.values()) == 1.0
+    assert evaluated == [1.0, 1.0, 1.0]
+    assert [r["distill/strength"] for r in read_metrics(tmp_path / "ramp")] == [0.0, 0.5, 1.0]
 
 
 def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, tmp_path):
