@@ -3,6 +3,8 @@
     .venv/bin/python eval/bench_learner.py [--batch 32 --seq-len 8 --image-size 84] [--json eval/results/learner.json]
         [--precisions float32,bfloat16] [--critics state,history-state,history]
 
+It sets glibc's allocator as training does (robo_asym.malloc); ROBO_ASYM_MALLOC=system measures without.
+
 Updates run on synthetic replay data of the real shapes (throughput does not depend on the values);
 the update mix follows TD3's policy delay (one actor update per two critic updates).
 """
@@ -20,6 +22,7 @@ import torch
 import robo_asym  # noqa: F401
 from robo_asym.algorithms import AgentConfig, AsymmetricAgent
 from robo_asym.io import atomic_write_json, git_revision, machine_info
+from robo_asym.malloc import keep_freed_memory
 from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
@@ -47,6 +50,7 @@ def main() -> None:
     p.add_argument("--precisions", default="float32", help="encoder precisions, comma-separated (float32, bfloat16)")
     p.add_argument("--critics", default="state,history-state,history")
     args = p.parse_args()
+    keep_freed_memory()  # as training does; ROBO_ASYM_MALLOC=system measures glibc's defaults
     precisions = [x.strip() for x in args.precisions.split(",") if x.strip()]
     critics = [x.strip() for x in args.critics.split(",") if x.strip()]
     for prec in precisions:  # bad names fail here, before any update

@@ -86,10 +86,13 @@ def cpu_features(text: str | None = None) -> dict[str, Any]:
 
 
 def machine_info() -> dict[str, Any]:
+    from robo_asym.malloc import malloc_state
+
     return {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
         **cpu_features(),
+        "malloc": malloc_state(),  # keep-freed: robo_asym.malloc's setting was on for this figure
     }

@@ -58,6 +58,7 @@ from robo_asym.envs.tasks import get_task
 from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
 from robo_asym.io import atomic_write_json, atomic_write_text, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
+from robo_asym.malloc import keep_freed_memory
 from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
@@ -112,7 +113,9 @@ def check_encoder_precision(precision: str, device: torch.device) -> None:
 
 
 def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite: bool) -> torch.device:
-    """The run's device (refusing emulated bfloat16), a fresh run directory unless resuming, torch threads."""
+    """The run's device (refusing emulated bfloat16), a fresh run directory unless resuming, torch threads,
+    and glibc's allocator set to reuse freed activation memory (:mod:`robo_asym.malloc`)."""
+    keep_freed_memory()
     device = resolve_device(cfg.device)
     check_encoder_precision(cfg.agent.encoder_precision, device)
     if not resume:
