@@ -177,7 +177,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--image-size", type=int, default=84)
     p.add_argument("--camera", default="front")
     p.add_argument("--camera-fovy", type=float, default=None,
-                   help="the camera's field of view in degrees, as --camera-fovy (default: the scene's)")
+                   help="the camera's field of view in degrees, as train's --camera-fovy (default: the scene's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--torch-threads", type=int, default=2)
     p.add_argument("--json", default=None,

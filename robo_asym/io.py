@@ -94,5 +94,5 @@ def machine_info() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
         **cpu_features(),
-        "malloc": malloc_state(),  # keep-freed: robo_asym.malloc's setting was on for this figure
+        "malloc": malloc_state(),  # robo_asym.malloc's setting in the process that wrote this (default: not asked)
     }

@@ -108,6 +108,9 @@ class DistillConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
                 raise ValueError(f"{name} must be a whole number >= {minimum}, got {v!r}")
+        if self.strength_ramp > self.iterations - 1:
+            raise ValueError(f"strength_ramp must be <= iterations - 1 = {self.iterations - 1}, so that the last "
+                             f"iteration collects on the full split; got {self.strength_ramp}")
         steps = self.episode_steps
         if self.seq_len + self.burn_in > steps:
             raise ValueError(f"seq_len + burn_in must fit a {steps}-step {self.task} episode, "

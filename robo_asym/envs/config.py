@@ -131,9 +131,10 @@ class EnvConfig:
         rand: Any = self.randomization
         if isinstance(rand, (Split, Mapping)):
             rand = get_split(rand).to_dict()
+        # camera_fovy only when set, so that configs without it stay readable by versions before it
+        fovy = {} if self.camera_fovy is None else {"camera_fovy": self.camera_fovy}
         return {
-            "task": self.task, "image_size": self.image_size, "camera": self.camera,
-            "camera_fovy": self.camera_fovy, "randomization": rand,
+            "task": self.task, "image_size": self.image_size, "camera": self.camera, **fovy, "randomization": rand,
             "strength": self.strength, "group_strength": dict(self.group_strength),
             "groups": None if self.groups is None else list(self.groups), "flicker": self.flicker,
             "obs_mode": self.obs_mode,

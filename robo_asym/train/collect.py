@@ -79,6 +79,7 @@ class EnvPool:
 
     def set_strength(self, strength: float) -> None:
         """Every env's randomisation strength from its next reset on (``FetchEnv.set_strength``)."""
+        self.config = self.config.replace(strength=strength)
         if self._vec is None:
             self._env.unwrapped.set_strength(strength)
         else:

@@ -246,6 +246,11 @@ def read_init_actor(cfg: TrainConfig, obs_spec: Any) -> tuple[dict[str, Any], st
     if differ:
         raise ValueError(f"--init-actor {cfg.init_actor}: its actor does not fit this run's (this run vs it): "
                          + "; ".join(differ))
+    view = [f"{name}: {getattr(cfg.env, name)!r} vs {getattr(source.env, name)!r}" for name in ("camera", "camera_fovy")
+            if getattr(cfg.env, name) != getattr(source.env, name)]
+    if view:  # the weights fit, but they learnt another view: allowed (fine-tuning to a new camera), and said
+        print(f"robo-asym train: warning: --init-actor {cfg.init_actor} was trained with another camera view "
+              f"(this run vs it): {'; '.join(view)}", file=sys.stderr)
     return ckpt["agent"], source.eval_weights, str(ckpt.get("path", cfg.init_actor))
 
 

@@ -260,5 +260,15 @@ def test_camera_fovy_frames_the_workspace_tighter():
     assert min(fovs) >= 30.0 - 4.5 - 1e-9 and max(fovs) <= 30.0 + 4.5 + 1e-9 and np.ptp(fovs) > 0.5
     cfg = narrow.unwrapped.config
     assert type(cfg).from_dict(cfg.to_dict()) == cfg and cfg.to_dict()["camera_fovy"] == 30.0
-    for e in (default, narrow, train):
+    assert "camera_fovy" not in default.unwrapped.config.to_dict()  # older versions read configs without it
+    # the narrowest lens with heldout's fovy offsets tripled would reach 10 - 20 degrees: clamped to stay a lens
+    extreme = robo_asym.make("push", randomization="heldout", camera_fovy=10, group_strength={"camera": 3.0},
+                             obs_mode="state")
+    low = []
+    for seed in range(20):
+        extreme.reset(seed=seed)
+        low.append(float(extreme.unwrapped.model.cam_fovy[cam]))
+        assert extreme.unwrapped.domain.summary["camera/fovy_delta_deg"] == low[-1] - 10.0
+    assert min(low) == 1.0
+    for e in (default, narrow, train, extreme):
         e.close()

@@ -301,6 +301,7 @@ def no_env(monkeypatch):
     ({"episodes_per_iteration": 0}, "episodes_per_iteration"), ({"updates_per_iteration": -1}, "updates"),
     ({"seq_len": 40, "burn_in": 20}, "50-step"), ({"lr": 0.0}, "lr"), ({"eval_splits": ("nope",)}, "nope"),
     ({"strength_ramp": -1}, "strength_ramp"), ({"strength_ramp": 1.5}, "strength_ramp"),
+    ({"iterations": 3, "strength_ramp": 3}, "strength_ramp must be <= iterations - 1 = 2"),
 ])
 def test_bad_settings_are_refused(changes, match, no_env):
     with pytest.raises(ValueError, match=match):
@@ -360,8 +361,8 @@ class InterruptingTeacher(ExpertPolicy):
 
 
 def test_resume_after_an_interrupt_is_exact(tmp_path):
-    # with a strength curriculum: the resumed pool is rebuilt at full strength and must collect at iteration 1's
-    cfg = tiny(iterations=2, updates_per_iteration=3, batch_size=4, seq_len=4, eval_episodes=1, strength_ramp=2)
+    # with a strength curriculum (iteration 0 canonical, 1 full): the resumed pool must collect at iteration 1's
+    cfg = tiny(iterations=2, updates_per_iteration=3, batch_size=4, seq_len=4, eval_episodes=1, strength_ramp=1)
     Distiller(cfg, tmp_path / "full", teacher=ExpertPolicy("reach"), progress=False).run()
     with pytest.raises(KeyboardInterrupt):  # in the second iteration's rollout: latest.pt is the first's
         Distiller(cfg, tmp_path / "cut", teacher=InterruptingTeacher("reach", stop_at=2), progress=False).run()
@@ -442,7 +443,7 @@ def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, 
     assert "asymmetric learner" not in text and "| wall time | not recorded |" not in text
 
 
-def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_fit(distilled, tmp_path):
+def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_fit(distilled, tmp_path, capsys):
     """`robo-asym train --init-actor RUN_DIR`: distill, then fine-tune with the asymmetric critic."""
     from robo_asym.config import load_preset
     from robo_asym.train.loop import Trainer
@@ -481,3 +482,7 @@ def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_f
         with pytest.raises(ValueError, match=match):
             Trainer(bad, tmp_path / "refused", progress=False)
         assert not (tmp_path / "refused").exists()
+    # another camera view fits the weights: allowed (fine-tuning to a new lens), with a warning naming it
+    capsys.readouterr()
+    Trainer(dataclasses.replace(cfg, env=cfg.env.replace(camera_fovy=40)), tmp_path / "lens", progress=False)._close()
+    assert "trained with another camera view (this run vs it): camera_fovy: 40.0 vs None" in capsys.readouterr().err

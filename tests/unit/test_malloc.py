@@ -31,7 +31,18 @@ def _faults(env: dict[str, str]) -> tuple[str, int]:
     return state, int(faults)
 
 
+def _small_pages_only() -> bool:
+    """Whether fresh anonymous memory faults in 4 KiB pages (transparent huge pages not 'always')."""
+    try:
+        with open("/sys/kernel/mm/transparent_hugepage/enabled") as f:
+            return "[always]" not in f.read()
+    except OSError:
+        return True
+
+
 @pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc only")
+@pytest.mark.skipif(not _small_pages_only(), reason="transparent huge pages 'always': faults are 2 MiB, not counted")
+@pytest.mark.skipif("LD_PRELOAD" in __import__("os").environ, reason="a preloaded allocator ignores mallopt")
 def test_freed_blocks_are_reused_not_faulted_in_again():
     import os
 

@@ -16,6 +16,9 @@ import numpy as np
 from robo_asym.randomisation.group import Binding, RandomisationGroup, axis_angle_quat, random_unit
 from robo_asym.randomisation.params import Range
 
+#: The field of view a sample may reach (degrees).
+MIN_FOVY, MAX_FOVY = 1.0, 179.0
+
 
 @dataclass
 class CameraParams:
@@ -45,12 +48,14 @@ class CameraGroup(RandomisationGroup):
         quat = np.empty(4)
         mujoco.mju_mulQuat(quat, qoff, d["cam_quat"][c])
         dfov = self.params["fovy_deg"].draw(rng, spec["fovy_deg"], strength)
-        values = {"cam_pos": d["cam_pos"][c] + offset, "cam_quat": quat, "cam_fovy": np.array(d["cam_fovy"][c] + dfov)}
+        # clamped: a narrow camera_fovy with a large sweep level would otherwise reach 0 or below
+        fovy = np.clip(d["cam_fovy"][c] + dfov, MIN_FOVY, MAX_FOVY)
+        values = {"cam_pos": d["cam_pos"][c] + offset, "cam_quat": quat, "cam_fovy": np.array(fovy)}
         return CameraParams(
             values=values,
             offset_m=float(np.linalg.norm(offset)),
             rotation_deg=float(np.rad2deg(angle)),
-            fovy_delta_deg=float(dfov),
+            fovy_delta_deg=float(fovy - d["cam_fovy"][c]),
         )
 
     def apply(self, params: CameraParams) -> None:
