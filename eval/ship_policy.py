@@ -57,7 +57,8 @@ def _training_facts(run: Path, ckpt: dict[str, Any]) -> dict[str, Any]:
         # its gradient steps are the student's (the agent's own counter is the never-trained critic's)
         facts.update(route="distillation", teacher=distill["teacher"], iterations=distill["iteration"],
                      updates=distill["updates"],
-                     beta=f"{d['beta0']:g} x {d['beta_decay']:g}^i", train_wall_s=distill.get("wall_s"),
+                     beta=f"{d['beta0']:g} x {d['beta_decay']:g}^i", strength_ramp=d.get("strength_ramp", 0),
+                     train_wall_s=distill.get("wall_s"),
                      segments=None)
     return facts
 
@@ -74,14 +75,18 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     split = cfg["env"]["randomization"]
     split = split["name"] if isinstance(split, dict) else split
     machine = facts.get("machine") or {}
+    fovy = cfg["env"].get("camera_fovy")
+    view = f"{cfg['env'].get('camera', 'front')} camera" + (f" ({fovy:g} degree field of view)" if fovy else "")
     if facts.get("route") == "distillation":
+        ramp = facts.get("strength_ramp") or 0
+        ramp = f"; randomisation strength ramped from 0 to full over the first {ramp} iterations" if ramp else ""
         how = (f"distilled with DAgger from the {facts['teacher']} teacher ({facts['iterations']} iterations, "
-               f"teacher share beta = {facts['beta']}; no critic)")
+               f"teacher share beta = {facts['beta']}{ramp}; no critic)")
     else:
         how = f"trained with the asymmetric learner ({agent['critic']} critic, {agent['algo']})"
     lines = [
         f"# {name}: model card", "",
-        f"An exported {agent['actor']} actor for the {cfg['env']['task']} task, {how}, acting from the front camera, "
+        f"An exported {agent['actor']} actor for the {cfg['env']['task']} task, {how}, acting from the {view}, "
         "proprioception and the goal. It runs through `robo_asym.Policy` (torch, numpy and OpenCV only).", "",
         "| | |", "|---|---|",
         f"| preset | {facts.get('preset') or 'not recorded (trained without eval/learning_benchmark.py)'} |",

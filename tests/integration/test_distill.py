@@ -441,6 +441,13 @@ def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, 
     text = (tmp_path / "reach-student.md").read_text()
     assert f"distilled with DAgger from the expert teacher ({ITERATIONS} iterations" in text
     assert "asymmetric learner" not in text and "| wall time | not recorded |" not in text
+    assert "acting from the front camera, proprioception" in text and "ramped" not in text
+    # a curriculum and a lens are part of how it was made
+    env = {**card["config"]["env"], "camera_fovy": 30.0}
+    other = ship.card_markdown("x", {**card, "strength_ramp": 2, "config": {**card["config"], "env": env}},
+                               card["results"], 2, 0)
+    assert "randomisation strength ramped from 0 to full over the first 2 iterations; no critic" in other
+    assert "acting from the front camera (30 degree field of view), proprioception" in other
 
 
 def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_fit(distilled, tmp_path, capsys):
