@@ -114,9 +114,6 @@ class FetchEnv(gym.Env):
         self.peek = self.task.peek
         self.model = build_model(has_object=self.task.has_object, gripper_actuated=self.task.gripper_actuated,
                                  peek=self.peek is not None)
-        if config.camera_fovy is not None:  # before _bind_model, so the camera group's defaults include it
-            cam = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[self.camera])
-            self.model.cam_fovy[cam] = config.camera_fovy
         self.data = mujoco.MjData(self.model)
         self._bind_model()
         self._env_setup()
@@ -170,6 +167,8 @@ class FetchEnv(gym.Env):
             # Created lazily on first render: vector-env parents build an env only to read its spaces.
             self.renderer = OffscreenRenderer(m, self.image_size, self.image_size, self.camera)
         cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[self.camera])
+        if self.config.camera_fovy is not None:  # before the modder, so the camera group's defaults include it
+            m.cam_fovy[cam_id] = self.config.camera_fovy
         self.modder = DomainModder(
             m,
             camera_id=cam_id,
