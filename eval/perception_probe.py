@@ -8,8 +8,8 @@ run; one that cannot is not. Choose with the `val` split; report heldout once.
 
     .venv/bin/python eval/perception_probe.py --train-split train --test-splits train,val,none \
         [--frames 3000] [--updates 2500] [--augment shift|shift+conv|none] [--pad 4] \
-        [--rotate-deg 0] [--zoom 0] [--target block|block-gripper] [--encoder-head flatten|spatial-softmax] \
-        [--image-size 84] \
+        [--rotate-deg 0] [--zoom 0] [--tilt-deg 0] [--target block|block-gripper] \
+        [--encoder-head flatten|spatial-softmax] [--image-size 84] \
         [--camera front] [--camera-fovy DEG] [--seed 0] [--cache DIR] [--splits-file F] \
         [--json eval/results/probe_train.json]
 
@@ -22,8 +22,8 @@ extrapolate the camera as a policy trained on train must to reach heldout's, wit
     .venv/bin/python eval/perception_probe.py --splits-file eval/probe_splits.json \
         --train-split train-inner --test-splits train-inner,train-outer-camera,val --rotate-deg 5 --zoom 0.08
 
-The augmentation is the learner's own (an AgentConfig with augment, aug_pad, aug_rotate_deg, aug_zoom
-and random_conv 0.5 for "shift+conv", through weak_augment and random_conv), so a probe result
+The augmentation is the learner's own (an AgentConfig with augment, aug_pad, aug_rotate_deg, aug_zoom,
+aug_tilt_deg and random_conv 0.5 for "shift+conv", through weak_augment and random_conv), so a probe result
 names a setting the train and distill commands take as flags.
 
 Targets: "block" is the block's world position; "block-gripper" is the block relative to the
@@ -111,10 +111,11 @@ def target_of(positions: np.ndarray, target: str) -> np.ndarray:
 
 
 def augmentation(args: argparse.Namespace) -> AgentConfig:
-    """The learner's augmentation settings that ``--augment/--pad/--rotate-deg/--zoom`` name."""
+    """The learner's augmentation settings that ``--augment/--pad/--rotate-deg/--zoom/--tilt-deg`` name."""
     on = args.augment != "none"
     return AgentConfig(augment=on, aug_pad=args.pad, aug_rotate_deg=args.rotate_deg if on else 0.0,
-                       aug_zoom=args.zoom if on else 0.0, random_conv=0.5 if args.augment == "shift+conv" else 0.0)
+                       aug_zoom=args.zoom if on else 0.0, aug_tilt_deg=args.tilt_deg if on else 0.0,
+                       random_conv=0.5 if args.augment == "shift+conv" else 0.0)
 
 
 class Probe(nn.Module):
@@ -169,6 +170,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--pad", type=int, default=4, help="random-shift padding (pixels), as --aug-pad")
     p.add_argument("--rotate-deg", type=float, default=0.0, help="random rotation range, as --aug-rotate-deg")
     p.add_argument("--zoom", type=float, default=0.0, help="random zoom (log factor), as --aug-zoom")
+    p.add_argument("--tilt-deg", type=float, default=0.0, help="random pan/tilt (degrees), as --aug-tilt-deg")
     p.add_argument("--target", default="block", choices=TARGETS)
     p.add_argument("--encoder-head", default="flatten", choices=ENCODER_HEADS, help="as --encoder-head")
     p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
@@ -193,8 +195,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             load_splits(args.splits_file)
         except ValueError as exc:
             p.error(str(exc))
-    if args.augment == "none" and (args.rotate_deg or args.zoom):
-        p.error("--rotate-deg and --zoom need an augmentation: --augment shift or shift+conv")
+    if args.augment == "none" and (args.rotate_deg or args.zoom or args.tilt_deg):
+        p.error("--rotate-deg, --zoom and --tilt-deg need an augmentation: --augment shift or shift+conv")
     try:
         args.aug = augmentation(args)
     except ValueError as exc:
@@ -231,7 +233,8 @@ def main(argv: list[str] | None = None) -> dict:
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
         "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
-        "aug_zoom": args.aug.aug_zoom, "target": args.target, "encoder_head": args.encoder_head,
+        "aug_zoom": args.aug.aug_zoom, "aug_tilt_deg": args.aug.aug_tilt_deg, "target": args.target,
+        "encoder_head": args.encoder_head,
         "image_size": args.image_size,
         "camera": args.camera, "camera_fovy": args.camera_fovy, "frames": args.frames, "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
@@ -240,6 +243,7 @@ def main(argv: list[str] | None = None) -> dict:
         "revision": git_revision(), "machine": machine_info(),
     }
     tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"
+    tag += f"_tilt{args.aug.aug_tilt_deg:g}" if args.aug.aug_tilt_deg else ""
     tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
     tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")

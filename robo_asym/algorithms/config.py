@@ -27,6 +27,7 @@ from robo_asym.algorithms.kinds import (
     ENCODER_HEADS,
     ENCODER_PRECISIONS,
     HISTORY_CRITIC_KINDS,
+    MAX_TILT_DEG,
     PIXEL_ACTOR_KINDS,
     ActorKind,
     CoreKind,
@@ -173,6 +174,12 @@ class AgentConfig:
     """Random zoom of training images, a factor exp(U(-aug_zoom, aug_zoom)) per sampled sequence,
     drawn with the rotation (with `augment`; never in act()). Aimed at a changed field of view or
     camera distance (0: off; 0.1 is about +-10%)."""
+    aug_tilt_deg: float = 0.0
+    """Random pan/tilt of training images: the homography of a camera turned about its optical centre by
+    U(0, aug_tilt_deg) degrees about a random axis in the image plane, for a 45-degree field of view (the
+    front camera's), one draw per sampled sequence, after the rotation and zoom and before the shift
+    (with `augment`; never in act()). Aimed at a camera that looks from a slightly different direction
+    (0: off; at most 30)."""
     random_conv: float = 0.0
     """Probability per sampled sequence of passing its training images through a random 3x3 colour
     convolution (Lee et al. 2020; after the shift; never in act()). Aimed at unseen textures and
@@ -244,8 +251,11 @@ class AgentConfig:
             raise ValueError(f"AgentConfig.aug_rotate_deg must be in [0, 45] degrees, got {self.aug_rotate_deg!r}")
         if not 0.0 <= self.aug_zoom <= 0.5:
             raise ValueError(f"AgentConfig.aug_zoom must be in [0, 0.5] (a log factor), got {self.aug_zoom!r}")
-        if (self.aug_rotate_deg or self.aug_zoom) and not self.augment:
-            raise ValueError("AgentConfig.aug_rotate_deg and aug_zoom apply only with augment=True; "
+        if not 0.0 <= self.aug_tilt_deg <= MAX_TILT_DEG:
+            raise ValueError(f"AgentConfig.aug_tilt_deg must be in [0, {MAX_TILT_DEG:g}] degrees, "
+                             f"got {self.aug_tilt_deg!r}")
+        if (self.aug_rotate_deg or self.aug_zoom or self.aug_tilt_deg) and not self.augment:
+            raise ValueError("AgentConfig.aug_rotate_deg, aug_zoom and aug_tilt_deg apply only with augment=True; "
                              "set augment=True or leave them at 0")
 
     def _check_rates(self) -> None:

@@ -25,6 +25,7 @@ __all__ = [
     "ENCODER_HEADS",
     "ENCODER_PRECISIONS",
     "HISTORY_CRITIC_KINDS",
+    "MAX_TILT_DEG",
     "PIXEL_ACTOR_KINDS",
     "ActorKind",
     "ActorReads",
@@ -34,6 +35,10 @@ __all__ = [
     "EncoderHead",
     "EncoderPrecision",
 ]
+
+#: The largest tilt of the view augmentation (degrees): beyond it the corners of a 45-degree view would
+#: look past 90 degrees off-axis.  Here so that configurations can check it without torch.
+MAX_TILT_DEG = 30.0
 
 #: Actor kinds (one class each in :data:`robo_asym.networks.ACTOR_CLASSES`).
 ActorKind = Literal["recurrent", "frame-stack", "state"]

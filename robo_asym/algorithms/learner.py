@@ -60,9 +60,9 @@ the actor, as in TD3 (every update for DDPG).
 
 DrQ random shifts (Kostrikov et al. 2020) are applied once to the batch's images, one shift
 per sequence shared along time, and all networks (online and target) see the same shifted
-frames; ``act`` never augments.  ``aug_rotate_deg`` / ``aug_zoom`` add a random rotation and zoom
-before the shift, drawn the same way (:func:`weak_augment`).  Draws from the generator in one
-update, in order: the rotation and zoom (only when configured), the random shift, the random
+frames; ``act`` never augments.  ``aug_rotate_deg`` / ``aug_zoom`` / ``aug_tilt_deg`` add a random rotation,
+zoom and pan/tilt before the shift, drawn the same way (:func:`weak_augment`).  Draws from the
+generator in one update, in order: the rotation, zoom and tilt (only when configured), the random shift, the random
 convolution, the target smoothing noise.
 
 Strong augmentation (``strong_aug_mode``)
@@ -115,12 +115,13 @@ from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PROPRIO, STATE
 
 
 def weak_augment(image: Tensor, cfg: AgentConfig, generator: torch.Generator) -> Tensor:
-    """The geometric augmentation every trained image gets with ``cfg.augment``: the random rotation and
-    zoom (``aug_rotate_deg``, ``aug_zoom``; no draws when both are 0), then the DrQ shift (``aug_pad``).
+    """The geometric augmentation every trained image gets with ``cfg.augment``: the random rotation, zoom
+    and tilt (``aug_rotate_deg``, ``aug_zoom``, ``aug_tilt_deg``; no draws when all are 0), then the DrQ
+    shift (``aug_pad``).
     Returns ``image`` unchanged without ``cfg.augment``. The learner and the distiller both call it."""
     if not cfg.augment:
         return image
-    image = random_affine(image, cfg.aug_rotate_deg, cfg.aug_zoom, generator)
+    image = random_affine(image, cfg.aug_rotate_deg, cfg.aug_zoom, generator, cfg.aug_tilt_deg)
     return random_shift(image, cfg.aug_pad, generator)
 
 

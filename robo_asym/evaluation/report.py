@@ -57,6 +57,8 @@ def recipe_label(cfg: Mapping[str, Any]) -> str:
             parts.append(f"rot{agent['aug_rotate_deg']:g}")
         if agent.get("aug_zoom"):
             parts.append(f"zoom{agent['aug_zoom']:g}")
+        if agent.get("aug_tilt_deg"):
+            parts.append(f"tilt{agent['aug_tilt_deg']:g}")
         if agent.get("aug_pad", 4) != 4:
             parts.append(f"pad{agent['aug_pad']}")
     if cfg.get("init_actor"):

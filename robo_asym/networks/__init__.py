@@ -26,6 +26,7 @@ from robo_asym.algorithms.kinds import (
     ENCODER_HEADS,
     ENCODER_PRECISIONS,
     HISTORY_CRITIC_KINDS,
+    MAX_TILT_DEG,
     PIXEL_ACTOR_KINDS,
     ActorKind,
     ActorReads,
@@ -49,6 +50,7 @@ from robo_asym.networks.actors import (
 )
 from robo_asym.networks.critics import Critic, HistoryEncoder
 from robo_asym.networks.encoders import (
+    TILT_FOVY_DEG,
     ConvEncoder,
     SpatialSoftmax,
     apply_random_conv,
@@ -60,6 +62,7 @@ from robo_asym.networks.encoders import (
     random_conv,
     random_shift,
     set_encoder_precision,
+    view_grid,
 )
 from robo_asym.networks.normalizer import RunningNormalizer
 from robo_asym.networks.recurrent import RecurrentCore, RecurrentState
@@ -97,7 +100,9 @@ __all__ = [
     "SequenceActor",
     "SequenceInputs",
     "SpatialSoftmax",
+    "MAX_TILT_DEG",
     "StateActor",
+    "TILT_FOVY_DEG",
     "apply_random_conv",
     "conv_output_hw",
     "draw_random_conv",
@@ -108,6 +113,7 @@ __all__ = [
     "random_conv",
     "random_shift",
     "set_encoder_precision",
+    "view_grid",
 ]
 
 # Modules without parameters of their own, or whose parameters have a deterministic reset.

@@ -1,4 +1,4 @@
-"""Pixel encoder, the image augmentations (shift, rotation and zoom, random convolution) and the MLP builder.
+"""Pixel encoder, the image augmentations (shift, rotation, zoom and tilt, random convolution) and the MLP builder.
 
 Pixel encoder
     Yarats et al. 2021, "Mastering Visual Continuous Control: Improved Data-Augmented
@@ -39,14 +39,25 @@ Random shift (DrQ)
     element and shared by every frame along the other leading dims, so a whole history
     ``(B, T, H, W, 3)`` moves together (as the stacked frames of a DrQ frame-stack do).
 
-Random rotation and zoom
+Random rotation, zoom and tilt
     A camera that sits a few degrees or centimetres away from where it was in training moves,
     rotates and scales the whole picture.  The shift covers the first; :func:`random_affine` adds
-    the other two: each leading-batch element gets an angle ``theta ~ U(-r, r)`` (degrees) and a
+    the others: each leading-batch element gets an angle ``theta ~ U(-r, r)`` (degrees) and a
     zoom ``z = exp(u)``, ``u ~ U(-s, s)``, and output pixel ``p = (x, y)`` (in pixels from the image
-    centre) reads the input at ``R(theta) p / z``, bilinearly, borders replicated.  Shared by every
+    centre) reads the input at ``q = R(theta) p / z``, bilinearly, borders replicated.  Shared by every
     frame along the other leading dims, like the shift.  With ``r = s = 0`` nothing is drawn and the
     images come back as they are.
+
+    The tilt (``t`` degrees) turns the virtual camera about an axis in its image plane (pan and tilt,
+    which the roll ``theta`` leaves out), about its optical centre.  For a pinhole that is exact: a
+    camera turned by ``R`` sees, at output pixel ``q``, what the original camera saw along
+    ``R (q / f, 1)``, so the input is read at ``f (d_x, d_y) / d_z`` with ``d = R (q / f, 1)``
+    (the homography ``K R K^-1``).  ``f = (H / 2) / tan(fovy / 2)`` is the focal length in pixels
+    of a camera with vertical field of view ``fovy`` (``TILT_FOVY_DEG``, the front camera's 45
+    degrees).  Each element draws the axis's direction ``phi ~ U(0, 2 pi)`` in the image plane
+    (x right, y down, z forward) and the angle ``~ U(0, t)``.  The roll and zoom act first and the
+    tilt second, so all three are one turned camera with a changed field of view.  A moved camera
+    (the camera group's position offset) is not a homography: only a shift and a tilt approximate it.
 
 Random convolution
     Lee et al. 2020, "Network Randomization: A Simple Technique for Generalization in Deep
@@ -67,7 +78,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from robo_asym.algorithms.kinds import ENCODER_HEADS, ENCODER_PRECISIONS, EncoderHead, EncoderPrecision
+from robo_asym.algorithms.kinds import ENCODER_HEADS, ENCODER_PRECISIONS, MAX_TILT_DEG, EncoderHead, EncoderPrecision
 
 
 def mlp(
@@ -267,36 +278,79 @@ def apply_random_conv(images: Tensor, chosen: Tensor, weight: Tensor) -> Tensor:
     return out
 
 
-def random_affine(images: Tensor, rotate_deg: float, zoom: float, generator: torch.Generator) -> Tensor:
-    """Random rotation (``U(-rotate_deg, rotate_deg)`` degrees) and zoom (``exp(U(-zoom, zoom))``) about
-    the centre of ``(B, ..., H, W, C)`` images, one draw per ``B`` (module docstring).
+#: Vertical field of view (degrees) of the pinhole whose rotation the tilt augmentation simulates: the
+#: front camera's.  The tilt's angles are exact for a camera with this field of view.
+TILT_FOVY_DEG = 45.0
 
-    uint8 images come back as rounded uint8, float images as float; same shape.  Both draws come from
-    ``generator`` (angles, then zooms), and none is made when both ranges are 0 (or there are no images).
-    Every frame is resampled bilinearly, so a warped frame is slightly smoother than a raw one.
+
+def _rotation_matrices(axis_angle: Tensor) -> Tensor:
+    """``(B, 3)`` rotation vectors (axis times angle, radians) -> ``(B, 3, 3)`` matrices (Rodrigues)."""
+    angle = axis_angle.norm(dim=1).clamp_min(1e-12)[:, None, None]
+    kx, ky, kz = (axis_angle / angle[:, 0]).unbind(1)
+    zero = torch.zeros_like(kx)
+    cross = torch.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], dim=1).reshape(-1, 3, 3)
+    eye = torch.eye(3, dtype=axis_angle.dtype, device=axis_angle.device).expand_as(cross)
+    return eye + torch.sin(angle) * cross + (1 - torch.cos(angle)) * cross @ cross
+
+
+def view_grid(h: int, w: int, angle: Tensor, scale: Tensor, tilt: Tensor | None = None,
+              fovy_deg: float = TILT_FOVY_DEG) -> Tensor:
+    """``(B, H, W, 2)`` ``grid_sample`` grid (``align_corners=False``) of the view in the module docstring.
+
+    Output pixel ``p`` reads the input at ``q = scale * R(angle) p`` (``angle`` in radians, ``scale = 1 / z``,
+    both ``(B,)``), then, with ``tilt`` (``(B, 3)`` rotation vectors, radians, in the camera frame x right,
+    y down, z forward), at the pinhole projection of ``R(tilt) (q / f, 1)``."""
+    dev = angle.device
+    angle, scale = angle.float(), scale.float()
+    xs = torch.arange(w, device=dev, dtype=torch.float32) + 0.5 - w / 2
+    ys = torch.arange(h, device=dev, dtype=torch.float32) + 0.5 - h / 2
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    p = torch.stack([gx, gy], dim=-1).reshape(1, h * w, 2)  # pixels from the centre, x right, y down
+    cos, sin = torch.cos(angle) * scale, torch.sin(angle) * scale
+    roll = torch.stack([cos, -sin, sin, cos], dim=1).reshape(-1, 2, 2)
+    q = p @ roll.transpose(1, 2)  # (B, HW, 2)
+    if tilt is not None:
+        f = (h / 2) / float(torch.tan(torch.tensor(fovy_deg * torch.pi / 360.0)))
+        d = torch.cat([q / f, torch.ones_like(q[..., :1])], dim=-1) @ _rotation_matrices(tilt.float()).transpose(1, 2)
+        q = f * d[..., :2] / d[..., 2:]
+    half = torch.tensor([w / 2, h / 2], device=dev)
+    return (q / half).reshape(-1, h, w, 2)
+
+
+def random_affine(images: Tensor, rotate_deg: float, zoom: float, generator: torch.Generator,
+                  tilt_deg: float = 0.0) -> Tensor:
+    """Random rotation (``U(-rotate_deg, rotate_deg)`` degrees), zoom (``exp(U(-zoom, zoom))``) and tilt
+    (``U(0, tilt_deg)`` degrees about a random axis in the image plane) of ``(B, ..., H, W, C)`` images,
+    one draw per ``B`` (module docstring).
+
+    uint8 images come back as rounded uint8, float images as float; same shape.  All draws come from
+    ``generator`` (angles, then zooms, then, only with a tilt, the axes' directions and the tilt angles),
+    and none is made when all three ranges are 0 (or there are no images).  Every frame is resampled
+    bilinearly, so a warped frame is slightly smoother than a raw one.
     """
-    if not (0.0 <= rotate_deg <= 180.0 and 0.0 <= zoom <= 1.0):
-        raise ValueError(f"need 0 <= rotate_deg <= 180 and 0 <= zoom <= 1, got {rotate_deg}, {zoom}")
+    if not (0.0 <= rotate_deg <= 180.0 and 0.0 <= zoom <= 1.0 and 0.0 <= tilt_deg <= MAX_TILT_DEG):
+        raise ValueError(f"need 0 <= rotate_deg <= 180, 0 <= zoom <= 1 and 0 <= tilt_deg <= {MAX_TILT_DEG:g}, "
+                         f"got {rotate_deg}, {zoom}, {tilt_deg}")
     if images.dim() < 4:
         raise ValueError(f"expected (B, ..., H, W, C) images, got shape {tuple(images.shape)}")
-    if (rotate_deg == 0.0 and zoom == 0.0) or images.numel() == 0:
+    if (rotate_deg == 0.0 and zoom == 0.0 and tilt_deg == 0.0) or images.numel() == 0:
         return images
     b, h, w, c = images.shape[0], images.shape[-3], images.shape[-2], images.shape[-1]
     dev = generator.device
     angle = (torch.rand(b, generator=generator, device=dev) * 2 - 1) * (rotate_deg * torch.pi / 180.0)
     scale = torch.exp(-(torch.rand(b, generator=generator, device=dev) * 2 - 1) * zoom)  # 1 / z
-    angle, scale = angle.to(images.device), scale.to(images.device)
-    cos, sin = torch.cos(angle) * scale, torch.sin(angle) * scale
-    # affine_grid works in [-1, 1] coordinates per axis; a rotation in pixels needs the aspect ratio.
-    theta = torch.zeros(b, 2, 3, device=images.device)
-    theta[:, 0, 0], theta[:, 0, 1] = cos, -sin * h / w
-    theta[:, 1, 0], theta[:, 1, 1] = sin * w / h, cos
+    tilt = None
+    if tilt_deg > 0.0:
+        phi = torch.rand(b, generator=generator, device=dev) * (2 * torch.pi)
+        amount = torch.rand(b, generator=generator, device=dev) * (tilt_deg * torch.pi / 180.0)
+        tilt = torch.stack([torch.cos(phi), torch.sin(phi), torch.zeros_like(phi)], dim=1) * amount[:, None]
+        tilt = tilt.to(images.device)
+    grid = view_grid(h, w, angle.to(images.device), scale.to(images.device), tilt)
     frames = images.reshape(b, -1, h, w, c)
     t = frames.shape[1]
     x = frames.reshape(b * t, h, w, c).permute(0, 3, 1, 2).float()
-    grid = torch.nn.functional.affine_grid(theta.repeat_interleave(t, dim=0), [b * t, c, h, w],
-                                           align_corners=False)
-    y = torch.nn.functional.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    y = torch.nn.functional.grid_sample(x, grid.repeat_interleave(t, dim=0), mode="bilinear",
+                                        padding_mode="border", align_corners=False)
     y = y.permute(0, 2, 3, 1)
     if images.dtype == torch.uint8:
         y = y.round_().clamp_(0, 255).to(torch.uint8)

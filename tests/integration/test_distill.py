@@ -129,7 +129,7 @@ def _synthetic_replay(spec, episodes: int = 3) -> LabelledReplay:
 
 
 @pytest.mark.parametrize("aug", [{}, {"random_conv": 0.5, "strong_aug_mode": "svea"},
-                                 {"aug_rotate_deg": 8.0, "aug_zoom": 0.1}])
+                                 {"aug_rotate_deg": 8.0, "aug_zoom": 0.1, "aug_tilt_deg": 6.0}])
 def test_the_student_never_receives_privileged_state(aug):
     spec = obs_spec_for(False, 32)
     cfg = dataclasses.replace(preset_base("debug").agent, **aug)
@@ -163,11 +163,11 @@ def test_the_student_never_receives_privileged_state(aug):
 
 
 def test_the_student_trains_on_the_learners_augmentation_and_acts_on_raw_frames():
-    """With rotation and zoom on, the student's CNN reads exactly weak_augment(frames) of the learner."""
+    """With rotation, zoom and tilt on, the student's CNN reads exactly weak_augment(frames) of the learner."""
     from robo_asym.algorithms.learner import weak_augment
 
     spec = obs_spec_for(False, 32)
-    cfg = dataclasses.replace(preset_base("debug").agent, aug_rotate_deg=8.0, aug_zoom=0.1)
+    cfg = dataclasses.replace(preset_base("debug").agent, aug_rotate_deg=8.0, aug_zoom=0.1, aug_tilt_deg=6.0)
     policy = ActorPolicy(cfg, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
     sample, labels = _synthetic_replay(spec).sample(4, 8, np.random.default_rng(1), burn_in=2)
     seen = []

@@ -334,10 +334,11 @@ def _recorded_update(**aug):
     return agent, seen, batch, g, raw, raw.shape[1] - 1
 
 
-def test_rotation_and_zoom_reach_every_network_before_the_shift_in_the_documented_draw_order() -> None:
-    """aug_rotate_deg / aug_zoom: every CNN, targets included, trains on shift(affine(x)); act() never augments."""
-    agent, seen, batch, g, raw, s = _recorded_update(aug_rotate_deg=10.0, aug_zoom=0.1)
-    warped = random_affine(raw, 10.0, 0.1, g)
+def test_rotation_zoom_and_tilt_reach_every_network_before_the_shift_in_the_documented_draw_order() -> None:
+    """aug_rotate_deg / aug_zoom / aug_tilt_deg: every CNN, targets included, trains on shift(affine(x));
+    act() never augments."""
+    agent, seen, batch, g, raw, s = _recorded_update(aug_rotate_deg=10.0, aug_zoom=0.1, aug_tilt_deg=6.0)
+    warped = random_affine(raw, 10.0, 0.1, g, tilt_deg=6.0)
     after_affine = g.get_state()
     want = random_shift(warped, agent.cfg.aug_pad, g)
     g_shift_only = torch.Generator()
@@ -944,6 +945,8 @@ def test_config_roundtrip_and_every_field_documented() -> None:
         (dict(aug_rotate_deg=60.0), r"aug_rotate_deg must be in \[0, 45\]"),
         (dict(aug_zoom=-0.1), r"aug_zoom must be in \[0, 0.5\]"),
         (dict(augment=False, aug_zoom=0.1), "apply only with augment=True"),
+        (dict(aug_tilt_deg=45.0), r"aug_tilt_deg must be in \[0, 30\]"),
+        (dict(augment=False, aug_tilt_deg=5.0), "apply only with augment=True"),
     ],
 )
 def test_bad_config_values_raise(kw: dict[str, Any], match: str) -> None:

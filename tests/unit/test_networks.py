@@ -16,6 +16,7 @@ from robo_asym.networks import (
     CRITIC_KINDS,
     CRITIC_READS,
     PIXEL_ACTOR_KINDS,
+    TILT_FOVY_DEG,
     ConvEncoder,
     Critic,
     ExportedPixelActor,
@@ -225,6 +226,32 @@ def test_random_affine_rotates_and_zooms_about_the_centre_with_its_drawn_values(
     assert not torch.equal(random_affine(x, rot, zoom, gen(6)), out)
     floats = random_affine(x.float(), rot, zoom, gen(5))
     assert floats.dtype == torch.float32 and torch.equal(floats.round().to(torch.uint8), out)
+
+
+def test_random_affine_tilt_moves_the_view_centre_by_the_drawn_pan_and_tilt() -> None:
+    # A blob at the centre of a 63x63 image: a camera turned by angle a about the in-plane axis
+    # (cos phi, sin phi, 0) sees it at f tan(a) (-sin phi, cos phi) (x right, y down), f the focal length
+    # of a 45-degree view. Rotation and zoom off: their draws are still made, first (documented order).
+    x = torch.zeros(8, 2, 63, 63, 3, dtype=torch.uint8)
+    x[:, :, 30:33, 30:33] = 255
+    tilt = 12.0
+    out = random_affine(x, 0.0, 0.0, gen(3), tilt_deg=tilt)
+    assert out.shape == x.shape and torch.equal(out[:, 0], out[:, 1])
+    g = gen(3)
+    torch.rand(8, generator=g), torch.rand(8, generator=g)  # the angles and zooms
+    phi = (torch.rand(8, generator=g) * 2 * np.pi).numpy()
+    a = (torch.rand(8, generator=g) * np.deg2rad(tilt)).numpy()
+    f = 31.5 / np.tan(np.deg2rad(TILT_FOVY_DEG / 2))
+    assert np.ptp(a) > np.deg2rad(5)
+    for b in range(8):
+        col, row = f * np.tan(a[b]) * np.array([-np.sin(phi[b]), np.cos(phi[b])])
+        assert np.allclose(_bright_spot_centre(out[b, 0].numpy()), [row, col], atol=0.6), b
+    assert torch.equal(random_affine(x, 0.0, 0.0, gen(3), tilt_deg=tilt), out)
+    # without a tilt nothing after the zooms is drawn, so the rotation and zoom draws are unchanged
+    plain = random_affine(x, 10.0, 0.1, gen(4))
+    assert torch.equal(random_affine(x, 10.0, 0.1, gen(4), tilt_deg=0.0), plain)
+    with pytest.raises(ValueError, match="tilt_deg"):
+        random_affine(x, 0.0, 0.0, gen(), tilt_deg=31.0)
 
 
 def test_random_affine_off_returns_the_images_and_draws_nothing() -> None:
