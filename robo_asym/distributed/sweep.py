@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import os
 import re
 import sys
@@ -26,30 +25,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from robo_asym.evaluation.core import t_interval
 from robo_asym.io import atomic_write, atomic_write_json, atomic_write_text, git_revision, machine_info
 
 SPEC_FILE = "sweep_spec.json"
 TUNE_NAME = "tune"
-
-# two-sided 95% Student-t quantiles by degrees of freedom (n seeds - 1); beyond 30, the normal's
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
-         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
-         2.045, 2.042)
-
-
-def t_interval(values: Sequence[float]) -> tuple[float, float, float]:
-    """Mean and 95% Student-t interval of the mean across seeds (clipped to [0, 1]; one seed: [mean, mean])."""
-    n = len(values)
-    if n == 0:
-        raise ValueError("no values")
-    mean = sum(values) / n
-    if n == 1:
-        return mean, mean, mean
-    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    t = _T975[n - 2] if n - 2 < len(_T975) else 1.960
-    half = t * sd / math.sqrt(n)
-    return mean, max(0.0, mean - half), min(1.0, mean + half)
-
 
 @dataclass(frozen=True)
 class Trial:

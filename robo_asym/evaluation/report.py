@@ -274,5 +274,32 @@ def curve_chart(lines: Sequence[Mapping[str, Any]], path: Path, title: str, lege
     return texts
 
 
+def mean_band_chart(lines: Sequence[Mapping[str, Any]], path: Path, title: str, xlabel: str, ylabel: str,
+                    reference: tuple[float, str] | None = None) -> dict[str, Any]:
+    """Curves of a mean across seeds with its interval shaded. Each line: ``label``, ``points``
+    [(x, mean, lo, hi)] and optional ``style`` (a dashed line stays visible on top of a solid one it
+    matches); ``reference`` (value, label) draws a dashed grey horizontal line. Returns the texts."""
+    plt = _pyplot()
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for i, line in enumerate(lines):
+        xs, mean, lo, hi = (list(v) for v in zip(*line["points"])) if line["points"] else ([], [], [], [])
+        colour = f"C{i % 10}"
+        ax.plot(xs, mean, lw=1.4, ls=line.get("style", "-"), color=colour, label=line["label"], zorder=3 + i)
+        ax.fill_between(xs, lo, hi, color=colour, alpha=0.15, lw=0)
+    if reference is not None:
+        ax.axhline(reference[0], color="grey", lw=0.9, ls="--", label=reference[1])
+    ax.set_xlim(left=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, lw=0.5)
+    ax.set_title(title, fontsize=9)
+    legend = _legend_below(ax, 2)
+    texts = _texts(ax, legend)
+    _save_fig(fig, path)
+    plt.close(fig)
+    return texts
+
+
 def write_markdown(path: Path, text: str) -> None:
     atomic_write_text(path, text)

@@ -15,7 +15,7 @@ import pytest
 
 from robo_asym.config import load_preset
 from robo_asym.distributed.session import check_address, ray_session
-from robo_asym.distributed.sweep import parse_grid, parse_seeds, sweep_main, t_interval
+from robo_asym.distributed.sweep import parse_grid, parse_seeds, sweep_main
 from robo_asym.evaluation.cli import eval_main
 from robo_asym.train.loop import Trainer
 
@@ -171,12 +171,6 @@ def test_bad_sweep_and_address_input_is_refused_before_ray_starts(tmp_path, caps
     assert "trial 'critic=nonsense seed=0'" in err and not (tmp_path / "s").exists()
     assert sweep_main(["--preset", "nope", "--out", str(tmp_path / "s")]) == 2
     assert "unknown preset 'nope'; valid:" in capsys.readouterr().err
-
-
-def test_t_interval_across_seeds():
-    m, lo, hi = t_interval([0.6, 0.8, 1.0])
-    assert m == pytest.approx(0.8) and lo == pytest.approx(0.8 - 4.303 * 0.2 / 3 ** 0.5) and hi == 1.0
-    assert t_interval([0.5]) == (0.5, 0.5, 0.5)
 
 
 def test_import_robo_asym_does_not_import_ray():

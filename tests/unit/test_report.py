@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from robo_asym.evaluation import wilson_interval
-from robo_asym.evaluation.report import bar_chart, recipe_label, run_label, sweep_chart, wilson_band
+from robo_asym.evaluation.core import t_interval
+from robo_asym.evaluation.report import (
+    bar_chart,
+    mean_band_chart,
+    recipe_label,
+    run_label,
+    sweep_chart,
+    wilson_band,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -150,3 +158,24 @@ def test_contact_sheet_has_step_and_episode_labels():
         assert (sheet[SHEET_HEADER + row * 84:SHEET_HEADER + (row + 1) * 84, :SHEET_MARGIN] < 128).any()
     assert (sheet[SHEET_HEADER + 84:, SHEET_MARGIN + 3 * 84:] == 255).all()  # columns the short episode lacks
     assert (sheet[SHEET_HEADER:SHEET_HEADER + 84, SHEET_MARGIN + 9 * 84:] == 100).all()
+
+
+def test_t_interval_across_seeds():
+    m, lo, hi = t_interval([0.6, 0.8, 1.0])
+    assert m == pytest.approx(0.8) and lo == pytest.approx(0.8 - 4.303 * 0.2 / 3 ** 0.5) and hi == 1.0
+    assert t_interval([0.5]) == (0.5, 0.5, 0.5)
+    # values, not rates: unclipped on request
+    m, lo, hi = t_interval([-0.2, 0.0, 0.2], bounds=None)
+    assert m == pytest.approx(0.0) and lo == pytest.approx(-4.303 * 0.2 / 3 ** 0.5) and hi == pytest.approx(-lo)
+    with pytest.raises(ValueError, match="no values"):
+        t_interval([])
+
+
+def test_mean_band_chart_draws_every_line_its_band_and_the_reference(tmp_path):
+    lines = [{"label": "history critic V(h)", "points": [(0, 0.0, -0.1, 0.1), (100, 0.6, 0.5, 0.7)]},
+             {"label": "state critic V(s)", "points": [(0, 0.0, -0.2, 0.2), (100, 0.1, -0.1, 0.3)], "style": "--"}]
+    texts = mean_band_chart(lines, tmp_path / "c.png", "Heaven-Hell", "training episodes", "V(h0)",
+                            reference=(0.6561, "optimum"))
+    assert _is_png(tmp_path / "c.png")
+    assert texts["legend"] == ["history critic V(h)", "state critic V(s)", "optimum"] and texts["bands"] == 2
+    assert (texts["title"], texts["xlabel"], texts["ylabel"]) == ("Heaven-Hell", "training episodes", "V(h0)")
