@@ -30,6 +30,7 @@ Models: :func:`tiger` (Kaelbling, Littman & Cassandra 1998), :func:`crying_baby`
 
 from robo_asym.pomdp.classics import crying_baby, heaven_hell, tiger, tmaze
 from robo_asym.pomdp.controllers import (
+    crying_baby_feed_when_crying,
     heaven_hell_gamble,
     heaven_hell_priest,
     tiger_listen_twice,
@@ -51,7 +52,8 @@ from robo_asym.pomdp.fsc import (
 from robo_asym.pomdp.model import POMDP, belief_filter, belief_update, obs_likelihood
 
 __all__ = [
-    "FSC", "POMDP", "HistoryValues", "belief_filter", "belief_update", "chain", "crying_baby", "deterministic_fsc",
+    "FSC", "POMDP", "HistoryValues", "belief_filter", "belief_update", "chain", "crying_baby",
+    "crying_baby_feed_when_crying", "deterministic_fsc",
     "evaluate_history", "heaven_hell", "heaven_hell_gamble", "heaven_hell_priest", "history_bellman_residual",
     "joint_filter", "node_state_values", "obs_likelihood", "occupancy", "state_values", "tiger",
     "tiger_listen_twice", "tmaze", "tmaze_memory", "uniform_random",

@@ -60,6 +60,14 @@ def tmaze_memory(pomdp: POMDP) -> FSC:
     return deterministic_fsc(pomdp, actions, moves, start="start")
 
 
+def crying_baby_feed_when_crying(pomdp: POMDP) -> FSC:
+    """The reactive policy of the lectures: ignore the baby, feed it on the step after it is heard crying
+    (then ignore again unless it still cries)."""
+    actions = {"ignore": "ignore", "feed": "feed"}
+    moves = {"ignore": {"crying": "feed", "quiet": "ignore"}, "feed": {"crying": "feed", "quiet": "ignore"}}
+    return deterministic_fsc(pomdp, actions, moves, start="ignore")
+
+
 def uniform_random(pomdp: POMDP) -> FSC:
     """One node, uniformly random actions (a memoryless baseline)."""
     return FSC(np.full((1, pomdp.n_actions), 1.0 / pomdp.n_actions), np.ones((1, pomdp.n_obs, 1)))

@@ -221,3 +221,20 @@ def test_package_imports_numpy_only():
                     assert name.split(".")[0] in allowed, f"{path.name} imports {name}"
                     if name.startswith("robo_asym"):
                         assert name.startswith("robo_asym.pomdp"), f"{path.name} imports {name}"
+
+
+def test_crying_baby_feed_when_crying_identity_and_the_state_critics_error():
+    cb = P.crying_baby(0.1)
+    fsc = P.crying_baby_feed_when_crying(cb)
+    histories = [(), [("ignore", "crying")], [("ignore", "quiet")], [("ignore", "crying"), ("feed", "quiet")]]
+    rows = [P.evaluate_history(cb, fsc, h) for h in histories]
+    for h, r in zip(histories, rows):
+        assert abs(r.v_h - r.belief @ r.v_hs) < 1e-10
+        assert P.history_bellman_residual(cb, fsc, h) < 1e-10
+    assert rows[1].belief == pytest.approx([0.9072, 0.0928], abs=1e-4)  # the lecture's table
+    assert rows[3].belief == pytest.approx([0.0, 1.0])  # fed: sated for sure ...
+    # ... and still V(h) != V(sated): the state value averages over the controller's nodes (fed or not)
+    assert abs(rows[3].v_h - rows[3].e_v_s) > 0.3
+    assert rows[1].v_h - rows[1].e_v_s > 2.0  # crying heard: the controller feeds next; V(hungry) does not know it
+    with pytest.raises(ValueError, match="probability 0"):
+        P.evaluate_history(cb, fsc, [("feed", "crying")])  # the controller ignores first
