@@ -44,8 +44,10 @@ def tiny(**changes) -> DistillConfig:
 @pytest.fixture(scope="module")
 def distilled(tmp_path_factory):
     d = tmp_path_factory.mktemp("distill") / "reach"
+    # one thread: the CI-sized budget, and no oversubscription on a busy machine; 10 evaluation episodes, so
+    # that the issue's >= 0.9 is 9 of 10 (it scored 10 of 10 on the EPYC; an untrained student scores 0)
     cfg = tiny(iterations=ITERATIONS, episodes_per_iteration=4, updates_per_iteration=UPDATES, eval_every=2,
-               torch_threads=1)  # one thread: the CI-sized budget, and no oversubscription on a busy machine
+               torch_threads=1, eval_episodes=10)
     threads = torch.get_num_threads()
     try:
         summary = Distiller(cfg, d, progress=False).run()
@@ -228,7 +230,7 @@ def test_labels_follow_the_sampled_windows():
 
 def test_a_short_distillation_learns_reach_from_pixels(distilled):
     run_dir, summary = distilled
-    assert summary["eval/train/success_rate"] >= 0.8  # 4 of 5 episodes (an untrained student: 0)
+    assert summary["eval/train/success_rate"] >= 0.9  # 9 of 10 episodes (an untrained student: 0)
     rows = read_metrics(run_dir)
     assert [r["iteration"] for r in rows] == list(range(1, ITERATIONS + 1))
     assert [r["distill/beta"] for r in rows] == [0.5**i for i in range(ITERATIONS)]
