@@ -20,8 +20,14 @@ def plain_help(doc: str | None) -> str:
 def _bench(args: argparse.Namespace) -> int:
     if args.what == "env":
         from robo_asym.bench.env_bench import main as bench_env
+        from robo_asym.randomisation import get_split
 
-        bench_env(task=args.task, json_path=args.json, seconds=args.seconds, image_size=args.image_size)
+        try:
+            get_split(args.randomization)
+        except ValueError as e:
+            raise SystemExit(f"robo-asym bench env: error: --randomization: {e}") from None
+        bench_env(task=args.task, json_path=args.json, seconds=args.seconds, image_size=args.image_size,
+                  randomization=args.randomization)
         return 0
     raise SystemExit(f"unknown benchmark {args.what!r}; valid: env")
 
@@ -96,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", default=None, help="write the report here (JSON)")
     b.add_argument("--seconds", type=float, default=5.0, help="seconds per measurement")
     b.add_argument("--image-size", type=int, default=84)
+    b.add_argument("--randomization", default="train",
+                   help="the split our env is measured on (default train; heldout-photo: photo textures)")
     b.set_defaults(func=_bench)
 
     d = sub.add_parser("demo", help="the quick-start job on the default scene")

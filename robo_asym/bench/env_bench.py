@@ -1,6 +1,7 @@
 """``robo-asym bench env``: image steps/s of our env vs the gymnasium-robotics render path, and the limits.
 
-Measures, in one process and one run: our env with ``train`` randomisation at 84x84; gymnasium-
+Measures, in one process and one run: our env with ``train`` randomisation (or ``randomization``: e.g.
+``heldout-photo`` for photo textures; every split but ``none`` has distractors) at 84x84; gymnasium-
 robotics ``FetchPush-v4`` with ``render_mode="rgb_array"`` at the same size (step + render: the path a
 user takes today); physics only (our env, ``obs_mode="state"``); render only; reset with full
 randomisation.
@@ -47,18 +48,22 @@ def _stepper(env: Any, actions: np.ndarray, seed: int) -> Callable[[], None]:
     return step
 
 
-def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0, seed: int = 0) -> dict[str, Any]:
+def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0, seed: int = 0,
+                  randomization: str = "train") -> dict[str, Any]:
     import robo_asym
+    from robo_asym.randomisation import get_split
+
+    get_split(randomization)  # an unknown split fails here, naming the valid ones, before any env is built
 
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1, 1, size=(4096, 4)).astype(np.float32)
     results: dict[str, Any] = {}
 
-    ours = robo_asym.make(task, randomization="train", image_size=image_size)
+    ours = robo_asym.make(task, randomization=randomization, image_size=image_size)
     _stepper(ours, actions, seed)()  # warm-up: GL context
     results["ours_image_steps_per_s"], _ = _rate(_stepper(ours, actions, seed), seconds)
 
-    state_env = robo_asym.make(task, randomization="train", obs_mode="state")
+    state_env = robo_asym.make(task, randomization=randomization, obs_mode="state")
     results["physics_only_steps_per_s"], _ = _rate(_stepper(state_env, actions, seed), seconds)
 
     ours.reset(seed=seed)
@@ -71,6 +76,7 @@ def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0
     return {
         "benchmark": "env",
         "task": task,
+        "randomization": randomization,
         "image_size": image_size,
         "seconds_per_measure": seconds,
         "seed": seed,
@@ -163,15 +169,17 @@ def print_table(report: dict[str, Any]) -> str:
     ]
     w = max(len(a) for a, _, _ in rows)
     size = report["image_size"]
-    lines = [f"env benchmark: task={report['task']} {size}x{size} rev={report['revision']}"]
+    lines = [f"env benchmark: task={report['task']} split={report.get('randomization', 'train')} {size}x{size} "
+             f"rev={report['revision']}"]
     lines += [f"{a:<{w}}  {b:>14}  {c}" for a, b, c in rows]
     if skipped is not None:
         lines.append(f"gymnasium-robotics comparison skipped: {skipped}")
     return "\n".join(lines)
 
 
-def main(task: str, json_path: str | None, seconds: float, image_size: int) -> dict[str, Any]:
-    report = run_env_bench(task=task, seconds=seconds, image_size=image_size)
+def main(task: str, json_path: str | None, seconds: float, image_size: int,
+         randomization: str = "train") -> dict[str, Any]:
+    report = run_env_bench(task=task, seconds=seconds, image_size=image_size, randomization=randomization)
     print(print_table(report))
     if json_path:
         atomic_write_json(json_path, report)

@@ -8,6 +8,7 @@ import gymnasium as gym
 import mujoco
 import pytest
 
+import robo_asym
 from robo_asym.bench.gym_robotics_rate import unsupported_reason
 from robo_asym.envs import TASKS
 from robo_asym.scenes import build_model
@@ -53,3 +54,20 @@ def test_env_bench_skips_the_gymnasium_robotics_comparison_where_it_cannot_run(m
     assert results["gymnasium_robotics_skipped"] == why and "speedup_vs_gymnasium_robotics" not in results
     table = env_bench.print_table({"task": "push", "image_size": 84, "revision": "test", "results": results})
     assert "speed-up" not in table and table.splitlines()[-1] == f"gymnasium-robotics comparison skipped: {why}"
+
+
+def test_env_bench_measures_the_split_it_is_given_and_refuses_an_unknown_one(monkeypatch, capsys):
+    from robo_asym import cli
+    from robo_asym.bench import env_bench
+
+    made = []
+    real_make = robo_asym.make
+    monkeypatch.setattr(robo_asym, "make", lambda *a, **kw: made.append(kw.get("randomization")) or real_make(*a, **kw))
+    monkeypatch.setattr(env_bench, "unsupported_reason", lambda: "skipped in this test")
+    report = env_bench.run_env_bench(task="reach", image_size=32, seconds=0.05, randomization="heldout-photo")
+    assert made == ["heldout-photo", "heldout-photo"] and report["randomization"] == "heldout-photo"
+    assert "split=heldout-photo" in env_bench.print_table(report).splitlines()[0]
+    made.clear()
+    with pytest.raises(SystemExit, match=r"--randomization: unknown randomisation split 'nope'; valid: \["):
+        cli.main(["bench", "env", "--randomization", "nope"])
+    assert made == []  # refused before any env was built
