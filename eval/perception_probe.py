@@ -34,7 +34,10 @@ much how far it is from the gripper, so the two targets separate "cannot find th
 
 Frames: each episode is reset (a new domain sample and block/goal layout), then driven by random
 actions; frames are taken at steps 0, 5 and 10, so the gripper is in several places and sometimes
-occludes or moves the block. Test frames use other env seeds than training frames. With --cache,
+occludes or moves the block. With --driver expert the task's scripted expert drives instead (its
+actions plus Gaussian noise of std 0.2), and frames are taken at steps 0, 10, 20, 30 and 40: the
+gripper reaches, grasps, carries and occludes the block as a policy's does, which is what a wrist
+camera needs to see it at all. Test frames use other env seeds than training frames. With --cache,
 the frames of each (task, split, image size, camera, count, seed) are kept as .npz files and read
 back, so several augmentation settings train on identical data. Not a test: it prints a table and
 writes JSON (with seed, revision and machine).
@@ -57,6 +60,7 @@ from robo_asym.algorithms.config import AgentConfig
 from robo_asym.algorithms.kinds import ENCODER_HEADS
 from robo_asym.algorithms.learner import weak_augment
 from robo_asym.envs import EnvConfig
+from robo_asym.evaluation import ExpertPolicy
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.networks import init_weights_
 from robo_asym.networks.encoders import ConvEncoder, random_conv
@@ -65,18 +69,24 @@ from robo_asym.specs import PROPRIO_LAYOUT
 
 AUGMENTS = ("shift", "shift+conv", "none")
 TARGETS = ("block", "block-gripper")
-FRAME_STEPS = (0, 5, 10)
+FRAME_STEPS = {"random": (0, 5, 10), "expert": (0, 10, 20, 30, 40)}
+DRIVERS = tuple(FRAME_STEPS)
+EXPERT_NOISE = 0.2
 
 
-def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
+def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
+            driver: str = "random") -> tuple[np.ndarray, np.ndarray]:
     """``frames`` (image uint8 (N, H, W, 3), block and gripper positions float32 (N, 6)) from episodes
-    seeded seed, seed+1...; read from / written to ``cache`` when given."""
+    seeded seed, seed+1... and driven by ``driver`` (random actions, or the noisy scripted expert); read
+    from / written to ``cache`` when given."""
     path = None
     if cache is not None:
         # the split's spec is in the key: an edited splits file never reads stale frames
         fov = "" if env.camera_fovy is None else f"-fovy{env.camera_fovy:g}"
         spec = hashlib.sha1(json.dumps(get_split(env.randomization).to_dict(), sort_keys=True).encode()).hexdigest()
-        name = f"{env.task}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}{fov}_{frames}_{seed}.npz"
+        drive = "" if driver == "random" else f"_{driver}"
+        name = (f"{env.task}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_{frames}_"
+                f"{seed}.npz")
         path = cache / name
         if path.exists():
             with np.load(path) as z:
@@ -84,18 +94,28 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None) -
     sim = robo_asym.make(env)
     rng = np.random.default_rng(seed)
     grip = slice(*PROPRIO_LAYOUT["grip_pos"])
+    steps = FRAME_STEPS[driver]
+    expert = ExpertPolicy(env.task) if driver == "expert" else None
     images, targets = [], []
     ep = 0
     try:
         while len(images) < frames:
             obs, _ = sim.reset(seed=seed + ep)
             ep += 1
-            for t in range(FRAME_STEPS[-1] + 1):
-                if t in FRAME_STEPS and len(images) < frames:
+            if expert is not None:
+                expert.reset(1)
+            for t in range(steps[-1] + 1):
+                if t in steps and len(images) < frames:
                     images.append(obs["image"])
                     targets.append(np.concatenate([obs["achieved_goal"], obs["proprio"][grip]]))
-                if t < FRAME_STEPS[-1]:
-                    obs, *_ = sim.step(rng.uniform(-1, 1, 4).astype(np.float32))
+                if t < steps[-1]:
+                    if expert is None:
+                        action = rng.uniform(-1, 1, 4).astype(np.float32)
+                    else:
+                        action = expert.act({k: v[None] for k, v in obs.items()}, np.array([t == 0]))[0]
+                        action = np.clip(action + rng.normal(0, EXPERT_NOISE, 4), -1, 1).astype(np.float32)
+                        expert.executed(action[None])
+                    obs, *_ = sim.step(action)
     finally:
         sim.close()
     out = np.stack(images), np.stack(targets).astype(np.float32)
@@ -173,6 +193,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--tilt-deg", type=float, default=0.0, help="random pan/tilt (degrees), as --aug-tilt-deg")
     p.add_argument("--target", default="block", choices=TARGETS)
     p.add_argument("--encoder-head", default="flatten", choices=ENCODER_HEADS, help="as --encoder-head")
+    p.add_argument("--driver", default="random", choices=DRIVERS,
+                   help="what moves the arm while frames are taken: random actions or the noisy scripted expert")
     p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
     p.add_argument("--splits-file", default=None,
                    help="add the splits of a JSON file (e.g. eval/probe_splits.json: train-inner, train-outer-camera)")
@@ -218,7 +240,7 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.torch_threads)
     t0 = time.time()
     cache = Path(args.cache) if args.cache else None
-    images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache)
+    images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache, driver=args.driver)
     targets = target_of(positions, args.target)
     t_collect = time.time() - t0
     probe, norm = train_probe(images, targets, args)
@@ -226,7 +248,8 @@ def main(argv: list[str] | None = None) -> dict:
     rows = {}
     for split in args.tests:
         test_images, test_positions = collect(args.env.replace(randomization=split), args.test_frames,
-                                              seed=10_000_000 + args.seed * 1_000_003, cache=cache)
+                                              seed=10_000_000 + args.seed * 1_000_003, cache=cache,
+                                              driver=args.driver)
         test_targets = target_of(test_positions, args.target)
         rows[split] = {"error_cm": error_cm(probe, norm, test_images, test_targets),
                        "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
@@ -236,7 +259,8 @@ def main(argv: list[str] | None = None) -> dict:
         "aug_zoom": args.aug.aug_zoom, "aug_tilt_deg": args.aug.aug_tilt_deg, "target": args.target,
         "encoder_head": args.encoder_head,
         "image_size": args.image_size,
-        "camera": args.camera, "camera_fovy": args.camera_fovy, "frames": args.frames, "splits_file": args.splits_file,
+        "camera": args.camera, "camera_fovy": args.camera_fovy, "driver": args.driver, "frames": args.frames,
+        "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
         "final_loss": norm["final_loss"], "collect_s": t_collect, "train_s": t_train, "results": rows,
@@ -246,6 +270,9 @@ def main(argv: list[str] | None = None) -> dict:
     tag += f"_tilt{args.aug.aug_tilt_deg:g}" if args.aug.aug_tilt_deg else ""
     tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
     tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
+    tag += "" if args.camera == "front" else f"_{args.camera}"
+    tag += "" if args.driver == "random" else f"_{args.driver}"
+    tag = f"{args.task}_{tag}" if args.task != "push" else tag
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)
     print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "
