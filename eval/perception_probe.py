@@ -36,10 +36,10 @@ Frames: each episode is reset (a new domain sample and block/goal layout), then 
 actions; frames are taken at steps 0, 5 and 10, so the gripper is in several places and sometimes
 occludes or moves the block. With --driver expert the task's scripted expert drives instead (its
 actions plus Gaussian noise of std 0.2), and frames are taken at steps 0, 10, 20, 30 and 40: the
-gripper reaches, grasps, carries and occludes the block as a policy's does, which is what a wrist
-camera needs to see it at all. Test frames use other env seeds than training frames. With --cache,
-the frames of each (task, split, image size, camera, count, seed) are kept as .npz files and read
-back, so several augmentation settings train on identical data. Not a test: it prints a table and
+gripper reaches and occludes the block (and on pick grasps and carries it) as a policy's does.
+Test frames use other env seeds than training frames. With --cache, the frames of each (task, split,
+image size, camera, driver, count, seed) are kept as .npz files and read back, so several
+augmentation settings train on identical data. Not a test: it prints a table and
 writes JSON (with seed, revision and machine).
 """
 
@@ -84,7 +84,7 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
         # the split's spec is in the key: an edited splits file never reads stale frames
         fov = "" if env.camera_fovy is None else f"-fovy{env.camera_fovy:g}"
         spec = hashlib.sha1(json.dumps(get_split(env.randomization).to_dict(), sort_keys=True).encode()).hexdigest()
-        drive = "" if driver == "random" else f"_{driver}"
+        drive = "" if driver == "random" else f"_{driver}{EXPERT_NOISE:g}-{'-'.join(map(str, FRAME_STEPS[driver]))}"
         name = (f"{env.task}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_{frames}_"
                 f"{seed}.npz")
         path = cache / name
@@ -221,6 +221,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--rotate-deg, --zoom and --tilt-deg need an augmentation: --augment shift or shift+conv")
     try:
         args.aug = augmentation(args)
+        args.aug.check_view_camera(args.camera, args.camera_fovy)
     except ValueError as exc:
         p.error(str(exc))
     # every split and env option checked before any frame is rendered

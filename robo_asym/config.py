@@ -116,6 +116,7 @@ class TrainConfig:
         self._check_counts()
         self._check_choices()
         self._check_rates()
+        self.agent.check_view_camera(self.env.camera, self.env.camera_fovy)
         object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
 
     def _check_counts(self) -> None:

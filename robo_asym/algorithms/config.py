@@ -29,6 +29,7 @@ from robo_asym.algorithms.kinds import (
     HISTORY_CRITIC_KINDS,
     MAX_TILT_DEG,
     PIXEL_ACTOR_KINDS,
+    TILT_FOVY_DEG,
     ActorKind,
     CoreKind,
     CriticKind,
@@ -257,6 +258,15 @@ class AgentConfig:
         if (self.aug_rotate_deg or self.aug_zoom or self.aug_tilt_deg) and not self.augment:
             raise ValueError("AgentConfig.aug_rotate_deg, aug_zoom and aug_tilt_deg apply only with augment=True; "
                              "set augment=True or leave them at 0")
+
+    def check_view_camera(self, camera: str, camera_fovy: float | None) -> None:
+        """``aug_tilt_deg`` warps by the homography of the front camera's 45-degree view: refuse it for another
+        camera or field of view, whose angles it would get wrong. TrainConfig and DistillConfig call this."""
+        if self.aug_tilt_deg and (camera != "front" or camera_fovy not in (None, TILT_FOVY_DEG)):
+            view = f"camera {camera!r}" + ("" if camera_fovy is None else f" at camera_fovy {camera_fovy:g}")
+            raise ValueError(f"aug_tilt_deg assumes the front camera's {TILT_FOVY_DEG:g}-degree field of view, but "
+                             f"this run uses {view}; leave aug_tilt_deg at 0 (aug_rotate_deg, aug_zoom and aug_pad do "
+                             "not depend on the camera)")
 
     def _check_rates(self) -> None:
         if not 0.0 < self.gamma < 1.0:

@@ -26,6 +26,7 @@ __all__ = [
     "ENCODER_PRECISIONS",
     "HISTORY_CRITIC_KINDS",
     "MAX_TILT_DEG",
+    "TILT_FOVY_DEG",
     "PIXEL_ACTOR_KINDS",
     "ActorKind",
     "ActorReads",
@@ -36,9 +37,12 @@ __all__ = [
     "EncoderPrecision",
 ]
 
-#: The largest tilt of the view augmentation (degrees): beyond it the corners of a 45-degree view would
-#: look past 90 degrees off-axis.  Here so that configurations can check it without torch.
+#: The largest tilt of the view augmentation (degrees): beyond it the corners of a square 45-degree view
+#: at zoom 1 would look past 90 degrees off-axis.  Here so that configurations can check it without torch.
 MAX_TILT_DEG = 30.0
+#: Vertical field of view (degrees) of the pinhole whose rotation the tilt augmentation simulates: the
+#: front camera's.  The tilt's angles are exact for a camera with this field of view.
+TILT_FOVY_DEG = 45.0
 
 #: Actor kinds (one class each in :data:`robo_asym.networks.ACTOR_CLASSES`).
 ActorKind = Literal["recurrent", "frame-stack", "state"]

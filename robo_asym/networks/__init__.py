@@ -28,6 +28,7 @@ from robo_asym.algorithms.kinds import (
     HISTORY_CRITIC_KINDS,
     MAX_TILT_DEG,
     PIXEL_ACTOR_KINDS,
+    TILT_FOVY_DEG,
     ActorKind,
     ActorReads,
     CoreKind,
@@ -50,7 +51,6 @@ from robo_asym.networks.actors import (
 )
 from robo_asym.networks.critics import Critic, HistoryEncoder
 from robo_asym.networks.encoders import (
-    TILT_FOVY_DEG,
     ConvEncoder,
     SpatialSoftmax,
     apply_random_conv,

@@ -78,7 +78,14 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from robo_asym.algorithms.kinds import ENCODER_HEADS, ENCODER_PRECISIONS, MAX_TILT_DEG, EncoderHead, EncoderPrecision
+from robo_asym.algorithms.kinds import (
+    ENCODER_HEADS,
+    ENCODER_PRECISIONS,
+    MAX_TILT_DEG,
+    TILT_FOVY_DEG,
+    EncoderHead,
+    EncoderPrecision,
+)
 
 
 def mlp(
@@ -278,9 +285,6 @@ def apply_random_conv(images: Tensor, chosen: Tensor, weight: Tensor) -> Tensor:
     return out
 
 
-#: Vertical field of view (degrees) of the pinhole whose rotation the tilt augmentation simulates: the
-#: front camera's.  The tilt's angles are exact for a camera with this field of view.
-TILT_FOVY_DEG = 45.0
 
 
 def _rotation_matrices(axis_angle: Tensor) -> Tensor:
@@ -299,22 +303,23 @@ def view_grid(h: int, w: int, angle: Tensor, scale: Tensor, tilt: Tensor | None 
 
     Output pixel ``p`` reads the input at ``q = scale * R(angle) p`` (``angle`` in radians, ``scale = 1 / z``,
     both ``(B,)``), then, with ``tilt`` (``(B, 3)`` rotation vectors, radians, in the camera frame x right,
-    y down, z forward), at the pinhole projection of ``R(tilt) (q / f, 1)``."""
-    dev = angle.device
+    y down, z forward), at the pinhole projection of ``R(tilt) (q / f, 1)``.  The roll and zoom grid is
+    ``affine_grid``'s (so without a tilt the images are those of the earlier rotation-and-zoom code, bit
+    for bit); the tilt maps its points on."""
     angle, scale = angle.float(), scale.float()
-    xs = torch.arange(w, device=dev, dtype=torch.float32) + 0.5 - w / 2
-    ys = torch.arange(h, device=dev, dtype=torch.float32) + 0.5 - h / 2
-    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
-    p = torch.stack([gx, gy], dim=-1).reshape(1, h * w, 2)  # pixels from the centre, x right, y down
     cos, sin = torch.cos(angle) * scale, torch.sin(angle) * scale
-    roll = torch.stack([cos, -sin, sin, cos], dim=1).reshape(-1, 2, 2)
-    q = p @ roll.transpose(1, 2)  # (B, HW, 2)
-    if tilt is not None:
-        f = (h / 2) / float(torch.tan(torch.tensor(fovy_deg * torch.pi / 360.0)))
-        d = torch.cat([q / f, torch.ones_like(q[..., :1])], dim=-1) @ _rotation_matrices(tilt.float()).transpose(1, 2)
-        q = f * d[..., :2] / d[..., 2:]
-    half = torch.tensor([w / 2, h / 2], device=dev)
-    return (q / half).reshape(-1, h, w, 2)
+    # affine_grid works in [-1, 1] coordinates per axis; a rotation in pixels needs the aspect ratio.
+    theta = torch.zeros(len(angle), 2, 3, device=angle.device)
+    theta[:, 0, 0], theta[:, 0, 1] = cos, -sin * h / w
+    theta[:, 1, 0], theta[:, 1, 1] = sin * w / h, cos
+    grid = torch.nn.functional.affine_grid(theta, [len(angle), 1, h, w], align_corners=False)
+    if tilt is None:
+        return grid
+    half = torch.tensor([w / 2, h / 2], device=angle.device)
+    f = (h / 2) / float(torch.tan(torch.tensor(fovy_deg * torch.pi / 360.0)))
+    q = (grid * half).reshape(len(angle), h * w, 2)  # pixels from the centre, x right, y down
+    d = torch.cat([q / f, torch.ones_like(q[..., :1])], dim=-1) @ _rotation_matrices(tilt.float()).transpose(1, 2)
+    return (f * d[..., :2] / d[..., 2:] / half).reshape(-1, h, w, 2)
 
 
 def random_affine(images: Tensor, rotate_deg: float, zoom: float, generator: torch.Generator,

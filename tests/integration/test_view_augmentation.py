@@ -4,7 +4,7 @@ A camera turned about its optical centre, with a changed field of view, sees a h
 saw; ``view_grid`` is meant to be that homography.  Rendering the same scene from the turned camera
 checks its conventions (axes, signs, the roll / zoom / tilt order, the focal length) against MuJoCo.
 At 192 px the bilinear resampling's own error (about 2 of 255 per pixel) is small enough that a grid
-without the perspective division (an affine approximation) fails too (about 4-5).
+without the perspective division (an affine approximation, about 4-5) is told apart, and is.
 """
 
 import mujoco
@@ -40,10 +40,23 @@ def _render(env, cam: int, quat: np.ndarray, fovy: float) -> np.ndarray:
     return env.renderer.render(env.data).astype(np.float64)
 
 
-def _warp(image: np.ndarray, roll: float, zoom: float, tilt: np.ndarray, fovy: float) -> tuple[np.ndarray, np.ndarray]:
+def _affine_tilt_grid(h: int, w: int, roll: float, zoom: float, tilt: np.ndarray, fovy: float) -> torch.Tensor:
+    """The tilt without the perspective division (q -> f R(q / f, 1)_xy): the affine approximation, which the
+    test must tell apart from the exact homography."""
+    grid = view_grid(h, w, torch.tensor([roll]), torch.tensor([1.0 / zoom]))[0].numpy().astype(np.float64)
+    half = np.array([w / 2, h / 2])
+    f = (h / 2) / np.tan(np.deg2rad(fovy) / 2)
+    q = grid * half
+    d = np.concatenate([q / f, np.ones_like(q[..., :1])], axis=-1) @ _rot(tilt).T
+    return torch.tensor(f * d[..., :2] / half, dtype=torch.float32)[None]
+
+
+def _warp(image: np.ndarray, roll: float, zoom: float, tilt: np.ndarray, fovy: float,
+          grid: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
     h, w = image.shape[:2]
-    grid = view_grid(h, w, torch.tensor([roll]), torch.tensor([1.0 / zoom]),
-                     torch.tensor(tilt, dtype=torch.float32)[None], fovy_deg=fovy)
+    if grid is None:
+        grid = view_grid(h, w, torch.tensor([roll]), torch.tensor([1.0 / zoom]),
+                         torch.tensor(tilt, dtype=torch.float32)[None], fovy_deg=fovy)
     x = torch.tensor(image, dtype=torch.float32).permute(2, 0, 1)[None]
     y = torch.nn.functional.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
     inside = (grid.abs() < 0.9).all(dim=-1)[0].numpy()  # pixels that read well inside the source frame
@@ -70,9 +83,12 @@ def test_the_warped_frame_matches_a_render_from_the_turned_camera(tilt_deg, roll
 
         warped, inside = _warp(original, roll, zoom, tilt, fovy0)
         wrong, _ = _warp(original, roll, zoom, -tilt, fovy0)  # the opposite tilt: a check that the test can see signs
+        h = original.shape[0]
+        affine, _ = _warp(original, roll, zoom, tilt, fovy0, _affine_tilt_grid(h, h, roll, zoom, tilt, fovy0))
         err = lambda a: float(np.abs(a - turned)[inside].mean())  # noqa: E731
         assert inside.mean() > 0.6
         assert err(warped) < 0.045 * err(original), (err(warped), err(original))
         assert err(warped) < 0.5 * err(wrong), (err(warped), err(wrong))
+        assert err(affine) > 1.8 * err(warped), (err(affine), err(warped))  # the perspective division shows
     finally:
         env.close()

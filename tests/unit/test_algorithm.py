@@ -334,11 +334,12 @@ def _recorded_update(**aug):
     return agent, seen, batch, g, raw, raw.shape[1] - 1
 
 
-def test_rotation_zoom_and_tilt_reach_every_network_before_the_shift_in_the_documented_draw_order() -> None:
+@pytest.mark.parametrize("tilt", [0.0, 6.0])
+def test_rotation_zoom_and_tilt_reach_every_network_before_the_shift_in_the_documented_draw_order(tilt) -> None:
     """aug_rotate_deg / aug_zoom / aug_tilt_deg: every CNN, targets included, trains on shift(affine(x));
     act() never augments."""
-    agent, seen, batch, g, raw, s = _recorded_update(aug_rotate_deg=10.0, aug_zoom=0.1, aug_tilt_deg=6.0)
-    warped = random_affine(raw, 10.0, 0.1, g, tilt_deg=6.0)
+    agent, seen, batch, g, raw, s = _recorded_update(aug_rotate_deg=10.0, aug_zoom=0.1, aug_tilt_deg=tilt)
+    warped = random_affine(raw, 10.0, 0.1, g, tilt_deg=tilt)
     after_affine = g.get_state()
     want = random_shift(warped, agent.cfg.aug_pad, g)
     g_shift_only = torch.Generator()
@@ -1144,3 +1145,17 @@ def test_masks_and_losses_by_hand() -> None:
     assert losses.bc_loss(pi, demo_action, torch.tensor([[0.0, 1.0]]), torch.tensor(2.0)).item() == pytest.approx(1.0)
     with pytest.raises(NonFiniteLossError, match="losses/critic"):
         losses.check_finite("losses/critic", torch.tensor(float("nan")))
+
+
+def test_the_tilt_is_refused_for_a_camera_whose_field_of_view_it_does_not_model() -> None:
+    from robo_asym.config import TrainConfig
+    from robo_asym.distill.config import DistillConfig
+    from robo_asym.envs.config import EnvConfig
+
+    tilt = AgentConfig(aug_tilt_deg=5.0)
+    TrainConfig(env=EnvConfig(camera="front"), agent=tilt)  # the front camera at its own 45 degrees
+    TrainConfig(env=EnvConfig(camera="side"), agent=AgentConfig(aug_rotate_deg=5.0))  # no tilt: any camera
+    for env in (EnvConfig(camera="side"), EnvConfig(camera_fovy=30.0)):
+        for make in (lambda e: TrainConfig(env=e, agent=tilt), lambda e: DistillConfig(env=e, agent=tilt)):
+            with pytest.raises(ValueError, match=r"aug_tilt_deg assumes the front camera's 45-degree field of view"):
+                make(env)

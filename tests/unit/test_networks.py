@@ -247,9 +247,23 @@ def test_random_affine_tilt_moves_the_view_centre_by_the_drawn_pan_and_tilt() ->
         col, row = f * np.tan(a[b]) * np.array([-np.sin(phi[b]), np.cos(phi[b])])
         assert np.allclose(_bright_spot_centre(out[b, 0].numpy()), [row, col], atol=0.6), b
     assert torch.equal(random_affine(x, 0.0, 0.0, gen(3), tilt_deg=tilt), out)
-    # without a tilt nothing after the zooms is drawn, so the rotation and zoom draws are unchanged
-    plain = random_affine(x, 10.0, 0.1, gen(4))
-    assert torch.equal(random_affine(x, 10.0, 0.1, gen(4), tilt_deg=0.0), plain)
+    # without a tilt only the angles and zooms are drawn, and the images are those of the rotation-and-zoom
+    # warp written with affine_grid (as before the tilt existed), bit for bit
+    g = gen(4)
+    plain = random_affine(x, 10.0, 0.1, g)
+    ref_gen = gen(4)
+    angle = (torch.rand(8, generator=ref_gen) * 2 - 1) * np.deg2rad(10.0)
+    scale = torch.exp(-(torch.rand(8, generator=ref_gen) * 2 - 1) * 0.1)
+    assert torch.equal(g.get_state(), ref_gen.get_state())
+    h, w = x.shape[-3:-1]
+    theta = torch.zeros(8, 2, 3)
+    theta[:, 0, 0], theta[:, 0, 1] = torch.cos(angle) * scale, -torch.sin(angle) * scale * h / w
+    theta[:, 1, 0], theta[:, 1, 1] = torch.sin(angle) * scale * w / h, torch.cos(angle) * scale
+    frames = x.reshape(16, h, w, 3).permute(0, 3, 1, 2).float()
+    grid = torch.nn.functional.affine_grid(theta.repeat_interleave(2, dim=0), [16, 3, h, w], align_corners=False)
+    ref = torch.nn.functional.grid_sample(frames, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    ref = ref.permute(0, 2, 3, 1).round().clamp(0, 255).to(torch.uint8).reshape(x.shape)
+    assert torch.equal(plain, ref)
     with pytest.raises(ValueError, match="tilt_deg"):
         random_affine(x, 0.0, 0.0, gen(), tilt_deg=31.0)
 
