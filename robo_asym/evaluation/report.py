@@ -261,16 +261,23 @@ def curve_chart(lines: Sequence[Mapping[str, Any]], path: Path, title: str, lege
             lo, hi = wilson_band(ys, line["episodes"])
             ax.fill_between(xs, lo, hi, color=colour, alpha=0.13, lw=0)
             ends.append((xs[-1], ys[-1], colour))  # the evaluated lines' last values (not the rollout averages)
-    ax.set_xlim(left=0)
+    ax.set_xlim(left=0)  # before the end labels, which widen the axes from it
     _end_labels(ax, ends)
-    ax.set_xlabel("env steps (thousands)")
-    ax.set_ylabel(SUCCESS_AXIS)
+    return _finish_line_chart(fig, ax, path, title, "env steps (thousands)", SUCCESS_AXIS, legend_cols)
+
+
+def _finish_line_chart(fig, ax, path: Path, title: str, xlabel: str, ylabel: str, legend_cols: int) -> dict[str, Any]:
+    """The common end of the line charts: x from 0, labels, a light grid, the title, the legend below the axes;
+    saves and closes the figure and returns its texts."""
+    ax.set_xlim(left=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, lw=0.5)
     ax.set_title(title, fontsize=9)
     legend = _legend_below(ax, legend_cols)
     texts = _texts(ax, legend)
     _save_fig(fig, path)
-    plt.close(fig)
+    _pyplot().close(fig)
     return texts
 
 
@@ -289,16 +296,7 @@ def mean_band_chart(lines: Sequence[Mapping[str, Any]], path: Path, title: str, 
         ax.fill_between(xs, lo, hi, color=colour, alpha=0.15, lw=0)
     if reference is not None:
         ax.axhline(reference[0], color="grey", lw=0.9, ls="--", label=reference[1])
-    ax.set_xlim(left=0)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3, lw=0.5)
-    ax.set_title(title, fontsize=9)
-    legend = _legend_below(ax, 2)
-    texts = _texts(ax, legend)
-    _save_fig(fig, path)
-    plt.close(fig)
-    return texts
+    return _finish_line_chart(fig, ax, path, title, xlabel, ylabel, 2)
 
 
 def write_markdown(path: Path, text: str) -> None:
