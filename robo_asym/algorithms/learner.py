@@ -271,6 +271,15 @@ def aux_loss(prediction: Tensor, target: Tensor, mask: Tensor, count: Tensor | N
     return masked_mean(err, mask, mask.sum().clamp_min(1.0) if count is None else count)
 
 
+@torch.no_grad()
+def aux_error_cm(prediction: Tensor, goal: Tensor, norm: nn.Module, mask: Tensor, count: Tensor) -> Tensor:
+    """The auxiliary head's error in the world: ``100 * sum_t m_t ||pred_t * sigma + mu - g_t|| / count``
+    (cm), with ``(mu, sigma)`` the goal normaliser's. It says how far from the block the actor's image
+    features place it (``pred`` is normalised; ``g`` the raw ``achieved_goal``). A metric, not a loss."""
+    world = prediction.float() * norm.std_f32 + norm.mean_f32
+    return 100.0 * masked_mean((world - goal.float()).norm(dim=-1), mask, count)
+
+
 def q_filter(demo_mask: Tensor, q_demo: Tensor, q_pi: Tensor) -> Tensor:
     """Nair et al.'s Q-filter: ``m_t d_t 1[Q_1(c_t, g, a_t) > Q_1(c_t, g, pi_t)]``, float ``(B, S)``."""
     return demo_mask * (q_demo > q_pi).float()
@@ -530,9 +539,10 @@ class Learner:
         total = loss
         metrics: dict[str, float] = {}
         if self.aux_head is not None and actor_out.features is not None:
-            aux = self._aux_loss(prep, self.aux_head, actor_out.features)
+            aux, aux_cm = self._aux_loss(prep, self.aux_head, actor_out.features)
             total = total + cfg.aux_weight * aux
             metrics["losses/aux"] = float(aux.item())
+            metrics["aux/block_error_cm"] = float(aux_cm.item())
         demo = prep.batch.demo
         if cfg.bc_weight > 0 and demo is not None and bool(demo.any()):
             bc, bc_metrics = self._bc_loss(prep, demo, pi, q_pi, critic_in)
@@ -544,15 +554,18 @@ class Learner:
         metrics["losses/actor"] = float(loss.item())
         return metrics
 
-    def _aux_loss(self, prep: PreparedBatch, head: nn.Linear, features: Tensor) -> Tensor:
+    def _aux_loss(self, prep: PreparedBatch, head: nn.Linear, features: Tensor) -> tuple[Tensor, Tensor]:
+        """``L_aux`` and the head's error in cm (:func:`aux_error_cm`) on the batch."""
         tb, s = prep.batch, prep.steps
         if ACHIEVED_GOAL not in tb.obs:
             raise ValueError("the auxiliary loss needs obs['achieved_goal']; set aux_weight=0 to disable")
         aux_mask = (tb.train_mask & tb.valid[:, :s]).float()
-        target = prep.tile(self.policy.goal_norm(tb.obs[ACHIEVED_GOAL][:, :s]))
-        loss = aux_loss(head(features), target, prep.weigh(aux_mask), aux_mask.sum().clamp_min(1.0))
+        goal = prep.tile(tb.obs[ACHIEVED_GOAL][:, :s])
+        prediction = head(features)
+        weights, count = prep.weigh(aux_mask), aux_mask.sum().clamp_min(1.0)
+        loss = aux_loss(prediction, self.policy.goal_norm(goal), weights, count)
         check_finite("losses/aux", loss)
-        return loss
+        return loss, aux_error_cm(prediction, goal, self.policy.goal_norm, weights, count)
 
     def _bc_loss(
         self, prep: PreparedBatch, demo: Tensor, pi: Tensor, q_pi: Tensor, critic_in: CriticInputs

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from robo_asym.algorithms.learner import aux_loss, bc_loss, weak_augment
+from robo_asym.algorithms.learner import aux_error_cm, aux_loss, bc_loss, weak_augment
 from robo_asym.algorithms.policy import ActorPolicy
 from robo_asym.io import atomic_write
 from robo_asym.networks import apply_random_conv, draw_random_conv, random_conv
@@ -171,13 +171,13 @@ def student_loss(policy: ActorPolicy, sample: SequenceSample, labels: np.ndarray
     target = torch.as_tensor(labels, dtype=torch.float32, device=dev)
     views = _image_views(policy, obs[IMAGE]) if IMAGE in obs else [(None, 1.0)]
     use_aux = aux_head is not None and aux_weight > 0 and policy.actor.reads_image
-    aux_target = None
+    aux_target = goal = None
     if use_aux:
         if ACHIEVED_GOAL not in sample.obs:
             raise ValueError("the auxiliary loss needs the samples' achieved_goal; set aux_weight=0 to disable")
-        aux_target = policy.goal_norm(torch.as_tensor(np.asarray(sample.obs[ACHIEVED_GOAL][:, :s]),
-                                                      dtype=torch.float32, device=dev))
-    bc, aux = torch.zeros((), device=dev), torch.zeros((), device=dev)
+        goal = torch.as_tensor(np.asarray(sample.obs[ACHIEVED_GOAL][:, :s]), dtype=torch.float32, device=dev)
+        aux_target = policy.goal_norm(goal)
+    bc, aux, aux_cm = torch.zeros((), device=dev), torch.zeros((), device=dev), torch.zeros((), device=dev)
     for image, weight in views:
         if image is not None:
             obs[IMAGE] = image
@@ -185,9 +185,12 @@ def student_loss(policy: ActorPolicy, sample: SequenceSample, labels: np.ndarray
         out = policy.unroll(policy.actor, seq, s, burn_in)
         bc = bc + weight * bc_loss(out.action, target, mask, count)
         if use_aux and out.features is not None:
-            aux = aux + weight * aux_loss(aux_head(out.features), aux_target, mask, count)
+            prediction = aux_head(out.features)
+            aux = aux + weight * aux_loss(prediction, aux_target, mask, count)
+            aux_cm = aux_cm + weight * aux_error_cm(prediction, goal, policy.goal_norm, mask, count)
     if terms is not None:
         terms["losses/distill"] = float(bc.item())
         if use_aux:
             terms["losses/aux"] = float(aux.item())
+            terms["aux/block_error_cm"] = float(aux_cm.item())
     return bc + aux_weight * aux if use_aux else bc

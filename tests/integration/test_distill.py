@@ -199,7 +199,8 @@ def test_the_auxiliary_loss_reads_the_block_position_as_a_target_only():
 
     terms = {}
     total = loss(sample, 1.0, terms)
-    assert set(terms) == {"losses/distill", "losses/aux"}
+    assert set(terms) == {"losses/distill", "losses/aux", "aux/block_error_cm"}
+    assert terms["aux/block_error_cm"] > 0
     assert total.item() == pytest.approx(terms["losses/distill"] + terms["losses/aux"], rel=1e-5)
     assert loss(sample, 0.0).item() == pytest.approx(terms["losses/distill"])  # off: the action regression alone
     assert loss(moved, 1.0).item() != pytest.approx(total.item())  # the block position is the target...

@@ -165,7 +165,7 @@ def test_update_every_valid_combination(kw: dict[str, Any], spec: ObsSpec) -> No
     m = agent.update(batch, update_actor=True)
     assert all(math.isfinite(v) for v in m.values())
     assert "losses/actor" in m
-    assert ("losses/aux" in m) == (kw["actor"] != "state")
+    assert ("losses/aux" in m) == (kw["actor"] != "state") == ("aux/block_error_cm" in m)
     assert not same(params(agent.actor), actor0), "actor must change with update_actor"
     assert not same(params(agent.critic), critic1)
     assert not same(params(agent.actor_target), actor_t0), "targets soft-update with the actor"
@@ -1159,3 +1159,19 @@ def test_the_tilt_is_refused_for_a_camera_whose_field_of_view_it_does_not_model(
         for make in (lambda e: TrainConfig(env=e, agent=tilt), lambda e: DistillConfig(env=e, agent=tilt)):
             with pytest.raises(ValueError, match=r"aug_tilt_deg assumes the front camera's 45-degree field of view"):
                 make(env)
+
+
+def test_aux_error_cm_is_the_denormalised_head_error_in_centimetres() -> None:
+    from robo_asym.algorithms.learner import aux_error_cm
+    from robo_asym.networks import RunningNormalizer
+
+    norm = RunningNormalizer(3)
+    norm.update(np.array([[1.0, 0.0, 0.4], [1.4, 0.2, 0.4]]))  # mean (1.2, 0.1, 0.4), std (0.2, 0.1, eps)
+    goal = torch.tensor([[[1.3, 0.05, 0.4], [1.1, 0.1, 0.4]]])  # (B=1, S=2, 3)
+    exact = norm(goal)
+    mask, count = torch.ones(1, 2), torch.tensor(2.0)
+    assert float(aux_error_cm(exact, goal, norm, mask, count)) == pytest.approx(0.0, abs=1e-4)
+    off = exact + torch.tensor([1.0, 0.0, 0.0])  # one std (0.2 m) off in x
+    assert float(aux_error_cm(off, goal, norm, mask, count)) == pytest.approx(20.0, rel=1e-4)
+    # masked steps do not count: only the first step, 20 cm off, over a count of 1
+    assert float(aux_error_cm(off, goal, norm, torch.tensor([[1.0, 0.0]]), torch.tensor(1.0))) == pytest.approx(20.0)
