@@ -1,0 +1,100 @@
+"""Where a trained image policy's own features place the block, per split (not a test).
+
+The perception probe (eval/perception_probe.py) trains a fresh encoder for minutes; this reads a run's
+actor instead. Every image actor, RL or distilled, trains an auxiliary linear head that regresses the
+block's position from its per-frame image features (a target only, never an input). Here that head
+and the actor's encoder see fresh frames of each split, collected as the probe collects them, and the
+mean distance between where they put the block and where it is comes out in cm: the policy's
+perception, on train and off it, in one table comparable with the probe's.
+
+    .venv/bin/python eval/policy_probe.py runs/bench/pick-pixels-s0 [--splits train,val] \
+        [--frames 600] [--driver expert|random] [--weights online|target] [--json F]
+
+Checkpoint files work too. The frames come from env seeds the probe uses for its test frames. Only
+runs whose actor reads images and whose auxiliary head was trained (aux_weight > 0) have an answer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from perception_probe import DRIVERS, collect  # noqa: E402
+
+from robo_asym.io import atomic_write_json, git_revision, machine_info  # noqa: E402
+
+TEST_SEED = 10_000_000  # the perception probe's test frames (seed 0)
+
+
+@torch.no_grad()
+def block_error_cm(agent, images: np.ndarray, block: np.ndarray, weights: str = "online") -> float:
+    """Mean distance (cm) between the block positions ``(N, 3)`` and where the actor's encoder and the
+    auxiliary head put them in the ``(N, H, W, 3)`` images."""
+    from robo_asym.algorithms.learner import aux_error_cm
+
+    actor = agent.policy.actor if weights == "online" else agent.policy.actor_target
+    pred = torch.cat([agent.learner.aux_head(actor.encoder(torch.from_numpy(images[i : i + 128]).to(agent.device)))
+                      for i in range(0, len(images), 128)])
+    goal = torch.as_tensor(block, dtype=torch.float32, device=agent.device)
+    n = len(images)
+    ones = torch.ones(1, n, device=agent.device)
+    return float(aux_error_cm(pred[None], goal[None], agent.policy.goal_norm, ones, ones.sum()))
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("run", help="a run directory or checkpoint whose actor reads images")
+    p.add_argument("--splits", default="train,val", help="comma-separated randomisation splits")
+    p.add_argument("--frames", type=int, default=600, help="frames per split")
+    p.add_argument("--driver", default="expert", choices=DRIVERS, help="what moves the arm (as the probe's)")
+    p.add_argument("--weights", default="online", choices=("online", "target"),
+                   help="the actor whose encoder is read (the head trained on the online one's features)")
+    p.add_argument("--cache", default=None, help="folder for the collected frames (the probe's cache works)")
+    p.add_argument("--json", default=None, help="default: RUN/policy_probe.json (a checkpoint: beside it)")
+    args = p.parse_args(argv)
+    if args.frames < 1:
+        p.error("--frames must be >= 1")
+    from robo_asym.deploy.export import load_agent
+    from robo_asym.randomisation import get_split
+
+    splits = [s.strip() for s in args.splits.split(",") if s.strip()]
+    try:
+        for s in splits:
+            get_split(s)
+        agent, cfg, ckpt = load_agent(args.run)
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    if not agent.policy.actor.reads_image or agent.learner.aux_head is None:
+        p.error(f"{args.run}: its actor ({cfg.agent.actor}, aux_weight {cfg.agent.aux_weight:g}) has no trained "
+                "image features and auxiliary head to read")
+    cache = Path(args.cache) if args.cache else None
+    rows = {}
+    for split in splits:
+        env = cfg.env.replace(randomization=split)
+        images, positions = collect(env, args.frames, seed=TEST_SEED, cache=cache, driver=args.driver)
+        rows[split] = {"error_cm": block_error_cm(agent, images, positions[:, :3], args.weights),
+                       "mean_baseline_cm": float(np.linalg.norm(positions[:, :3] - positions[:, :3].mean(0),
+                                                                axis=1).mean() * 100)}
+    run = Path(args.run)
+    path = Path(args.json) if args.json else (run if run.is_dir() else run.parent) / "policy_probe.json"
+    report = {"benchmark": "policy_probe", "run": str(args.run), "checkpoint": str(ckpt.get("path", args.run)),
+              "env_steps": ckpt.get("env_steps"), "task": cfg.env.task, "weights": args.weights,
+              "driver": args.driver, "frames": args.frames, "results": rows, "revision": git_revision(),
+              "machine": machine_info()}
+    atomic_write_json(path, report)
+    print(f"{args.run} ({cfg.env.task}, {report['env_steps']} env steps, {args.weights} actor): block position "
+          f"error of its own features (cm), {args.frames} frames per split, driver {args.driver}")
+    print("| split | error (cm) | predicting this split's mean (cm) |\n|---|---|---|")
+    for split, r in rows.items():
+        print(f"| {split} | {r['error_cm']:.1f} | {r['mean_baseline_cm']:.1f} |")
+    print(f"wrote {path}")
+    return report
+
+
+if __name__ == "__main__":
+    main()
