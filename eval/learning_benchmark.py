@@ -12,7 +12,9 @@ every TrainConfig / AgentConfig field is a flag here too, with the same names an
 existing --out directory is replaced (benchmarks rerun from scratch).
 
 Not a test: it prints a table and writes RUN/benchmark.json and RUN/curve.png, and
-eval/results/<name>.json.
+eval/results/<name>.json. A sitting stopped early (Ctrl-C, or a non-finite loss) still records its
+segment (steps, wall time, revision, machine) in RUN/benchmark.json, marked partial, so that the
+sittings of a resumed run all count; the final evaluation waits for a sitting that ends normally.
 """
 
 from __future__ import annotations
@@ -27,8 +29,9 @@ from robo_asym.config import TrainConfig, load_preset
 from robo_asym.evaluation import AgentPolicy, evaluate
 from robo_asym.evaluation.report import curve_chart, run_label, task_label
 from robo_asym.io import atomic_write_json, git_revision, machine_info
+from robo_asym.train.checkpoint import load_checkpoint
 from robo_asym.train.cli import parse as parse_train_args
-from robo_asym.train.loop import Trainer, read_metrics
+from robo_asym.train.loop import Trainer, TrainingStopped, read_metrics
 
 
 def curve_lines(rows: list[dict], config: dict) -> list[dict]:
@@ -96,17 +99,22 @@ def main(argv: list[str] | None = None) -> int:
                               resume=run.resume, result_name=bench.result_name)
     out = Path(args.out or args.resume)
     revision = git_revision()  # the code the run starts with, not whatever is checked out when it ends
-    trainer, summary, segments = train_segment(cfg, run, out, revision)
+    try:
+        trainer, summary, segments = train_segment(cfg, run, out, revision, args.result_name)
+    except TrainingStopped as exc:
+        print(f"learning_benchmark: {exc}; its segment is in {out / 'benchmark.json'} (partial: no final "
+              "evaluation)", file=sys.stderr)
+        return exc.exit_code
     report(trainer, summary, segments, args, out, revision)
     return 0
 
 
-def train_segment(cfg: TrainConfig | None, run: argparse.Namespace, out: Path,
-                  revision: str) -> tuple[Trainer, dict, list[dict]]:
+def train_segment(cfg: TrainConfig | None, run: argparse.Namespace, out: Path, revision: str,
+                  result_name: str | None = None) -> tuple[Trainer, dict, list[dict]]:
     """Train (a new run, or the next sitting of a resumed one): the trainer, its summary, all segments."""
-    segments = []
+    segments: list[dict] = []
+    previous = out / "benchmark.json"
     if run.resume:
-        previous = out / "benchmark.json"
         if previous.is_file():
             segments = json.loads(previous.read_text()).get("segments", [])
         trainer = Trainer(None, out, resume=True, total_steps=run.total_steps,
@@ -115,7 +123,21 @@ def train_segment(cfg: TrainConfig | None, run: argparse.Namespace, out: Path,
         trainer = Trainer(cfg, out, overwrite=True, progress=False)
     start_steps = trainer.env_steps
     t0 = time.time()
-    summary = trainer.run()
+    try:
+        summary = trainer.run()
+    except TrainingStopped:
+        # What the next sitting resumes from is the last checkpoint: its steps and updates end this segment
+        # (a second Ctrl-C loses the work after it, which the wall time still includes).
+        ckpt = load_checkpoint(trainer.latest_path) if trainer.latest_path.is_file() else None
+        end = {"to_env_steps": ckpt["env_steps"] if ckpt else start_steps,
+               "updates": ckpt["agent"]["num_updates"] if ckpt and "num_updates" in ckpt["agent"] else None}
+        segments.append({"from_env_steps": start_steps, **end, "train_wall_s": time.time() - t0,
+                         "stopped_by": "interrupted", "revision": revision, "machine": machine_info()})
+        kept = json.loads(previous.read_text()) if run.resume and previous.is_file() else {}
+        named = {"name": result_name} if result_name and "name" not in kept else {}
+        atomic_write_json(previous, {**kept, **named, "benchmark": "learning", "preset": run.preset,
+                                     "partial": True, "segments": segments})
+        raise
     segments.append({"from_env_steps": start_steps, "to_env_steps": trainer.env_steps,
                      "train_wall_s": time.time() - t0, "updates": summary["updates"],
                      "stopped_by": summary["stopped_by"], "revision": revision, "machine": machine_info()})
@@ -141,8 +163,9 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     demos += f"-rconv{agent.random_conv:g}" if agent.random_conv else ""
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"
     previous = out / "benchmark.json"
-    if args.resume and previous.is_file():  # a resumed run keeps the name it was given
-        name = json.loads(previous.read_text()).get("name", name)
+    given = json.loads(previous.read_text()).get("name") if args.resume and previous.is_file() else None
+    if given:  # a resumed run keeps the name it was given (a partial first sitting's --result-name too)
+        name = given
     elif args.result_name:
         name = args.result_name
     report = {
