@@ -150,7 +150,8 @@ def _gym_robotics_subprocess(task: str, image_size: int, seconds: float, seed: i
 
 def print_table(report: dict[str, Any]) -> str:
     r = report["results"]
-    rows = [("ours, train randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}", ">= 190")]
+    split = report.get("randomization", "train")
+    rows = [(f"ours, {split} randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}", ">= 190")]
     skipped = r.get("gymnasium_robotics_skipped")
     if skipped is None:
         rows += [

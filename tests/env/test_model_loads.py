@@ -66,7 +66,8 @@ def test_env_bench_measures_the_split_it_is_given_and_refuses_an_unknown_one(mon
     monkeypatch.setattr(env_bench, "unsupported_reason", lambda: "skipped in this test")
     report = env_bench.run_env_bench(task="reach", image_size=32, seconds=0.05, randomization="heldout-photo")
     assert made == ["heldout-photo", "heldout-photo"] and report["randomization"] == "heldout-photo"
-    assert "split=heldout-photo" in env_bench.print_table(report).splitlines()[0]
+    table = env_bench.print_table(report).splitlines()
+    assert "split=heldout-photo" in table[0] and table[1].startswith("ours, heldout-photo randomisation")
     made.clear()
     with pytest.raises(SystemExit, match=r"--randomization: unknown randomisation split 'nope'; valid: \["):
         cli.main(["bench", "env", "--randomization", "nope"])
