@@ -278,11 +278,16 @@ def main(argv: list[str] | None = None) -> dict:
     atomic_write_json(path, report)
     print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "
           f"in {t_train:.0f} s; {args.target} position error (cm):")
-    print("| tested on | error (cm) | predicting the mean (cm) |\n|---|---|---|")
-    for split, r in rows.items():
-        print(f"| {split} | {r['error_cm']:.1f} | {r['mean_baseline_cm']:.1f} |")
+    print_errors(rows, "tested on", "predicting the mean (cm)")
     print(f"wrote {path}")
     return report
+
+
+def print_errors(rows: dict, first: str, baseline: str) -> None:
+    """The markdown table of ``{split: {"error_cm", "mean_baseline_cm"}}`` rows."""
+    print(f"| {first} | error (cm) | {baseline} |\n|---|---|---|")
+    for split, r in rows.items():
+        print(f"| {split} | {r['error_cm']:.1f} | {r['mean_baseline_cm']:.1f} |")
 
 
 if __name__ == "__main__":

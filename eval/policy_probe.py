@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from perception_probe import DRIVERS, collect  # noqa: E402
+from perception_probe import DRIVERS, collect, print_errors  # noqa: E402
 
 from robo_asym.io import atomic_write_json, git_revision, machine_info  # noqa: E402
 
@@ -89,9 +89,7 @@ def main(argv: list[str] | None = None) -> dict:
     atomic_write_json(path, report)
     print(f"{args.run} ({cfg.env.task}, {report['env_steps']} env steps, {args.weights} actor): block position "
           f"error of its own features (cm), {args.frames} frames per split, driver {args.driver}")
-    print("| split | error (cm) | predicting this split's mean (cm) |\n|---|---|---|")
-    for split, r in rows.items():
-        print(f"| {split} | {r['error_cm']:.1f} | {r['mean_baseline_cm']:.1f} |")
+    print_errors(rows, "split", "predicting this split's mean (cm)")
     print(f"wrote {path}")
     return report
 
