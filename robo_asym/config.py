@@ -25,7 +25,8 @@ class TrainConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     """The training world: task, camera, image size, randomisation split and strengths, flicker. Its
-    obs_mode is derived from the agent (pixels unless no network reads images). In-run evaluation and
+    obs_mode is derived from the agent (percept for a percept actor; else pixels unless no network reads
+    images). In-run evaluation and
     `robo-asym eval` use the same world, with only the split changed."""
     total_steps: int = 100_000
     """Environment steps to train for (summed over all workers)."""
@@ -111,6 +112,12 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.env, EnvConfig):
             raise ValueError(f"env must be an EnvConfig, got {type(self.env).__name__}")
+        if self.agent.uses_percept_actor:
+            from robo_asym.envs.tasks import get_task
+
+            if not get_task(self.env.task).has_object:
+                raise ValueError(f"actor {self.agent.actor!r} reads the block's percept, and task {self.env.task!r} "
+                                 "has no object; choose push, pick_and_place or peek_push, or a pixel actor")
         if self.env.obs_mode != self.obs_mode:
             object.__setattr__(self, "env", self.env.replace(obs_mode=self.obs_mode))
         self._check_counts()
@@ -167,9 +174,10 @@ class TrainConfig:
 
     @property
     def obs_mode(self) -> str:
-        """pixels unless no network needs images (oracle actor with the state critic)."""
+        """percept for a percept actor (its history critic reads percept too); else pixels unless no network
+        needs images (oracle actor with the state critic)."""
         a = self.agent
-        return "pixels" if (a.uses_pixel_actor or a.uses_history_critic) else "state"
+        return "percept" if a.uses_percept_actor else "pixels" if a.reads_images else "state"
 
     @property
     def task(self) -> str:

@@ -21,12 +21,15 @@ PROPRIO = "proprio"
 DESIRED_GOAL = "desired_goal"
 ACHIEVED_GOAL = "achieved_goal"
 STATE = "state"
+PERCEPT = "percept"
 
-#: What the actor (and the deployed policy) may receive.
-ACTOR_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL)
+#: What the actor (and the deployed policy) may receive.  ``percept`` (``obs_mode="percept"`` only) is what a
+#: perfect detector of the block and the marker would give (:data:`PERCEPT_LAYOUT`): exact positions even where
+#: the gripper hides the block, but nothing the scene does not show (never peek_push's side before the reveal).
+ACTOR_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL, PERCEPT)
 #: Simulator-only quantities: critic inputs and auxiliary-loss targets.
 PRIVILEGED_KEYS: tuple[str, ...] = (STATE, ACHIEVED_GOAL)
-ALL_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL, STATE)
+ALL_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL, STATE, PERCEPT)
 
 GOAL_DIM = 3
 ACTION_DIM = 4
@@ -68,6 +71,21 @@ REACH_STATE_LAYOUT: dict[str, tuple[int, int]] = {
 }
 
 
+#: Layout of ``percept`` (``obs_mode="percept"``): what the camera shows of the scene besides the robot, as
+#: numbers, for tasks with an object.  On peek_push also the marker (visible) and its flag: the true pad's
+#: side (+1 / -1) while the gripper is above the marker (when the image shows the flag), 0 otherwise.
+PERCEPT_LAYOUT: dict[str, tuple[int, int]] = {"object_pos": (0, 3)}
+PEEK_PERCEPT_LAYOUT: dict[str, tuple[int, int]] = {**PERCEPT_LAYOUT, "marker_xy": (3, 5), "peek_flag": (5, 6)}
+
+
+def percept_layout(has_object: bool, peek: bool = False) -> dict[str, tuple[int, int]]:
+    """The ``percept`` layout of a task (``ValueError`` for reach: nothing but the robot to perceive)."""
+    if not has_object:
+        raise ValueError("obs_mode='percept' needs a task with an object (push, pick_and_place, peek_push); "
+                         "reach's actor has everything in proprio")
+    return PEEK_PERCEPT_LAYOUT if peek else PERCEPT_LAYOUT
+
+
 def state_layout(has_object: bool, peek: bool = False) -> dict[str, tuple[int, int]]:
     """The ``state`` layout of a task: PEEK_STATE_LAYOUT, OBJECT_STATE_LAYOUT or REACH_STATE_LAYOUT."""
     if peek and not has_object:
@@ -80,12 +98,14 @@ def state_dim(has_object: bool, peek: bool = False) -> int:
     return max(stop for _, stop in state_layout(has_object, peek).values())
 
 
-def obs_spec_for(has_object: bool, image_size: int | None, *, peek: bool = False) -> ObsSpec:
-    """The observation spec of a Fetch task; ``image_size=None`` for ``obs_mode="state"``."""
+def obs_spec_for(has_object: bool, image_size: int | None, *, peek: bool = False, percept: bool = False) -> ObsSpec:
+    """The observation spec of a Fetch task; ``image_size=None`` for ``obs_mode="state"`` and ``"percept"``
+    (``percept=True``: with the ``percept`` key)."""
     return ObsSpec(
         image_shape=(image_size, image_size, 3) if image_size else None,
         proprio_dim=PROPRIO_DIM,
         state_dim=state_dim(has_object, peek),
+        percept_dim=max(stop for _, stop in percept_layout(has_object, peek).values()) if percept else 0,
     )
 
 
@@ -93,7 +113,8 @@ def obs_spec_for(has_object: bool, image_size: int | None, *, peek: bool = False
 class ObsSpec:
     """Shapes of one environment's observation.
 
-    ``image_shape`` is ``None`` in ``obs_mode="state"``.
+    ``image_shape`` is ``None`` in ``obs_mode="state"`` and ``"percept"``; ``percept_dim`` is 0 (no
+    ``percept`` key) except in ``obs_mode="percept"``.
     """
 
     image_shape: tuple[int, int, int] | None
@@ -101,6 +122,7 @@ class ObsSpec:
     state_dim: int
     goal_dim: int = GOAL_DIM
     action_dim: int = ACTION_DIM
+    percept_dim: int = 0
 
     def shapes(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
         """Key -> (shape, dtype) for every key present."""
@@ -111,6 +133,8 @@ class ObsSpec:
         out[DESIRED_GOAL] = ((self.goal_dim,), np.dtype(np.float32))
         out[ACHIEVED_GOAL] = ((self.goal_dim,), np.dtype(np.float32))
         out[STATE] = ((self.state_dim,), np.dtype(np.float32))
+        if self.percept_dim:
+            out[PERCEPT] = ((self.percept_dim,), np.dtype(np.float32))
         return out
 
     def to_dict(self) -> dict:
@@ -120,6 +144,7 @@ class ObsSpec:
             "state_dim": self.state_dim,
             "goal_dim": self.goal_dim,
             "action_dim": self.action_dim,
+            **({"percept_dim": self.percept_dim} if self.percept_dim else {}),
         }
 
     @classmethod
@@ -131,6 +156,7 @@ class ObsSpec:
             state_dim=int(d["state_dim"]),
             goal_dim=int(d.get("goal_dim", GOAL_DIM)),
             action_dim=int(d.get("action_dim", ACTION_DIM)),
+            percept_dim=int(d.get("percept_dim", 0)),
         )
 
 
@@ -144,8 +170,10 @@ class ActorObs(NamedTuple):
     image: np.ndarray | None  # uint8 (..., H, W, 3) or None for state-only envs
     proprio: np.ndarray  # float32 (..., PROPRIO_DIM)
     desired_goal: np.ndarray  # float32 (..., 3)
+    percept: np.ndarray | None = None  # float32 (..., percept_dim) in obs_mode="percept", else None
 
 
 def actor_view(obs: Mapping[str, np.ndarray]) -> ActorObs:
     """Select the actor's keys from a full observation dict (the only sanctioned way)."""
-    return ActorObs(image=obs.get(IMAGE), proprio=obs[PROPRIO], desired_goal=obs[DESIRED_GOAL])
+    return ActorObs(image=obs.get(IMAGE), proprio=obs[PROPRIO], desired_goal=obs[DESIRED_GOAL],
+                    percept=obs.get(PERCEPT))

@@ -28,6 +28,7 @@ from robo_asym.algorithms.kinds import (
     ENCODER_PRECISIONS,
     HISTORY_CRITIC_KINDS,
     MAX_TILT_DEG,
+    PERCEPT_ACTOR_KINDS,
     PIXEL_ACTOR_KINDS,
     TILT_FOVY_DEG,
     ActorKind,
@@ -82,8 +83,11 @@ class AgentConfig:
 
     actor: ActorKind = "recurrent"
     """Actor kind: "recurrent" (CNN+proprio+goal+prev action -> GRU/LSTM -> MLP; deployable),
-    "frame-stack" (feed-forward over the last `frame_stack` frames; deployable), or "state"
-    (oracle on privileged state + goal, the state-based HER upper bound; never deployable)."""
+    "frame-stack" (feed-forward over the last `frame_stack` frames; deployable), "state"
+    (oracle on privileged state + goal, the state-based HER upper bound; never deployable), or
+    "recurrent-percept" (the recurrent actor on obs["percept"], what a perfect perception module reads off
+    the image, instead of a CNN: partial observability apart from perception, many times cheaper; its
+    history critic reads percept too; not exported)."""
     critic: CriticKind = "state"
     """Critic kind: "state" Q(s,g,a) (Pinto et al. 2018; cheapest, touches no image),
     "history-state" Q(h,s,g,a) (Baisero & Amato 2022; unbiased, own history encoder), or
@@ -311,15 +315,27 @@ class AgentConfig:
         if not self.svea_beta > 0:
             raise ValueError("AgentConfig.strong_aug_mode='svea' needs AgentConfig.svea_beta > 0 (the weight "
                              "of the random-convolution view); with 0 the second view costs compute for nothing")
-        if not (self.uses_pixel_actor or self.uses_history_critic):
+        if not self.reads_images:
             raise ValueError(f"AgentConfig.strong_aug_mode='svea' needs a network that reads images "
-                             f"(actor in {PIXEL_ACTOR_KINDS} or critic in {HISTORY_CRITIC_KINDS}); "
-                             f"actor {self.actor!r} and critic {self.critic!r} read none")
+                             f"(actor in {PIXEL_ACTOR_KINDS} or critic in {HISTORY_CRITIC_KINDS} beside a "
+                             f"non-percept actor); actor {self.actor!r} and critic {self.critic!r} read none "
+                             "(a history critic beside a percept actor reads percept)")
 
     @property
     def uses_pixel_actor(self) -> bool:
         """True for the deployable image-based actors (:data:`robo_asym.algorithms.kinds.PIXEL_ACTOR_KINDS`)."""
         return self.actor in PIXEL_ACTOR_KINDS
+
+    @property
+    def uses_percept_actor(self) -> bool:
+        """True for the actors that read ``percept`` (:data:`robo_asym.algorithms.kinds.PERCEPT_ACTOR_KINDS`);
+        a history critic beside one reads ``percept`` too, not images."""
+        return self.actor in PERCEPT_ACTOR_KINDS
+
+    @property
+    def reads_images(self) -> bool:
+        """Whether any network of this agent reads camera images (then the env renders)."""
+        return self.uses_pixel_actor or (self.uses_history_critic and not self.uses_percept_actor)
 
     @property
     def uses_history_critic(self) -> bool:

@@ -6,8 +6,8 @@ these, so building or printing a configuration (``robo-asym train --help``) neve
 
 A kind is defined by the inputs it reads: :data:`ACTOR_READS` and :data:`CRITIC_READS` are the one
 table each, and the derived tuples (:data:`PIXEL_ACTOR_KINDS`, :data:`HISTORY_CRITIC_KINDS`) follow from
-them. Each actor class declares the same facts (``reads_image``/``reads_state``); ``tests/unit/test_kinds.py``
-checks that :data:`robo_asym.networks.ACTOR_CLASSES` agrees with :data:`ACTOR_READS`.
+them. Each actor class declares the same facts (``reads_image``/``reads_state``/``reads_percept``);
+``tests/unit/test_kinds.py`` checks that :data:`robo_asym.networks.ACTOR_CLASSES` agrees with :data:`ACTOR_READS`.
 
 The module imports nothing (it lives here, not in :mod:`robo_asym.networks`, whose package imports torch).
 """
@@ -27,6 +27,7 @@ __all__ = [
     "HISTORY_CRITIC_KINDS",
     "MAX_TILT_DEG",
     "TILT_FOVY_DEG",
+    "PERCEPT_ACTOR_KINDS",
     "PIXEL_ACTOR_KINDS",
     "ActorKind",
     "ActorReads",
@@ -45,7 +46,7 @@ MAX_TILT_DEG = 30.0
 TILT_FOVY_DEG = 45.0
 
 #: Actor kinds (one class each in :data:`robo_asym.networks.ACTOR_CLASSES`).
-ActorKind = Literal["recurrent", "frame-stack", "state"]
+ActorKind = Literal["recurrent", "frame-stack", "state", "recurrent-percept"]
 ACTOR_KINDS: tuple[ActorKind, ...] = get_args(ActorKind)
 
 
@@ -54,6 +55,7 @@ class ActorReads(NamedTuple):
 
     image: bool  # camera images (then the actor has a CNN encoder)
     state: bool  # the privileged simulator state (never deployable then)
+    percept: bool = False  # obs["percept"]: what a perfect perception module reads off the image (no CNN)
 
 
 #: What each actor kind reads; the one table to extend with a new kind.
@@ -61,11 +63,16 @@ ACTOR_READS: dict[ActorKind, ActorReads] = {
     "recurrent": ActorReads(image=True, state=False),
     "frame-stack": ActorReads(image=True, state=False),
     "state": ActorReads(image=False, state=True),
+    "recurrent-percept": ActorReads(image=False, state=False, percept=True),
 }
 #: The deployable kinds: they read images and never the privileged state.
 PIXEL_ACTOR_KINDS: tuple[ActorKind, ...] = tuple(
     k for k in ACTOR_KINDS if ACTOR_READS[k].image and not ACTOR_READS[k].state
 )
+#: The kinds that read ``percept`` (``obs_mode="percept"``): history policies without the privileged state and
+#: without a CNN, for studying partial observability apart from perception (not exported for a robot: a
+#: real robot has no perfect perception module).
+PERCEPT_ACTOR_KINDS: tuple[ActorKind, ...] = tuple(k for k in ACTOR_KINDS if ACTOR_READS[k].percept)
 
 #: Critic kinds (see :mod:`robo_asym.networks.critics`).
 CriticKind = Literal["state", "history-state", "history"]
@@ -85,7 +92,7 @@ CRITIC_READS: dict[CriticKind, CriticReads] = {
     "history-state": CriticReads(history=True, state=True),
     "history": CriticReads(history=True, state=False),
 }
-#: The critic kinds that own a history encoder (and so read images).
+#: The critic kinds that own a history encoder (which reads images, or ``percept`` beside a percept actor).
 HISTORY_CRITIC_KINDS: tuple[CriticKind, ...] = tuple(k for k in CRITIC_KINDS if CRITIC_READS[k].history)
 
 #: Recurrent cell kinds (see :mod:`robo_asym.networks.recurrent`).

@@ -111,7 +111,7 @@ from robo_asym.networks import (
     random_shift,
     set_encoder_precision,
 )
-from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PROPRIO, STATE
+from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, STATE
 
 
 def weak_augment(image: Tensor, cfg: AgentConfig, generator: torch.Generator) -> Tensor:
@@ -350,10 +350,11 @@ class Learner:
     """
 
     def __init__(self, cfg: AgentConfig, policy: ActorPolicy) -> None:
-        if cfg.uses_history_critic and policy.obs_spec.image_shape is None:
+        if cfg.reads_images and cfg.uses_history_critic and policy.obs_spec.image_shape is None:
             raise ValueError(
                 f"critic {cfg.critic!r} needs images but obs_spec.image_shape is None; "
-                "use critic='state' for state-only environments"
+                "use critic='state' for state-only environments (or a percept actor, whose history critic "
+                "reads obs['percept'])"
             )
         self.cfg = cfg
         self.policy = policy
@@ -361,7 +362,9 @@ class Learner:
         self.policy_delay = cfg.policy_delay if cfg.algo == "td3" else 1
         self.target_noise = cfg.target_noise if cfg.algo == "td3" else 0.0
         self.uses_aux = policy.actor.reads_image and cfg.aux_weight > 0
-        self.needs_images = policy.actor.reads_image or CRITIC_READS[cfg.critic].history
+        # A history critic reads what the actor perceives: images, or percept beside a percept actor.
+        self.needs_images = cfg.reads_images
+        self.needs_percept = policy.actor.reads_percept
         self.needs_state = policy.actor.reads_state or CRITIC_READS[cfg.critic].state
         self.num_updates = 0
         self.num_actor_updates = 0
@@ -381,11 +384,12 @@ class Learner:
         cfg, spec, device = self.cfg, self.policy.obs_spec, self.policy.device
         history: HistoryEncoder | None = None
         if CRITIC_READS[cfg.critic].history:
+            percept = self.policy.actor.reads_percept  # then c_t reads percept_t where the CNN's z_t would be
             history = HistoryEncoder(
-                None if cfg.critic_share_actor_encoder else spec.image_shape,
+                None if cfg.critic_share_actor_encoder or percept else spec.image_shape,
                 spec.proprio_dim, spec.action_dim, core=cfg.core, rnn_hidden_dim=cfg.rnn_hidden_dim,
                 encoder_channels=cfg.encoder_channels, encoder_strides=cfg.encoder_strides,
-                feature_dim=cfg.feature_dim, encoder_head=cfg.encoder_head,
+                feature_dim=spec.percept_dim if percept else cfg.feature_dim, encoder_head=cfg.encoder_head,
             )
         critic = Critic(cfg.critic, self.num_q, spec.state_dim, spec.goal_dim, spec.action_dim, cfg.mlp_hidden, history)
         critic.to(device)
@@ -415,6 +419,10 @@ class Learner:
             if augment and cfg.random_conv > 0 and cfg.strong_aug_mode == "all":
                 image = random_conv(image, cfg.random_conv, self.policy.generator)
             picked[IMAGE] = image
+        if self.needs_percept:
+            if PERCEPT not in obs:
+                raise ValueError("this agent's networks need obs['percept'] (B, S+1, Dp): obs_mode='percept'")
+            picked[PERCEPT] = obs[PERCEPT]
         if self.needs_state:
             if STATE not in obs:
                 raise ValueError(f"this agent (actor {cfg.actor!r}, critic {cfg.critic!r}) needs obs['state']")
@@ -455,7 +463,11 @@ class Learner:
         return SequenceInputs(image=torch.cat([clean.image, strong]), **views)
 
     def _critic_pixels(self, seq: SequenceInputs, online: bool, actor_features: Tensor | None, stop: int) -> Tensor:
-        """What the (online or target) history encoder reads: images, or shared actor features."""
+        """What the (online or target) history encoder reads: images, shared actor features, or percept."""
+        if self.needs_percept:
+            if seq.percept is None:
+                raise ValueError("obs['percept'] is required by this agent configuration but missing")
+            return seq.percept[:, :stop]
         if seq.image is None:
             raise ValueError("obs['image'] is required by this agent configuration but missing")
         if not self.cfg.critic_share_actor_encoder:
@@ -672,7 +684,7 @@ class Learner:
         history = self.critic.history
         if history is not None and history.owns_encoder:  # target critic CNN, online critic with burn-in
             counts += [unroll_images(b, t1, t1, False), unroll_images(online_b, s, burn_in, True)]
-        elif history is not None and not update_actor:
+        elif history is not None and actor.reads_image and not update_actor:
             counts.append((online_b * s, 0))  # the online actor's CNN, without gradient, for the critic
         return {"forward_only": sum(f for f, _ in counts), "forward_backward": sum(g for _, g in counts)}
 

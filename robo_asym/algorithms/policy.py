@@ -42,6 +42,7 @@ from robo_asym.networks import (
     ActorOutput,
     ExportedPixelActor,
     FrameStackPixelActor,
+    RecurrentPerceptActor,
     RecurrentPixelActor,
     RunningNormalizer,
     SequenceActor,
@@ -50,7 +51,7 @@ from robo_asym.networks import (
     init_weights_,
     set_encoder_precision,
 )
-from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PROPRIO, STATE, ObsSpec
+from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, STATE, ObsSpec
 
 
 class AgentHidden(NamedTuple):
@@ -82,6 +83,10 @@ ACTOR_BUILDERS: dict[ActorKind, Callable[[AgentConfig, ObsSpec], SequenceActor]]
         frame_stack=cfg.frame_stack, mlp_hidden=cfg.mlp_hidden, **_encoder_kwargs(cfg),
     ),
     "state": lambda cfg, spec: StateActor(spec.state_dim, spec.goal_dim, spec.action_dim, cfg.mlp_hidden),
+    "recurrent-percept": lambda cfg, spec: RecurrentPerceptActor(
+        spec.percept_dim, spec.proprio_dim, spec.goal_dim, spec.action_dim,
+        core=cfg.core, rnn_hidden_dim=cfg.rnn_hidden_dim, mlp_hidden=cfg.mlp_hidden,
+    ),
 }
 
 
@@ -93,7 +98,11 @@ ACTOR_ARCHITECTURE_FIELDS: dict[ActorKind, tuple[str, ...]] = {
     "recurrent": ("core", "rnn_hidden_dim", "mlp_hidden", *_ENCODER_FIELDS, "norm_clip", "norm_eps"),
     "frame-stack": ("frame_stack", "mlp_hidden", *_ENCODER_FIELDS, "norm_clip", "norm_eps"),
     "state": ("mlp_hidden", "norm_clip", "norm_eps"),
+    "recurrent-percept": ("core", "rnn_hidden_dim", "mlp_hidden", "norm_clip", "norm_eps"),
 }
+#: Per actor kind, the observation shape besides proprio, goal and action that its weights depend on.
+_ACTOR_SHAPE: dict[ActorKind, str] = {"recurrent": "image_shape", "frame-stack": "image_shape", "state": "state_dim",
+                                      "recurrent-percept": "percept_dim"}
 
 
 def actor_mismatch(a: AgentConfig, a_spec: ObsSpec, b: AgentConfig, b_spec: ObsSpec) -> list[str]:
@@ -103,7 +112,7 @@ def actor_mismatch(a: AgentConfig, a_spec: ObsSpec, b: AgentConfig, b_spec: ObsS
         return [f"actor: {a.actor!r} vs {b.actor!r}"]
     out = [f"{name}: {getattr(a, name)!r} vs {getattr(b, name)!r}" for name in ACTOR_ARCHITECTURE_FIELDS[a.actor]
            if getattr(a, name) != getattr(b, name)]
-    shapes = ("proprio_dim", "goal_dim", "action_dim") + (("state_dim",) if a.actor == "state" else ("image_shape",))
+    shapes = ("proprio_dim", "goal_dim", "action_dim", _ACTOR_SHAPE[a.actor])
     out += [f"{name}: {getattr(a_spec, name)!r} vs {getattr(b_spec, name)!r}" for name in shapes
             if getattr(a_spec, name) != getattr(b_spec, name)]
     return out
@@ -153,6 +162,9 @@ class ActorPolicy:
                 f"actor {cfg.actor!r} needs images but obs_spec.image_shape is None; "
                 "use actor='state' for state-only environments"
             )
+        if cfg.uses_percept_actor and not obs_spec.percept_dim:
+            raise ValueError(f"actor {cfg.actor!r} reads obs['percept'] but obs_spec.percept_dim is 0; "
+                             "make the env with obs_mode='percept'")
         self.cfg = cfg
         self.obs_spec = obs_spec
         self.device = torch.device(device)
@@ -165,6 +177,8 @@ class ActorPolicy:
                 PROPRIO: RunningNormalizer(obs_spec.proprio_dim, **norm),
                 "goal": RunningNormalizer(obs_spec.goal_dim, **norm),
                 STATE: RunningNormalizer(obs_spec.state_dim, **norm),
+                # only in obs_mode="percept", so that other runs' checkpoints keep their keys
+                **({PERCEPT: RunningNormalizer(obs_spec.percept_dim, **norm)} if obs_spec.percept_dim else {}),
             }).to(self.device)
             self.actor: SequenceActor = ACTOR_BUILDERS[cfg.actor](cfg, obs_spec)
             self.actor.to(self.device)
@@ -185,21 +199,28 @@ class ActorPolicy:
     def state_norm(self) -> RunningNormalizer:
         return self.normalizers[STATE]  # type: ignore[return-value]
 
+    @property
+    def percept_norm(self) -> RunningNormalizer | None:
+        """The percept normaliser (None unless ``obs_spec.percept_dim``)."""
+        return self.normalizers[PERCEPT] if PERCEPT in self.normalizers else None  # type: ignore[return-value]
+
     def update_normalizers(self, episode_obs: Mapping[str, np.ndarray]) -> None:
         """Merge an episode's (or a batch of episodes') observations into the running stats.
 
         ``episode_obs``: key -> ``(..., dim)`` arrays.  ``proprio`` updates the proprio
         normaliser, ``desired_goal`` and ``achieved_goal`` both update the goal normaliser
-        (achieved goals are HER's relabelling candidates), ``state`` the state normaliser.
-        Other keys (``image``) are ignored.
+        (achieved goals are HER's relabelling candidates), ``state`` the state normaliser,
+        ``percept`` the percept normaliser (obs_mode="percept").  Other keys (``image``) are ignored.
         """
         routes = ((PROPRIO, self.proprio_norm), (DESIRED_GOAL, self.goal_norm),
                   (ACHIEVED_GOAL, self.goal_norm), (STATE, self.state_norm))
+        if self.percept_norm is not None:
+            routes += ((PERCEPT, self.percept_norm),)
         used = [key for key, _ in routes if key in episode_obs]
         if not used:
             raise ValueError(
                 f"update_normalizers got keys {sorted(episode_obs)}; expected some of "
-                f"{[PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL, STATE]}"
+                f"{[key for key, _ in routes]}"
             )
         for key, norm in routes:
             if key in episode_obs:
@@ -208,9 +229,11 @@ class ActorPolicy:
     def sequence_inputs(self, obs: Mapping[str, Tensor], prev_action: Tensor, first: Tensor) -> SequenceInputs:
         """Normalised network inputs from raw ``(B, T, ...)`` tensors; keys absent from ``obs`` stay None.
 
-        ``image`` passes through (uint8); ``proprio``, ``desired_goal`` and ``state`` are normalised.
+        ``image`` passes through (uint8); ``proprio``, ``desired_goal``, ``state`` and ``percept`` are normalised.
         """
-        state, proprio = obs.get(STATE), obs.get(PROPRIO)
+        state, proprio, percept = obs.get(STATE), obs.get(PROPRIO), obs.get(PERCEPT)
+        if percept is not None and self.percept_norm is None:
+            raise ValueError("obs['percept'] given, but this policy's obs_spec has no percept (percept_dim 0)")
         return SequenceInputs(
             image=obs.get(IMAGE),
             proprio=None if proprio is None else self.proprio_norm(proprio),
@@ -218,6 +241,7 @@ class ActorPolicy:
             state=None if state is None else self.state_norm(state),
             prev_action=prev_action,
             first=first,
+            percept=None if percept is None else self.percept_norm(percept),  # type: ignore[misc]
         )
 
     # ------------------------------------------------------------------ acting
@@ -331,10 +355,10 @@ class ActorPolicy:
         """
         actor = self.actor_weights(weights)
         if self.cfg.actor not in PIXEL_ACTOR_KINDS:
-            raise ValueError(
-                f"actor {self.cfg.actor!r} reads privileged state and cannot be exported; "
-                f"exportable actors: {PIXEL_ACTOR_KINDS}"
-            )
+            why = ("reads obs['percept'], a perfect perception module's output that no real robot has"
+                   if self.cfg.uses_percept_actor else "reads privileged state")
+            raise ValueError(f"actor {self.cfg.actor!r} {why}, and cannot be exported; "
+                             f"exportable actors: {PIXEL_ACTOR_KINDS}")
         exported = ExportedPixelActor(
             set_encoder_precision(copy.deepcopy(actor), "float32"),  # type: ignore[arg-type]
             copy.deepcopy(self.proprio_norm),

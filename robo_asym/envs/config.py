@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-OBS_MODES: tuple[str, ...] = ("pixels", "state")
+OBS_MODES: tuple[str, ...] = ("pixels", "state", "percept")
 
 
 def _finite_at_least_zero(name: str, value: Any) -> float:
@@ -51,7 +51,9 @@ class EnvConfig:
     flicker: float = 0.0
     """Probability per step that the actor's image is blanked (partial observability)."""
     obs_mode: str = "pixels"
-    """pixels (image + proprio + goals + state) or state (no image). Training derives it from the agent."""
+    """pixels (image + proprio + goals + state), state (no image) or percept (no image; ``percept``, what a
+    perfect perception module would read off the image: tasks with an object only). Training derives it
+    from the agent."""
 
     def __post_init__(self) -> None:
         from robo_asym.envs.tasks import get_task
@@ -63,6 +65,11 @@ class EnvConfig:
         get_split(self.randomization)
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"unknown obs_mode {self.obs_mode!r}; valid: {list(OBS_MODES)}")
+        if self.obs_mode == "percept":
+            from robo_asym.specs import percept_layout
+
+            task = get_task(self.task)
+            percept_layout(task.has_object, task.peek is not None)  # reach: a clear error
         size = self.image_size
         if isinstance(size, bool) or not isinstance(size, int) or not 16 <= size <= 1024:
             raise ValueError(f"image_size must be a whole number in 16..1024, got {size!r}")

@@ -1,6 +1,7 @@
 """The Gymnasium environment: randomised Fetch manipulation with an actor/critic observation split.
 
-Observation (``obs_mode="pixels"``; ``"state"`` drops ``image``)::
+Observation (``obs_mode="pixels"``; ``"state"`` drops ``image``; ``"percept"`` drops it and adds ``percept``,
+what a perfect detector of the block and the marker would give, layout ``specs.PERCEPT_LAYOUT``)::
 
     image          uint8 (H, W, 3)   actor's camera (front by default); the goal is never drawn
     proprio        float32 (10,)     gripper pos, gripper vel * dt, finger pos, finger vel * dt
@@ -126,6 +127,9 @@ class FetchEnv(gym.Env):
         self.peek_side = 0.0
         self.marker_xy = np.zeros(2)
         self.revealed = False
+        self._ever_revealed = False  # peek_push: the actor saw the flag at some step of this episode
+        self._max_lift = 0.0  # the block centre's highest point above its resting height, this episode
+        self._max_grasped_lift = 0.0  # the same, at steps where both fingers touch the block
         self.domain: DomainSample | None = None
         self._steps = 0
         self._last_image: np.ndarray | None = None
@@ -157,6 +161,10 @@ class FetchEnv(gym.Env):
             if self.task.has_object
             else -1
         )
+        geom = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
+        #: Geoms of the two finger pads and of the block (-1 without an object): a grasp is both fingers on it.
+        self._finger_geoms = tuple(geom(f"robot0:{s}_gripper_finger_link") for s in "rl")
+        self._obj_geom = geom("object0") if self.task.has_object else -1
         if self.peek is not None:
             body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "peek_marker")
             self._marker_mocap = int(m.body_mocapid[body])
@@ -178,7 +186,7 @@ class FetchEnv(gym.Env):
         )
 
     def _build_spaces(self) -> None:
-        self.obs_spec = self.task.obs_spec(self.image_size if self.obs_mode == "pixels" else None)
+        self.obs_spec = self.task.obs_spec_for_mode(self.obs_mode, self.image_size)
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
         obs_spaces: dict[str, spaces.Space] = {}
         if self.obs_mode == "pixels":
@@ -187,6 +195,8 @@ class FetchEnv(gym.Env):
         obs_spaces[specs.DESIRED_GOAL] = box(3)
         obs_spaces[specs.ACHIEVED_GOAL] = box(3)
         obs_spaces[specs.STATE] = box(self.obs_spec.state_dim)
+        if self.obs_spec.percept_dim:
+            obs_spaces[specs.PERCEPT] = box(self.obs_spec.percept_dim)
         self.observation_space = spaces.Dict(obs_spaces)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(specs.ACTION_DIM,), dtype=np.float32)
 
@@ -259,6 +269,7 @@ class FetchEnv(gym.Env):
         self._place_distractors(block_xy)
         mujoco.mj_forward(m, d)
         self._steps = 0
+        self._ever_revealed, self._max_lift, self._max_grasped_lift = False, 0.0, 0.0
         obs = self._observe()
         return obs, {"is_success": self._success(obs), "domain": dict(self.domain.summary), "flicker": self._flickered}
 
@@ -369,6 +380,41 @@ class FetchEnv(gym.Env):
         if self.renderer is not None:
             self.renderer.close()
 
+    def episode_events(self) -> dict[str, float]:
+        """What the episode did so far besides succeed (evaluation reads it at the end; metres, or 0/1 flags).
+
+        Tasks with an object: ``max_lift_m`` and ``final_lift_m``, the block centre's highest and current
+        height above where it rests on the table (a tipped or knocked block counts too). pick_and_place also
+        ``goal_height_m``, the goal's height above that (0: a table goal), ``max_grasped_lift_m``, the highest
+        lift at a step where both fingers touched the block, and ``held`` (1: both touch it now). peek_push
+        also ``peeked`` (1: the actor's input showed the flag at some step: the gripper was above the marker
+        and the step was not flickered) and ``decoy`` (1: the block is within the success threshold of the pad
+        that does not count: the 50/50 gamble lost).
+        """
+        if not self.task.has_object:
+            return {}
+        block = self.data.site_xpos[self._obj_site]
+        out = {"max_lift_m": self._max_lift, "final_lift_m": float(block[2] - self.height_offset)}
+        if self.task.gripper_actuated:
+            out["goal_height_m"] = float(self.goal[2] - self.height_offset)
+            out["max_grasped_lift_m"] = self._max_grasped_lift
+            out["held"] = float(self._grasped())
+        if self.peek is not None:
+            decoy = self.goal - self.goal_offset  # goal is desired_goal: the pads' midpoint
+            out["peeked"] = float(self._ever_revealed)
+            out["decoy"] = float(np.linalg.norm(block - decoy) < self.task.distance_threshold)
+        return out
+
+    def _grasped(self) -> bool:
+        """Whether both fingers touch the block now (MuJoCo's contacts of the last step)."""
+        d, obj = self.data, self._obj_geom
+        touching = set()
+        for c in d.contact[: d.ncon]:
+            pair = (int(c.geom1), int(c.geom2))
+            if obj in pair:
+                touching.add(pair[1] if pair[0] == obj else pair[0])
+        return all(f in touching for f in self._finger_geoms)
+
     # ------------------------------------------------------------------ observation
     def _success(self, obs: Mapping[str, np.ndarray]) -> float:
         d = np.linalg.norm(obs[specs.ACHIEVED_GOAL].astype(np.float64) - self.goal)
@@ -398,6 +444,10 @@ class FetchEnv(gym.Env):
             if self.peek is not None:
                 parts += [[self.peek_side], self.marker_xy]
                 self._update_reveal(grip_pos)
+            lift = float(obj_pos[2] - self.height_offset)
+            self._max_lift = max(self._max_lift, lift)
+            if self.task.gripper_actuated and self._grasped():
+                self._max_grasped_lift = max(self._max_grasped_lift, lift)
             state = np.concatenate(parts)
             achieved = obj_pos - self.goal_offset
         else:
@@ -407,11 +457,27 @@ class FetchEnv(gym.Env):
         self._flickered = False
         if self.obs_mode == "pixels":
             obs[specs.IMAGE] = self._actor_image()
+        elif self.obs_mode == "percept":
+            obs[specs.PERCEPT] = self._percept(obj_pos)
+        # the flag counts as seen where the actor's input showed it: not on a flickered (blank) step
+        self._ever_revealed |= self.revealed and not self._flickered
         obs[specs.PROPRIO] = proprio
         obs[specs.DESIRED_GOAL] = self.goal.astype(np.float32)
         obs[specs.ACHIEVED_GOAL] = achieved.astype(np.float32)
         obs[specs.STATE] = state.astype(np.float32)
         return obs
+
+    def _percept(self, obj_pos: np.ndarray) -> np.ndarray:
+        """``obs_mode="percept"``: what the image shows, as numbers (:data:`robo_asym.specs.PERCEPT_LAYOUT`);
+        all zeros on a flickered step, like the blank image."""
+        parts = [obj_pos]
+        if self.peek is not None:
+            parts += [self.marker_xy, [self.peek_side if self.revealed else 0.0]]
+        percept = np.concatenate(parts).astype(np.float32)
+        if self.flicker > 0 and self._domain_rng.random() < self.flicker:
+            self._flickered = True
+            percept[:] = 0.0
+        return percept
 
     def _actor_image(self) -> np.ndarray:
         rng = self._domain_rng

@@ -57,9 +57,14 @@ class TaskSpec:
     def gripper_actuated(self) -> bool:
         return not self.block_gripper
 
-    def obs_spec(self, image_size: int | None) -> specs.ObsSpec:
-        """This task's observation spec; ``image_size=None`` for ``obs_mode="state"``."""
-        return specs.obs_spec_for(self.has_object, image_size, peek=self.peek is not None)
+    def obs_spec(self, image_size: int | None, percept: bool = False) -> specs.ObsSpec:
+        """This task's observation spec; ``image_size=None`` for ``obs_mode="state"`` (and ``"percept"``,
+        with ``percept=True``)."""
+        return specs.obs_spec_for(self.has_object, image_size, peek=self.peek is not None, percept=percept)
+
+    def obs_spec_for_mode(self, obs_mode: str, image_size: int) -> specs.ObsSpec:
+        """The observation spec of this task's env in ``obs_mode`` (``image_size`` counts for pixels only)."""
+        return self.obs_spec(image_size if obs_mode == "pixels" else None, percept=obs_mode == "percept")
 
 
 _ROBOT_QPOS = {"robot0:slide0": (0.405,), "robot0:slide1": (0.48,), "robot0:slide2": (0.0,)}

@@ -266,8 +266,9 @@ def _load_runs(targets: Sequence[str], weights: list[str] | None, overrides: dic
             continue
         # missing / corrupt / foreign / incompatible checkpoints fail here, before any episode
         agent, cfg, ckpt = load_agent(t)
-        pixels = cfg.obs_mode == "pixels" or record
-        env = cfg.env.replace(obs_mode="pixels" if pixels else "state", **overrides)
+        # a recording shows the camera image, except for a percept actor (a pixel env has no percept)
+        mode = cfg.obs_mode if cfg.obs_mode != "state" else "pixels" if record else "state"
+        env = cfg.env.replace(obs_mode=mode, **overrides)
         run_weights = weights or [cfg.eval_weights]
         for w in run_weights:
             name = (Path(t).name or t) + (f":{w}" if len(run_weights) > 1 else "")
@@ -430,6 +431,8 @@ def execute(plan: EvalPlan) -> int:
 
 def _split_rows(plan: EvalPlan, recorder, ray_eval=None) -> dict[str, Any]:
     """The eval.json report: every entry on every split, each in its own world with that split."""
+    from robo_asym.evaluation.core import events_line
+
     report: dict[str, Any] = {"seed": plan.seed, "episodes": plan.episodes, "overrides": plan.overrides,
                               "revision": git_revision(), "runs": {}}
     for e in plan.entries:
@@ -440,8 +443,10 @@ def _split_rows(plan: EvalPlan, recorder, ray_eval=None) -> dict[str, Any]:
                 recorder.set_source(run=e.name, weights=e.target.weights if e.target else "expert", split=split)
             results[split] = r = _run_one(e, env, plan, recorder, plan.rerun_episodes, ray_eval)
             envs[split] = env.to_dict()
+            events = events_line(r)
             print(f"{e.name:>24} {split:>8}: success {r['success_rate']:.2f} "
-                  f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m")
+                  f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m"
+                  + (f"  ({events})" if events else ""))
         report["runs"][e.name] = {"checkpoint": e.target and e.target.path, "weights": e.target and e.target.weights,
                                   "config": e.config, "env": envs, "splits": results}
     if len(plan.entries) == 1:

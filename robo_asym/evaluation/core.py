@@ -167,11 +167,13 @@ def _run_episode(
         done = term or trunc
     if recording is not None:
         recording.end(q_fn)
+    events = getattr(getattr(env, "unwrapped", env), "episode_events", None)  # another simulator may lack it
     return {
         "seed": seed,
         "success": float(info["is_success"]),
         "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
         "return": ret,
+        **(events() if events is not None else {}),
     }
 
 
@@ -198,11 +200,38 @@ class _EpisodeRecording:
             self.recorder.log_critic_values(np.asarray(q).reshape(-1))
         self.recorder.end_episode()
 
+#: A block whose centre is this far above its resting height is off the table (pick failure modes).
+LIFTED_M = 0.01
+#: A block whose centre ends this far below its resting height fell off the table.
+OFF_TABLE_M = -0.05
+#: The 0/1 episode events (``FetchEnv.episode_events``) reported as rates: peek_push's.
+RATE_EVENTS = ("peeked", "decoy")
+#: How a failed pick_and_place episode ended (:func:`pick_failure`).
+PICK_FAILURES = ("never_lifted", "dropped", "held_off_target", "off_table")
+
+
+def pick_failure(row: Mapping[str, Any]) -> str | None:
+    """How a pick_and_place episode failed (None: it succeeded, or the row is not pick's), from its episode
+    events: ``off_table`` (the block ended below the table top: knocked off), ``never_lifted`` (never
+    LIFTED_M off the table while both fingers touched it: no grasp, or one that never lifted it; a block
+    tipped or bounced without a grasp counts here), ``held_off_target`` (both fingers on it at the end,
+    away from the goal: the wrong place or height) or ``dropped`` (lifted in a grasp, then let go)."""
+    if row["success"] or "goal_height_m" not in row:
+        return None
+    if row["final_lift_m"] < OFF_TABLE_M:
+        return "off_table"
+    if row["max_grasped_lift_m"] < LIFTED_M:
+        return "never_lifted"
+    return "held_off_target" if row["held"] else "dropped"
+
+
 def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
-    """Aggregate per-episode rows (success, final_distance, return) into the report fields."""
+    """Aggregate per-episode rows (success, final_distance, return) into the report fields; with
+    peek_push's events their rates (``peeked``, ``decoy``: :data:`RATE_EVENTS`), and with pick's the
+    failed episodes by :func:`pick_failure` (``failures``: counts) and the goals in the air (``in_air``)."""
     n = len(rows)
     k = int(round(sum(r["success"] for r in rows)))
-    return {
+    out: dict[str, Any] = {
         "success_rate": k / n,
         "ci95": list(wilson_interval(k, n)),
         "episodes": n,
@@ -211,3 +240,23 @@ def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
         "mean_return": float(np.mean([r["return"] for r in rows])),
         "seed": seed,
     }
+    for name in RATE_EVENTS:
+        if all(name in r for r in rows):
+            out[f"{name}_rate"] = float(np.mean([r[name] for r in rows]))
+    if all("goal_height_m" in r for r in rows):
+        modes = [pick_failure(r) for r in rows]
+        out["failures"] = {m: modes.count(m) for m in PICK_FAILURES}
+        in_air = [r["goal_height_m"] >= LIFTED_M for r in rows]
+        out["in_air"] = {"episodes": int(sum(in_air)),
+                         "successes": int(sum(r["success"] for r, a in zip(rows, in_air) if a))}
+    return out
+
+
+def events_line(result: Mapping[str, Any]) -> str:
+    """The task events of a :func:`summarise` result as a short text (empty without any)."""
+    parts = [f"{name} {result[f'{name}_rate']:.2f}" for name in RATE_EVENTS if f"{name}_rate" in result]
+    if "failures" in result:
+        f, air = result["failures"], result["in_air"]
+        failed = ", ".join(f"{m.replace('_', ' ')} {f[m]}" for m in PICK_FAILURES)
+        parts.append(f"failed: {failed}; in-air goals {air['successes']}/{air['episodes']}")
+    return "; ".join(parts)

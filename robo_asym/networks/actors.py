@@ -27,6 +27,11 @@ the features are stacked (late fusion) rather than stacking raw frames as channe
 training sequence of ``T`` frames costs ``T + k - 1`` encoder images instead of ``k * T``.
 ``hidden = (frames uint8 (B, k, H, W, 3), proprio (B, k, P))``, newest last.
 
+``RecurrentPerceptActor`` (the recurrent actor without its CNN, for partial observability apart from
+perception): ``x_t = [percept_t, proprio_t, g_t, first_t ? 0 : a_{t-1}]``, then the same core and head.
+``percept`` is what a perfect perception module would read off the image (``obs_mode="percept"``,
+:data:`robo_asym.specs.PERCEPT_LAYOUT`): never the privileged state.
+
 ``StateActor`` (the state-based HER upper bound, Andrychowicz et al. 2017):
 ``a_t = tanh(MLP([s_t, g_t]))``; privileged, never exported for a real robot.
 
@@ -50,7 +55,7 @@ from robo_asym.algorithms.kinds import ActorKind, CoreKind, EncoderHead
 from robo_asym.networks.encoders import ConvEncoder, mlp
 from robo_asym.networks.normalizer import RunningNormalizer
 from robo_asym.networks.recurrent import RecurrentCore
-from robo_asym.specs import DESIRED_GOAL, IMAGE, PROPRIO, STATE, actor_view
+from robo_asym.specs import DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, STATE, actor_view
 
 ActorHidden = tuple[Tensor, ...]
 
@@ -68,6 +73,7 @@ class SequenceInputs(NamedTuple):
     state: Tensor | None  # (B, T, D) normalised privileged state
     prev_action: Tensor  # (B, T, A): a_{t-1}
     first: Tensor  # (B, T) bool: episode starts
+    percept: Tensor | None = None  # (B, T, Dp) normalised percept (obs_mode="percept")
 
     def window(self, start: int, stop: int) -> SequenceInputs:
         """Frames ``[start, stop)`` of every field (views)."""
@@ -117,6 +123,8 @@ class SequenceActor(nn.Module):
     reads_image: ClassVar[bool] = False
     #: Whether the actor reads the privileged state (never deployable then).
     reads_state: ClassVar[bool] = False
+    #: Whether the actor reads ``percept`` (a perfect perception module's output; not exported).
+    reads_percept: ClassVar[bool] = False
 
     @staticmethod
     def select_obs(obs: Mapping[str, Any]) -> dict[str, Any]:
@@ -141,27 +149,42 @@ class SequenceActor(nn.Module):
         return 0
 
 
-class PixelActor(SequenceActor):
+class ViewActor(SequenceActor):
+    """Base of the actors on the actor view (:func:`robo_asym.specs.actor_view`): one sense (``image`` or
+    ``percept``, the :attr:`sense` key, which is also the field's name in ActorObs and SequenceInputs),
+    ``proprio``, ``desired_goal`` and the previous action; never the state."""
+
+    #: The sense this kind reads besides proprio and the goal.
+    sense: ClassVar[str]
+    #: Shape of one step of it, and where it comes from, for error messages.
+    sense_hint: ClassVar[str]
+
+    @classmethod
+    def select_obs(cls, obs: Mapping[str, Any]) -> dict[str, Any]:
+        """:func:`robo_asym.specs.actor_view` of ``obs``: the sense, ``proprio`` and ``desired_goal``."""
+        view = actor_view(obs)
+        sensed = getattr(view, cls.sense)
+        if sensed is None:
+            raise ValueError(f"a {cls.sense} actor needs obs[{cls.sense!r}] {cls.sense_hint}")
+        return {cls.sense: sensed, PROPRIO: view.proprio, DESIRED_GOAL: view.desired_goal}
+
+    def read_inputs(self, seq: SequenceInputs) -> tuple[Tensor, ...]:
+        """``(sense, proprio, desired_goal, prev_action)`` of ``seq``."""
+        sensed = getattr(seq, self.sense)
+        if sensed is None or seq.proprio is None:
+            raise ValueError(f"a {self.sense} actor needs {self.sense} (B, T, ...) and proprio (B, T, P) inputs")
+        return sensed, seq.proprio, seq.goal, seq.prev_action
+
+
+class PixelActor(ViewActor):
     """Base of the deployable pixel actors: a single-step :meth:`act` over ``forward``.
 
     Reads ``(image, proprio, desired_goal, prev_action)``: the actor view, never the state.
     """
 
     reads_image: ClassVar[bool] = True
-
-    @staticmethod
-    def select_obs(obs: Mapping[str, Any]) -> dict[str, Any]:
-        """:func:`robo_asym.specs.actor_view` of ``obs``: ``image``, ``proprio``, ``desired_goal``."""
-        view = actor_view(obs)
-        if view.image is None:
-            raise ValueError("a pixel actor needs obs['image'] (B, H, W, 3)")
-        return {IMAGE: view.image, PROPRIO: view.proprio, DESIRED_GOAL: view.desired_goal}
-
-    def read_inputs(self, seq: SequenceInputs) -> tuple[Tensor, ...]:
-        """``(image, proprio, desired_goal, prev_action)`` of ``seq``."""
-        if seq.image is None or seq.proprio is None:
-            raise ValueError("a pixel actor needs image (B, T, H, W, 3) and proprio (B, T, P) inputs")
-        return seq.image, seq.proprio, seq.goal, seq.prev_action
+    sense: ClassVar[str] = IMAGE
+    sense_hint: ClassVar[str] = "(B, H, W, 3)"
 
     def act(
         self, obs: ActorObsLike, prev_action: Tensor, hidden: ActorHidden, first: Tensor
@@ -341,6 +364,56 @@ class FrameStackPixelActor(PixelActor):
         return ActorOutput(action, new_hidden, z_new)
 
 
+class RecurrentPerceptActor(ViewActor):
+    """percept + proprio + goal + previous action -> GRU/LSTM -> MLP -> tanh (no CNN, no state)."""
+
+    reads_percept: ClassVar[bool] = True
+    sense: ClassVar[str] = PERCEPT
+    sense_hint: ClassVar[str] = "(B, Dp): make the env with obs_mode='percept'"
+
+    def __init__(
+        self,
+        percept_dim: int,
+        proprio_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        core: CoreKind = "gru",
+        rnn_hidden_dim: int = 128,
+        mlp_hidden: Sequence[int] = (256, 256),
+    ) -> None:
+        super().__init__()
+        if percept_dim < 1:
+            raise ValueError(f"a percept actor needs percept_dim >= 1 (obs_mode='percept'), got {percept_dim}")
+        self.percept_dim, self.proprio_dim = percept_dim, proprio_dim
+        self.goal_dim, self.action_dim = goal_dim, action_dim
+        self.core = RecurrentCore(core, percept_dim + proprio_dim + goal_dim + action_dim, rnn_hidden_dim)
+        self.head = mlp(rnn_hidden_dim, mlp_hidden, action_dim)
+
+    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
+        """Zero recurrent state: ``(h,)`` (GRU) or ``(h, c)`` (LSTM), each ``(B, H)``."""
+        return self.core.initial_state(batch_size, device)
+
+    def forward(
+        self,
+        percept: Tensor,
+        proprio: Tensor,
+        desired_goal: Tensor,
+        prev_action: Tensor,
+        hidden: ActorHidden,
+        first: Tensor,
+    ) -> ActorOutput:
+        """``percept`` ``(B, T, Dp)``, ``proprio`` ``(B, T, P)``, ``desired_goal`` ``(B, T, G)`` (normalised),
+        ``prev_action`` ``(B, T, A)``, ``first`` bool ``(B, T)``."""
+        lead = tuple(first.shape)
+        _check_seq("percept", percept, lead, self.percept_dim)
+        _check_seq("proprio", proprio, lead, self.proprio_dim)
+        _check_seq("desired_goal", desired_goal, lead, self.goal_dim)
+        _check_seq("prev_action", prev_action, lead, self.action_dim)
+        x = torch.cat([percept, proprio, desired_goal, _mask_prev_action(prev_action, first)], dim=-1)
+        c, new_hidden = self.core(x, hidden, first)
+        return ActorOutput(torch.tanh(self.head(c)), new_hidden, None)
+
+
 class StateActor(SequenceActor):
     """Oracle actor ``tanh(MLP([s_t, g_t]))`` on the privileged state (no memory)."""
 
@@ -388,6 +461,7 @@ ACTOR_CLASSES: dict[ActorKind, type[SequenceActor]] = {
     "recurrent": RecurrentPixelActor,
     "frame-stack": FrameStackPixelActor,
     "state": StateActor,
+    "recurrent-percept": RecurrentPerceptActor,
 }
 
 

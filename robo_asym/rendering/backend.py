@@ -63,5 +63,5 @@ def render_setup_error(cause: BaseException) -> RuntimeError:
         f"error: {cause!r}). Fixes: install Mesa's EGL (`apt-get install libegl1 libgl1-mesa-dri`) "
         "or OSMesa (`apt-get install libosmesa6`) and set MUJOCO_GL=egl or MUJOCO_GL=osmesa before "
         "importing robo_asym; on a GPU machine set MUJOCO_EGL_DEVICE_ID to the GPU index. "
-        "Or use obs_mode='state', which needs no rendering."
+        "Or use obs_mode='state' or 'percept', which need no rendering."
     )

@@ -44,7 +44,7 @@ class EnvPool:
         self.seed = seed
         self._seeded = False
         task = get_task(config.task)
-        self.obs_spec = task.obs_spec(config.image_size if config.obs_mode == "pixels" else None)
+        self.obs_spec = task.obs_spec_for_mode(config.obs_mode, config.image_size)
         self.max_episode_steps = task.max_episode_steps
         if num_envs == 1:
             self._env = _make_env(config)

@@ -56,6 +56,7 @@ from robo_asym.algorithms.td3 import AsymmetricAgent, NonFiniteLossError
 from robo_asym.config import TrainConfig
 from robo_asym.envs.tasks import get_task
 from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
+from robo_asym.evaluation.core import RATE_EVENTS
 from robo_asym.io import atomic_write_json, atomic_write_text, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
 from robo_asym.malloc import keep_freed_memory
@@ -206,13 +207,15 @@ def check_replay_memory(cfg: TrainConfig, obs_spec: Any, max_steps: int) -> int:
 def evaluate_splits(agent: Any, cfg: TrainConfig) -> dict[str, float]:
     """The in-run evaluation: ``cfg.eval_episodes`` episodes of ``agent``'s ``cfg.eval_weights`` actor on
     each of ``cfg.eval_splits`` (the training world with that split), seeds from 10,000,000 + the run seed.
-    Returns ``eval/<split>/success_rate`` and ``eval/<split>/mean_final_distance``."""
+    Returns ``eval/<split>/success_rate`` and ``eval/<split>/mean_final_distance`` (peek_push: also
+    ``eval/<split>/peeked_rate`` and ``eval/<split>/decoy_rate``)."""
     out: dict[str, float] = {}
     for split in cfg.eval_splits:
         res = evaluate(AgentPolicy(agent, cfg.eval_weights), cfg.eval_env(split), episodes=cfg.eval_episodes,
                        seed=10_000_000 + cfg.seed)
-        out[f"eval/{split}/success_rate"] = res["success_rate"]
-        out[f"eval/{split}/mean_final_distance"] = res["mean_final_distance"]
+        for key in ("success_rate", "mean_final_distance", *(f"{e}_rate" for e in RATE_EVENTS)):
+            if key in res:
+                out[f"eval/{split}/{key}"] = res[key]
     return out
 
 
@@ -272,7 +275,7 @@ class Trainer:
             check_run_dir(self.run_dir, overwrite)
         self.cfg = cfg
         self.task = get_task(cfg.task)
-        obs_spec = self.task.obs_spec(cfg.env.image_size if cfg.obs_mode == "pixels" else None)
+        obs_spec = self.task.obs_spec_for_mode(cfg.obs_mode, cfg.env.image_size)
         self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
         warm = read_init_actor(cfg, obs_spec) if ckpt is None and cfg.init_actor else None
         self.device = prepare_compute(cfg, self.run_dir, resume=resume, overwrite=overwrite)
@@ -419,7 +422,9 @@ class Trainer:
         with RolloutRecorder(path, application_id="robo_asym_train") as rec:
             rec.set_source(run=self.run_dir.name, weights=self.cfg.eval_weights, split=self.cfg.env.split_name,
                            env_steps=str(self.env_steps))
-            evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), self.cfg.env.replace(obs_mode="pixels"),
+            # the camera image too, unless the actor reads percept (which a pixel env does not give)
+            mode = "percept" if self.cfg.obs_mode == "percept" else "pixels"
+            evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), self.cfg.env.replace(obs_mode=mode),
                      episodes=1, seed=20_000_000 + self.episodes, recorder=rec, record_episodes=1,
                      q_fn=self.agent.critic_value)
         return path

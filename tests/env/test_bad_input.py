@@ -32,7 +32,8 @@ def no_model_building(monkeypatch):
         ({"camera_fovy": "wide"}, "camera_fovy must be"),
         ({"flicker": 1.5}, "[0, 1]"),
         ({"flicker": -0.1}, "[0, 1]"),
-        ({"obs_mode": "rgb"}, "valid: ['pixels', 'state']"),
+        ({"obs_mode": "rgb"}, "valid: ['pixels', 'state', 'percept']"),
+        ({"task": "reach", "obs_mode": "percept"}, "obs_mode='percept' needs a task with an object"),
         ({"bogus_option": 1}, "unknown option"),
     ],
 )

@@ -81,3 +81,45 @@ def test_push_expert_judges_latency_by_the_action_that_ran(student, latency, wan
 def test_unknown_expert():
     with pytest.raises(ValueError, match="valid"):
         scripted("stack")
+
+
+def test_pick_events_and_failure_modes():
+    """pick_and_place's episode events, as evaluation reads them: the expert lifts the block in its fingers for
+    an in-air goal and succeeds; a policy that does nothing never lifts it; a push with the fingers open can
+    tip the block up but never lifts it in a grasp; rows classify as off the table, never lifted, dropped or
+    held off target, and summarise counts them."""
+    from robo_asym.envs import EnvConfig
+    from robo_asym.evaluation import ExpertPolicy, evaluate
+    from robo_asym.evaluation.core import pick_failure, summarise
+
+    world = EnvConfig(task="pick_and_place", randomization="none", obs_mode="state")
+    res = evaluate(ExpertPolicy("pick_and_place"), world, episodes=6, seed=0, per_episode=True)
+    rows = res["per_episode"]
+    assert all(r["success"] == 1.0 and pick_failure(r) is None and r["held"] == 1.0 for r in rows)
+    assert any(r["goal_height_m"] > 0.05 for r in rows)
+    assert all(r["max_grasped_lift_m"] > 0.03 for r in rows if r["goal_height_m"] > 0.05)
+    assert res["failures"] == dict.fromkeys(("never_lifted", "dropped", "held_off_target", "off_table"), 0)
+    assert res["in_air"]["episodes"] == res["in_air"]["successes"] == sum(r["goal_height_m"] >= 0.01 for r in rows)
+
+    class Still:
+        def reset(self, batch_size):
+            pass
+
+        def act(self, obs, first):
+            return np.zeros((1, 4), np.float32)
+
+    still = evaluate(Still(), world, episodes=3, seed=0)
+    assert still["failures"]["never_lifted"] == 3 - still["successes"]
+    pusher = ExpertPolicy("push")  # the push expert on pick: fingers open, block shoved along the table
+    shoved = evaluate(pusher, world, episodes=4, seed=0, per_episode=True)["per_episode"]
+    assert all(r["max_grasped_lift_m"] < 0.01 and r["held"] == 0.0 for r in shoved)
+    base = {"success": 0.0, "goal_height_m": 0.1, "max_lift_m": 0.08}
+    assert pick_failure({**base, "max_grasped_lift_m": 0.0, "final_lift_m": 0.0, "held": 0.0}) == "never_lifted"
+    assert pick_failure({**base, "max_grasped_lift_m": 0.08, "final_lift_m": 0.0, "held": 0.0}) == "dropped"
+    assert pick_failure({**base, "max_grasped_lift_m": 0.08, "final_lift_m": 0.05, "held": 1.0}) == "held_off_target"
+    assert pick_failure({**base, "max_grasped_lift_m": 0.08, "final_lift_m": -0.4, "held": 0.0}) == "off_table"
+    assert pick_failure({"success": 0.0, "max_lift_m": 0.0, "final_lift_m": 0.0}) is None  # push: no modes
+    rows = [{**base, "max_grasped_lift_m": m, "final_lift_m": f, "held": h, "final_distance": 0.1, "return": -50.0}
+            for m, f, h in ((0.0, 0.0, 0.0), (0.08, 0.0, 0.0), (0.08, 0.05, 1.0), (0.08, 0.05, 1.0))]
+    assert summarise(rows, seed=0)["failures"] == {"never_lifted": 1, "dropped": 1, "held_off_target": 2,
+                                                    "off_table": 0}

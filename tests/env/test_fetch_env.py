@@ -24,7 +24,7 @@ def rollout(env, seed, steps=5, action_seed=0):
 def test_observation_layout(task):
     env = robo_asym.make(task, image_size=64)
     obs, info = env.reset(seed=0)
-    assert set(obs) == set(specs.ALL_KEYS)
+    assert set(obs) == set(specs.ALL_KEYS) - {specs.PERCEPT}  # percept: obs_mode="percept" only
     assert obs["image"].shape == (64, 64, 3) and obs["image"].dtype == np.uint8
     assert obs["proprio"].shape == (specs.PROPRIO_DIM,) and obs["proprio"].dtype == np.float32
     assert obs["state"].shape == ({"reach": (10,), "peek_push": (28,)}.get(task, (25,)))
@@ -35,12 +35,26 @@ def test_observation_layout(task):
 
 
 @pytest.mark.render
-@pytest.mark.parametrize("task", sorted(TASKS))
-@pytest.mark.parametrize("obs_mode", ["pixels", "state"])
+@pytest.mark.parametrize("task,obs_mode", [(t, m) for t in sorted(TASKS) for m in ("pixels", "state", "percept")
+                                           if not (t == "reach" and m == "percept")])  # refused: test_bad_input.py
 def test_check_env(task, obs_mode):
     env = robo_asym.make(task, obs_mode=obs_mode, image_size=32)
     check_env(env, skip_render_check=True)
     env.close()
+
+
+@pytest.mark.parametrize("task", ["push", "pick_and_place"])
+def test_percept_is_the_block_as_the_camera_shows_it_and_flicker_blanks_it(task):
+    env = robo_asym.make(task, obs_mode="percept")
+    obs, _ = env.reset(seed=0)
+    assert "image" not in obs and env.renderer is None
+    assert env.observation_space["percept"].shape == obs["percept"].shape == (3,)
+    for _ in range(5):
+        np.testing.assert_array_equal(obs["percept"], obs["state"][3:6])  # object_pos, not the rel. pos or rotation
+        obs, *_ = env.step(np.array([0.5, 0.0, -0.5, 0.0], np.float32))
+    blank = robo_asym.make(task, obs_mode="percept", flicker=1.0)
+    obs, info = blank.reset(seed=0)
+    assert info["flicker"] and not obs["percept"].any() and obs["state"][3:6].any()
 
 
 def test_state_mode_has_no_image_and_no_renderer():

@@ -37,7 +37,35 @@ def test_state_says_the_side_and_the_actor_view_has_no_field_for_it():
     assert obs["state"].shape == (28,) and env.observation_space["state"].shape == (28,)
     assert obs["state"][SIDE][0] == -1.0
     np.testing.assert_allclose(obs["state"][MARKER], env.unwrapped.marker_xy)
-    assert set(specs.actor_view(obs)._fields) == {"image", "proprio", "desired_goal"}
+    assert set(specs.actor_view(obs)._fields) == {"image", "proprio", "desired_goal", "percept"}
+    assert specs.actor_view(obs).percept is None  # obs_mode="percept" only
+
+
+def test_percept_shows_the_flag_only_while_the_gripper_is_over_the_marker():
+    """obs_mode="percept" (what a perfect perception module reads off the image): the same inputs for either
+    side until the reveal, then the flag says the side; the marker's place is visible throughout."""
+    flag = slice(*specs.PEEK_PERCEPT_LAYOUT["peek_flag"])
+    envs = [robo_asym.make("peek_push", randomization="train", obs_mode="percept") for _ in range(2)]
+    for seed in (7, 8):
+        obs = [e.reset(seed=seed, options={"peek_side": s})[0] for e, s in zip(envs, (1, -1))]
+        expert = [scripted("peek_push") for _ in envs]
+        for x in expert:
+            x.reset()
+        seen = {1: [], -1: []}
+        for _ in range(40):
+            for side, o, e in zip((1, -1), obs, envs):
+                np.testing.assert_allclose(o["percept"][:3], o["state"][OBJ])
+                np.testing.assert_allclose(o["percept"][3:5], e.unwrapped.marker_xy, rtol=1e-6)
+                drawn = e.unwrapped.model.geom_rgba[e.unwrapped._flags[side], 3] > 0  # what an image would show
+                assert o["percept"][flag][0] == (side if drawn else 0.0)
+                seen[side].append(e.unwrapped.revealed)
+            if not envs[0].unwrapped.revealed:
+                for a, b in zip(*(specs.actor_view(o) for o in obs)):
+                    np.testing.assert_array_equal(a, b)
+            a = expert[0].act(obs[0])
+            expert[1].act(obs[1])
+            obs = [e.step(a)[0] for e in envs]
+        assert any(seen[1]) and any(seen[-1]) and not seen[1][0]
 
 
 @pytest.mark.parametrize("split", ["none", "train"])
@@ -189,3 +217,24 @@ def test_both_flags_are_in_the_camera_view(split, least):
         env.reset(seed=seed)
         seen.append(min(_pixel_margin(u.model, u.data, cam, u.data.geom_xpos[g], 84) for g in u._flags.values()) > 2)
     assert np.mean(seen) >= least
+
+
+def test_episode_events_say_whether_the_flag_showed_and_whether_the_block_ended_on_the_decoy():
+    """What evaluation reports as peeked_rate and decoy_rate: the expert peeks and never ends on the decoy; a
+    block put on the other pad counts as the lost gamble, on the true pad not."""
+    env = robo_asym.make("peek_push", randomization="none", obs_mode="state")
+    u = env.unwrapped
+    frames, _ = run_expert(env, 11, side=-1)
+    events = u.episode_events()
+    assert events["peeked"] == 1.0 and events["decoy"] == 0.0
+    blind = robo_asym.make("peek_push", randomization="none", obs_mode="percept", flicker=1.0)
+    frames, _ = run_expert(blind, 11, side=-1)  # the gripper goes over the marker, but every input is blank
+    assert min(np.linalg.norm(f["state"][:2] - f["state"][MARKER]) for f in frames) < 0.035
+    assert blind.unwrapped.episode_events()["peeked"] == 0.0
+    obs, _ = env.reset(seed=11, options={"peek_side": 1})
+    assert u.episode_events()["peeked"] == 0.0  # reset clears the episode's events
+    for pad, decoy in ((obs["desired_goal"] - u.goal_offset, 1.0), (obs["desired_goal"] + u.goal_offset, 0.0)):
+        u.data.qpos[u._obj_qpos : u._obj_qpos + 3] = pad
+        u.data.qvel[:] = 0.0
+        env.step(np.zeros(4, np.float32))
+        assert u.episode_events()["decoy"] == decoy and u.episode_events()["peeked"] == 0.0

@@ -501,6 +501,36 @@ def test_every_shipped_preset_is_a_valid_config():
         cfg = load_preset(name)
         assert TrainConfig.from_dict(cfg.to_dict()).to_dict() == cfg.to_dict(), name  # what a run stores
     assert load_preset("pick-state").obs_mode == "state" and load_preset("pick-pixels").obs_mode == "pixels"
+    assert load_preset("peek-push-percept").obs_mode == "percept"
+
+
+def test_a_percept_run_renders_nothing_resumes_exactly_and_evaluates_on_percept(tmp_path):
+    """The percept actor with the history-state critic on peek_push: the replay holds percept and no image, the
+    env has no renderer, a resumed run ends where an uninterrupted one does, and evaluation (in-run and
+    ``robo-asym eval``) runs it on percept."""
+    from robo_asym.evaluation.cli import eval_main
+
+    cfg = tiny(task="peek_push", actor="recurrent-percept", critic="history-state", burn_in=8, total_steps=240,
+               warmup_steps=120, checkpoint_every=120, save_replay=True, eval_every=120)
+    assert cfg.obs_mode == "percept" and cfg.env.obs_mode == "percept"
+    straight = Trainer(cfg, tmp_path / "straight", progress=False)
+    straight.run()
+    assert "image" not in straight.replay._obs and straight.replay._obs["percept"].shape[-1] == 6
+    assert straight.pool._env.unwrapped.renderer is None  # one env, in this process
+    assert straight.obs_spec.percept_dim == 6 and straight.obs_spec.image_shape is None
+    Trainer(dataclasses.replace(cfg, total_steps=120), tmp_path / "split", progress=False).run()
+    Trainer(None, tmp_path / "split", resume=True, total_steps=240, progress=False).run()
+    a, _ = _actor_params(tmp_path / "straight")
+    b, _ = _actor_params(tmp_path / "split")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    evals = [r for r in read_metrics(tmp_path / "straight") if "eval/train/success_rate" in r]
+    assert evals and all(0.0 <= r["eval/train/peeked_rate"] <= 1.0 for r in evals)  # peek_push's events
+    out, rrd = tmp_path / "eval", tmp_path / "rollout.rrd"
+    argv = [str(tmp_path / "straight"), "--splits", "val", "--episodes", "2", "--out", str(out), "--rerun", str(rrd)]
+    assert eval_main(argv) == 0
+    assert rrd.stat().st_size > 0  # the scene and the trajectories; no camera image (the actor saw none)
+    assert json.loads((out / "eval.json").read_text())["env"]["val"]["obs_mode"] == "percept"
 
 
 def test_peek_push_trains_with_the_side_in_the_critic_state_and_demos_that_peek(tmp_path):

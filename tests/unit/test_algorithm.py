@@ -15,7 +15,6 @@ import torch
 from torch import nn
 
 from robo_asym.algorithms import (
-    ACTOR_KINDS,
     ALGO_KINDS,
     CORE_KINDS,
     CRITIC_KINDS,
@@ -30,6 +29,7 @@ from robo_asym.algorithms import (
 )
 from robo_asym.algorithms import learner as losses
 from robo_asym.algorithms.config import StrongAugMode
+from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS
 from robo_asym.algorithms.policy import randn
 from robo_asym.algorithms.unroll import windows
 from robo_asym.networks import CORE_KINDS as NET_CORE_KINDS
@@ -54,6 +54,7 @@ H = 32
 STATE_DIM = 25
 SPEC = ObsSpec(image_shape=(H, H, 3), proprio_dim=10, state_dim=STATE_DIM)
 STATE_SPEC = ObsSpec(image_shape=None, proprio_dim=10, state_dim=STATE_DIM)
+PERCEPT_SPEC = ObsSpec(image_shape=None, proprio_dim=10, state_dim=STATE_DIM, percept_dim=6)
 CPU = torch.device("cpu")
 # Small networks keep the whole file fast; the architecture is the same as the defaults.
 SMALL = dict(encoder_channels=8, feature_dim=16, rnn_hidden_dim=24, mlp_hidden=(32, 32))
@@ -65,7 +66,7 @@ FakeHerBatch = HerBatch
 
 def make_batch(
     seed: int = 0, b: int = 3, burn_in: int = 1, seq_len: int = 4, image: bool = True, state_dim: int = STATE_DIM,
-    demo: np.ndarray | None = None,
+    demo: np.ndarray | None = None, percept_dim: int = 0,
 ) -> FakeHerBatch:
     """Row 0 starts 2 frames before its episode (padding repeats frame 0, zero actions)."""
     rng = np.random.default_rng(seed)
@@ -80,6 +81,8 @@ def make_batch(
     }
     if image:
         obs["image"] = rng.integers(0, 256, size=(b, t1, H, H, 3), dtype=np.uint8)
+    if percept_dim:
+        obs["percept"] = rng.normal(size=(b, t1, percept_dim)).astype(np.float32)
     action = rng.uniform(-1, 1, size=(b, s, 4)).astype(np.float32)
     reward = -(rng.random((b, s)) < 0.5).astype(np.float32)
     is_first = np.zeros((b, t1), dtype=bool)
@@ -116,12 +119,16 @@ def step_obs(batch: FakeHerBatch, t: int) -> dict[str, np.ndarray]:
 
 
 PIXEL_COMBOS = [
-    dict(actor=a, critic=c, algo=g) for a, c, g in itertools.product(ACTOR_KINDS, CRITIC_KINDS, ALGO_KINDS)
+    dict(actor=a, critic=c, algo=g)
+    for a, c, g in itertools.product((*PIXEL_ACTOR_KINDS, "state"), CRITIC_KINDS, ALGO_KINDS)
 ] + [
     dict(actor=a, critic=c, algo="td3", critic_share_actor_encoder=True, core="lstm")
     for a, c in itertools.product(("recurrent", "frame-stack"), ("history-state", "history"))
 ]
 STATE_COMBOS = [dict(actor="state", critic="state", algo=g) for g in ALGO_KINDS]
+PERCEPT_COMBOS = [
+    dict(actor="recurrent-percept", critic=c, algo=g) for c, g in itertools.product(CRITIC_KINDS, ALGO_KINDS)
+]
 SVEA = dict(random_conv=0.5, strong_aug_mode="svea")
 SVEA_COMBOS = [
     dict(actor="recurrent", critic="state", algo="td3", **SVEA),
@@ -140,12 +147,14 @@ def combo_id(kw: dict[str, Any]) -> str:
 
 @pytest.mark.parametrize(
     "kw,spec",
-    [(kw, SPEC) for kw in PIXEL_COMBOS + SVEA_COMBOS] + [(kw, STATE_SPEC) for kw in STATE_COMBOS],
-    ids=[combo_id(kw) for kw in PIXEL_COMBOS + SVEA_COMBOS] + ["stateonly-" + combo_id(kw) for kw in STATE_COMBOS],
+    [(kw, SPEC) for kw in PIXEL_COMBOS + SVEA_COMBOS] + [(kw, STATE_SPEC) for kw in STATE_COMBOS]
+    + [(kw, PERCEPT_SPEC) for kw in PERCEPT_COMBOS],
+    ids=[combo_id(kw) for kw in PIXEL_COMBOS + SVEA_COMBOS] + ["stateonly-" + combo_id(kw) for kw in STATE_COMBOS]
+    + [combo_id(kw) for kw in PERCEPT_COMBOS],
 )
 def test_update_every_valid_combination(kw: dict[str, Any], spec: ObsSpec) -> None:
     agent = make_agent(spec=spec, **kw)
-    batch = make_batch(image=spec.image_shape is not None)
+    batch = make_batch(image=spec.image_shape is not None, percept_dim=spec.percept_dim)
     agent.update_normalizers(batch.obs)
     actor0, critic0 = params(agent.actor), params(agent.critic)
     actor_t0, critic_t0 = params(agent.actor_target), params(agent.critic_target)
@@ -165,7 +174,7 @@ def test_update_every_valid_combination(kw: dict[str, Any], spec: ObsSpec) -> No
     m = agent.update(batch, update_actor=True)
     assert all(math.isfinite(v) for v in m.values())
     assert "losses/actor" in m
-    assert ("losses/aux" in m) == (kw["actor"] != "state") == ("aux/block_error_cm" in m)
+    assert ("losses/aux" in m) == (kw["actor"] in PIXEL_ACTOR_KINDS) == ("aux/block_error_cm" in m)
     assert not same(params(agent.actor), actor0), "actor must change with update_actor"
     assert not same(params(agent.critic), critic1)
     assert not same(params(agent.actor_target), actor_t0), "targets soft-update with the actor"
@@ -922,7 +931,7 @@ def test_config_roundtrip_and_every_field_documented() -> None:
 @pytest.mark.parametrize(
     "kw,match",
     [
-        (dict(actor="pixels"), r"choose one of \('recurrent', 'frame-stack', 'state'\)"),
+        (dict(actor="pixels"), r"choose one of \('recurrent', 'frame-stack', 'state', 'recurrent-percept'\)"),
         (dict(critic="q"), r"choose one of \('state', 'history-state', 'history'\)"),
         (dict(algo="sac"), r"choose one of \('td3', 'ddpg'\)"),
         (dict(core="rnn"), r"choose one of \('gru', 'lstm'\)"),
@@ -1070,10 +1079,11 @@ class _KeySpy(dict):
         return super().get(key, default)
 
 
-@pytest.mark.parametrize("actor", ["recurrent", "frame-stack"])
+@pytest.mark.parametrize("actor", ["recurrent", "frame-stack", "recurrent-percept"])
 def test_policy_act_reads_only_the_actor_view(actor: str) -> None:
-    agent = make_agent(actor=actor, critic="history-state")
-    batch = make_batch()
+    spec = PERCEPT_SPEC if actor == "recurrent-percept" else SPEC
+    agent = make_agent(actor=actor, critic="history-state", spec=spec)
+    batch = make_batch(image=spec.image_shape is not None, percept_dim=spec.percept_dim)
     agent.update_normalizers(batch.obs)
     policy = agent.policy
 
@@ -1175,3 +1185,53 @@ def test_aux_error_cm_is_the_denormalised_head_error_in_centimetres() -> None:
     assert float(aux_error_cm(off, goal, norm, mask, count)) == pytest.approx(20.0, rel=1e-4)
     # masked steps do not count: only the first step, 20 cm off, over a count of 1
     assert float(aux_error_cm(off, goal, norm, torch.tensor([[1.0, 0.0]]), torch.tensor(1.0))) == pytest.approx(20.0)
+
+
+# ----------------------------------------------------------------------------- percept actors
+
+
+@pytest.mark.parametrize("critic", ["history-state", "history"])
+def test_a_percept_agents_history_critic_reads_percept_and_owns_no_cnn(critic: str) -> None:
+    """Beside a percept actor, c_t summarises percept (where a pixel agent's CNN features would be): the
+    critic's values move with obs['percept'] and nothing in the agent is a convolution."""
+    agent = make_agent(actor="recurrent-percept", critic=critic, spec=PERCEPT_SPEC)
+    assert not any(isinstance(m, nn.Conv2d) for net in (agent.actor, agent.critic) for m in net.modules())
+    assert agent.critic.history is not None and not agent.critic.history.owns_encoder
+    batch = make_batch(image=False, percept_dim=6)
+    agent.update_normalizers(batch.obs)
+    learner = agent.learner
+
+    def q(b: FakeHerBatch) -> torch.Tensor:
+        prep = learner.prepare_batch(b)
+        with torch.no_grad():
+            return agent.critic(*learner.critic_inputs(prep.seq, True, None, prep.steps, 0), prep.batch.action)
+
+    moved = make_batch(image=False, percept_dim=6)
+    moved.obs["percept"][:, 1:] += 1.0
+    assert not torch.allclose(q(batch)[:, 1:], q(moved)[:, 1:])
+    torch.testing.assert_close(q(batch)[:, :1], q(moved)[:, :1])  # c_0 has seen only percept_0 (unchanged)
+
+
+def test_a_percept_actor_is_refused_without_percept_and_for_export() -> None:
+    with pytest.raises(ValueError, match="obs_mode='percept'"):
+        make_agent(actor="recurrent-percept", spec=STATE_SPEC)
+    agent = make_agent(actor="recurrent-percept", spec=PERCEPT_SPEC)
+    with pytest.raises(ValueError, match="no real robot has"):
+        agent.policy.actor_for_export()
+    obs = step_obs(make_batch(image=False), 0)  # a state env's observation: no percept
+    with pytest.raises(ValueError, match="obs_mode='percept'"):
+        agent.act(obs, agent.initial_hidden(3), np.ones(3, bool), explore=False)
+
+
+def test_a_percept_actor_derives_the_percept_world_and_is_refused_on_reach() -> None:
+    from robo_asym.config import TrainConfig
+    from robo_asym.envs import EnvConfig
+
+    percept = AgentConfig(actor="recurrent-percept", critic="history")
+    cfg = TrainConfig(env=EnvConfig(task="peek_push"), agent=percept)
+    assert cfg.obs_mode == cfg.env.obs_mode == "percept" and not percept.reads_images
+    assert TrainConfig(env=EnvConfig(task="push"), agent=AgentConfig(critic="history")).obs_mode == "pixels"
+    with pytest.raises(ValueError, match="actor 'recurrent-percept' reads the block's percept, and task 'reach'"):
+        TrainConfig(env=EnvConfig(task="reach"), agent=percept)
+    with pytest.raises(ValueError, match="beside a percept actor reads percept"):
+        AgentConfig(actor="recurrent-percept", critic="history", random_conv=0.5, strong_aug_mode="svea")

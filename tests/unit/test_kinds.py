@@ -25,9 +25,13 @@ def test_actor_kinds_match_the_actor_classes():
     assert tuple(networks.ACTOR_CLASSES) == kinds.ACTOR_KINDS == get_args(kinds.ActorKind)
     assert tuple(kinds.ACTOR_READS) == kinds.ACTOR_KINDS
     for kind, cls in networks.ACTOR_CLASSES.items():
-        assert (cls.reads_image, cls.reads_state) == tuple(kinds.ACTOR_READS[kind]), kind
+        assert (cls.reads_image, cls.reads_state, cls.reads_percept) == tuple(kinds.ACTOR_READS[kind]), kind
     from_classes = tuple(k for k, c in networks.ACTOR_CLASSES.items() if c.reads_image and not c.reads_state)
     assert kinds.PIXEL_ACTOR_KINDS == from_classes == ("recurrent", "frame-stack")
+    assert kinds.PERCEPT_ACTOR_KINDS == tuple(k for k, c in networks.ACTOR_CLASSES.items() if c.reads_percept)
+    assert kinds.PERCEPT_ACTOR_KINDS == ("recurrent-percept",)
+    assert not set(kinds.PERCEPT_ACTOR_KINDS) & set(kinds.PIXEL_ACTOR_KINDS)
+    assert not any(kinds.ACTOR_READS[k].state for k in kinds.PERCEPT_ACTOR_KINDS)
 
 
 def test_critic_kinds_have_one_row_each():
