@@ -82,10 +82,16 @@ def run_env_bench(task: str = "push", image_size: int = 84, seconds: float = 5.0
         "seed": seed,
         "revision": git_revision(),
         "machine": machine_info(),
-        "targets": {"ours_image_steps_per_s": ">= 190", "speedup_vs_gymnasium_robotics": ">= 4",
-                    "reset_ms_mean": "<= 25"},
+        "targets": {"ours_image_steps_per_s": image_steps_target(randomization),
+                    "speedup_vs_gymnasium_robotics": ">= 4", "reset_ms_mean": "<= 25"},
         "results": results,
     }
+
+
+def image_steps_target(randomization: str) -> str:
+    """The image steps/s target of a split: >= 190 for the env layer's splits, >= 180 with heldout-photo's
+    photo textures (the transfer issue's target, which costs texture uploads and distractor contacts)."""
+    return ">= 180" if randomization == "heldout-photo" else ">= 190"
 
 
 def _reset_ms(env: Any, seed: int, n: int = 100) -> dict[str, float]:
@@ -151,7 +157,8 @@ def _gym_robotics_subprocess(task: str, image_size: int, seconds: float, seed: i
 def print_table(report: dict[str, Any]) -> str:
     r = report["results"]
     split = report.get("randomization", "train")
-    rows = [(f"ours, {split} randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}", ">= 190")]
+    rows = [(f"ours, {split} randomisation, image steps/s", f"{r['ours_image_steps_per_s']:.1f}",
+             image_steps_target(split))]
     skipped = r.get("gymnasium_robotics_skipped")
     if skipped is None:
         rows += [
