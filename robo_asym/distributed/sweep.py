@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robo_asym.evaluation.core import t_interval
+from robo_asym.evaluation.core import RATE_EVENTS, t_interval
 from robo_asym.io import atomic_write, atomic_write_json, atomic_write_text, git_revision, machine_info
 
 SPEC_FILE = "sweep_spec.json"
@@ -225,6 +225,10 @@ def collect(out: Path) -> dict[str, Any]:
                 m, lo, hi = t_interval(last)
                 c["final"][split] = {"mean": m, "lo": lo, "hi": hi, "n": len(last), "per_seed": last,
                                      "env_steps": sorted(set(steps))}
+                for name in RATE_EVENTS:  # peek_push: how often each seed's actor peeked, and lost the gamble
+                    rates = [s["evals"][-1].get(f"eval/{split}/{name}_rate") for s in done]
+                    if all(r is not None for r in rates):
+                        c["final"][split][name] = dict(zip(("mean", "lo", "hi"), t_interval(rates)), per_seed=rates)
     return {"preset": spec.preset, "spec": asdict(spec), "configs": configs, "revision": git_revision(),
             "machine": machine_info()}
 
@@ -233,14 +237,22 @@ def write_report(out: Path) -> dict[str, Any]:
     """``sweep.json``, ``sweep.md`` and ``sweep.png`` in ``out``, from its run directories alone."""
     report = collect(out)
     atomic_write_json(out / "sweep.json", report)
+    events = [e for e in RATE_EVENTS if any(e in f for c in report["configs"].values() for f in c["final"].values())]
     lines = [f"# Sweep of {report['preset']} ({len(report['spec']['seeds'])} seeds per configuration)", "",
-             "Last in-run evaluation of each finished seed: mean and 95% Student-t interval across seeds.", "",
-             "| configuration | split | success (95% CI) | seeds | env steps | finished |", "|---|---|---|---|---|---|"]
+             "Last in-run evaluation of each finished seed: mean and 95% Student-t interval across seeds"
+             + (" (peeked: the actor saw the flag; decoy: the block ended on the pad that does not count)" if events
+                else "") + ".", "",
+             "| configuration | split | success (95% CI) | " + "".join(f"{e} rate | " for e in events)
+             + "seeds | env steps | finished |", "|---|---|---|" + "---|" * len(events) + "---|---|---|"]
+
+    def cell(f: dict[str, Any], n: int) -> str:
+        return f"{f['mean']:.2f} " + (f"[{f['lo']:.2f}, {f['hi']:.2f}]" if n > 1 else "(no interval: 1 seed)")
+
     for label, c in report["configs"].items():
         done = sum(s["finished"] for s in c["seeds"].values())
         for split, f in c["final"].items():
-            ci = f"[{f['lo']:.2f}, {f['hi']:.2f}]" if f["n"] > 1 else "(no interval: 1 seed)"
-            lines.append(f"| {label} | {split} | {f['mean']:.2f} {ci} | {f['n']} | "
+            rates = "".join(f"{cell(f[e], f['n']) if e in f else '-'} | " for e in events)
+            lines.append(f"| {label} | {split} | {cell(f, f['n'])} | {rates}{f['n']} | "
                          f"{'/'.join(str(s) for s in f['env_steps'])} | {done}/{len(c['seeds'])} |")
     text = "\n".join(lines) + "\n"
     atomic_write_text(out / "sweep.md", text)

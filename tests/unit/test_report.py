@@ -179,3 +179,31 @@ def test_mean_band_chart_draws_every_line_its_band_and_the_reference(tmp_path):
     assert _is_png(tmp_path / "c.png")
     assert texts["legend"] == ["history critic V(h)", "state critic V(s)", "optimum"] and texts["bands"] == 2
     assert (texts["title"], texts["xlabel"], texts["ylabel"]) == ("Heaven-Hell", "training episodes", "V(h0)")
+
+
+def test_a_peek_sweep_reports_peek_and_decoy_rates_per_critic(tmp_path):
+    """The sweep's table from finished runs alone: with peek_push's in-run events, each configuration's row
+    has its seeds' mean success, peek rate and decoy rate with their intervals."""
+    import json
+
+    from robo_asym.distributed.sweep import SPEC_FILE, SweepSpec, trial_dir, write_report
+
+    spec = SweepSpec(preset="peek-push-percept", seeds=[0, 1], grid={"critic": ["state", "history-state"]})
+    (tmp_path / SPEC_FILE).write_text(json.dumps({"preset": spec.preset, "seeds": spec.seeds, "grid": spec.grid}))
+    rates = {("state", 0): (0.5, 0.0, 0.5), ("state", 1): (0.4, 0.1, 0.6),
+             ("history-state", 0): (0.9, 1.0, 0.0), ("history-state", 1): (0.8, 0.9, 0.1)}
+    for t in spec.trials():
+        success, peeked, decoy = rates[(t.values["critic"], int(t.values["seed"]))]
+        run = trial_dir(tmp_path, t)
+        run.mkdir(parents=True)
+        row = {"env_steps": 1000, "eval/train/success_rate": success, "eval/train/peeked_rate": peeked,
+               "eval/train/decoy_rate": decoy}
+        (run / "metrics.jsonl").write_text(json.dumps(row) + "\n")
+        (run / "summary.json").write_text(json.dumps({"final": {"stopped_by": "total_steps"}}))
+    report = write_report(tmp_path)
+    final = report["configs"]["critic=state"]["final"]["train"]
+    assert final["n"] == 2 and final["decoy"]["per_seed"] == [0.5, 0.6]
+    table = (tmp_path / "sweep.md").read_text()
+    assert "| configuration | split | success (95% CI) | peeked rate | decoy rate | seeds |" in table
+    row = next(line for line in table.splitlines() if line.startswith("| critic=history-state | train |"))
+    assert "0.85 [" in row and "0.95 [" in row and "0.05 [" in row  # success, peeked, decoy means
