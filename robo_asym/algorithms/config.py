@@ -86,7 +86,7 @@ class AgentConfig:
     "frame-stack" (feed-forward over the last `frame_stack` frames; deployable), "state"
     (oracle on privileged state + goal, the state-based HER upper bound; never deployable), or
     "recurrent-percept" (the recurrent actor on obs["percept"], what a perfect perception module reads off
-    the image, instead of a CNN: partial observability apart from perception, many times cheaper; its
+    the image, instead of a CNN: partial observability apart from perception; its
     history critic reads percept too; not exported)."""
     critic: CriticKind = "state"
     """Critic kind: "state" Q(s,g,a) (Pinto et al. 2018; cheapest, touches no image),
