@@ -1,9 +1,12 @@
 """Ray scale-out on this machine (not a test): evaluation episodes/s with K Ray workers against the
 serial backend (and the identical figures), training collection env steps/s with
 ``--collector ray`` against the in-process collector, and each Ray worker's resident memory.
+``--profile N`` adds where the time goes: N episodes per worker on the Ray workers and the same N
+episodes through the same worker code in this process, each split into env steps (physics and
+rendering), resets, the policy's forward and the rest, with each process's CPU seconds and thread settings.
 
     .venv/bin/python eval/ray_bench.py runs/bench/reach-pixels-s0 --episodes 20 --workers 2 \\
-        --json eval/results/ray_bench.json
+        --json eval/results/ray_bench.json [--profile 20]
 
 Run it alone on the machine: anything beside it changes every figure.
 """
@@ -66,6 +69,50 @@ def eval_bench(run: str, episodes: int, workers: int, tmp: Path) -> dict[str, An
             "success": {k: v["splits"]["train"]["success_rate"] for k, v in serial.items()}}
 
 
+def _delta(after: dict[str, Any], before: dict[str, Any]) -> dict[str, Any]:
+    keys = ("busy_s", "env_step_s", "env_reset_s", "policy_s", "episodes", "cpu_s")
+    return {**{k: after[k] - before[k] for k in keys}, "torch_threads": after["torch_threads"], "env": after["env"]}
+
+
+def _per_episode_ms(d: dict[str, Any]) -> dict[str, Any]:
+    n = max(d["episodes"], 1)
+    keys = ("busy_s", "env_step_s", "env_reset_s", "policy_s", "cpu_s")
+    out = {k[:-2] + "_ms": 1000 * d[k] / n for k in keys}
+    out["other_ms"] = out["busy_ms"] - out["env_step_ms"] - out["env_reset_ms"] - out["policy_ms"]
+    return {**out, "episodes": d["episodes"], "torch_threads": d["torch_threads"], "env": d["env"]}
+
+
+def profile_bench(run: str, episodes: int, workers: int, tmp: Path) -> dict[str, Any]:
+    """``episodes`` episodes per worker on ``workers`` Ray workers, and the same worker code in this process."""
+    from robo_asym.distributed.evaluation import RayEvaluator, _EvalWorker
+    from robo_asym.distributed.session import ray_session
+    from robo_asym.evaluation.cli import build_parser, validate
+
+    entry = validate(build_parser().parse_args([run, "--out", str(tmp / "profile")])).entries[0]
+    env = entry.env.replace(randomization="train")
+    local = _EvalWorker(entry.target, entry.expert)
+    local.episodes(env, 0, 0, 1)  # warm: model, renderer, policy
+    before = local.stats()
+    t0 = time.perf_counter()
+    local.episodes(env, 0, 1, episodes)
+    serial = {"wall_s": time.perf_counter() - t0, "worker": _per_episode_ms(_delta(local.stats(), before))}
+    with ray_session(None, num_cpus=workers) as ray:
+        ev = RayEvaluator(workers)
+        actors = ev.actors(entry.name, entry.target, entry.expert)
+        ray.get([a.episodes.remote(env, 0, 0, 1) for a in actors])  # warm, as above
+        before = ray.get([a.stats.remote() for a in actors])
+        t0 = time.perf_counter()
+        ray.get([a.episodes.remote(env, 0, 1 + i * episodes, episodes) for i, a in enumerate(actors)])
+        wall = time.perf_counter() - t0
+        after = ray.get([a.stats.remote() for a in actors])
+        ev.close()
+    per = [_per_episode_ms(_delta(a, b)) for a, b in zip(after, before)]
+    return {"episodes_per_worker": episodes, "workers": workers, "serial": serial,
+            "ray": {"wall_s": wall, "workers": per,
+                    "busy_fraction": [p["busy_ms"] * episodes / 1000 / wall for p in per]},
+            "speedup": serial["wall_s"] * workers / wall}
+
+
 def collect_bench(steps: int, workers: int, tmp: Path) -> dict[str, Any]:
     from robo_asym.config import load_preset
     from robo_asym.train.loop import Trainer
@@ -99,6 +146,8 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--collect-steps", type=int, default=1500)
     p.add_argument("--json", default=None)
+    p.add_argument("--profile", type=int, default=0, metavar="N",
+                   help="also time N episodes per worker, split by where the time goes (0: skip)")
     args = p.parse_args()
 
     from robo_asym.io import atomic_write_json, git_revision, machine_info
@@ -106,6 +155,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         ev = eval_bench(args.run, args.episodes, args.workers, Path(tmp))
         col = collect_bench(args.collect_steps, args.workers, Path(tmp))
+        prof = profile_bench(args.run, args.profile, args.workers, Path(tmp)) if args.profile else None
     print(f"eval, {ev['episodes']} episodes: serial {ev['serial_episodes_per_s']:.2f} ep/s, ray x{ev['workers']} "
           f"{ev['ray_episodes_per_s']:.2f} ep/s (speedup {ev['speedup']:.2f}x, Ray start {ev['ray_start_s']:.1f} s "
           f"not included), identical figures: {ev['identical']}, "
@@ -113,8 +163,17 @@ def main() -> int:
     for name, r in col["rows"].items():
         print(f"collect {name:>26}: {r['env_steps_per_s']:.1f} env steps/s ({r['updates']} updates)"
               + (f", worker RSS {[round(x) for x in r['worker_rss_mib']]} MiB" if r["worker_rss_mib"] else ""))
+    if prof:
+        cols = ("busy_ms", "env_step_ms", "env_reset_ms", "policy_ms", "other_ms", "cpu_ms")
+        print(f"profile, {prof['episodes_per_worker']} episodes per worker (ms per episode): "
+              f"{' '.join(c[:-3] for c in cols)}, torch threads")
+        for name, w in [("this process", prof["serial"]["worker"])] + [
+                (f"ray worker {i}", w) for i, w in enumerate(prof["ray"]["workers"])]:
+            print(f"  {name:>14}: " + " ".join(f"{w[c]:.0f}" for c in cols) + f", {w['torch_threads']}")
+        busy = [round(b, 2) for b in prof["ray"]["busy_fraction"]]
+        print(f"  speedup {prof['speedup']:.2f}x; Ray workers busy {busy} of the wall time")
     if args.json:
-        atomic_write_json(args.json, {"eval": ev, "collect": col, "revision": git_revision(),
+        atomic_write_json(args.json, {"eval": ev, "collect": col, "profile": prof, "revision": git_revision(),
                                       "machine": machine_info(), "run": args.run})
         print(f"wrote {args.json}")
     return 0

@@ -6,6 +6,7 @@ as the serial backend, so the figures are identical."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,10 +17,46 @@ from robo_asym.envs.config import EnvConfig
 
 
 class _Kept(gym.Wrapper):
-    """A worker's kept env as ``evaluate`` sees it: ``evaluate`` closes its env, and this one outlives the call."""
+    """A worker's kept env as ``evaluate`` sees it: ``evaluate`` closes its env, and this one outlives the call.
+    It adds the seconds spent in ``step`` (physics and rendering) and ``reset`` to the worker's ``times``."""
+
+    def __init__(self, env: Any, times: dict[str, float]) -> None:
+        super().__init__(env)
+        self._times = times
+
+    def step(self, action: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.env.step(action)
+        finally:
+            self._times["env_step_s"] += time.perf_counter() - t0
+
+    def reset(self, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.env.reset(**kwargs)
+        finally:
+            self._times["env_reset_s"] += time.perf_counter() - t0
 
     def close(self) -> None:
         pass
+
+
+class _TimedPolicy:
+    """A rollout policy that adds the seconds spent acting (the network's forward) to ``times``."""
+
+    def __init__(self, policy: Any, times: dict[str, float]) -> None:
+        self.policy, self._times = policy, times
+
+    def reset(self, batch_size: int) -> None:
+        self.policy.reset(batch_size)
+
+    def act(self, obs: Any, first: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.policy.act(obs, first)
+        finally:
+            self._times["policy_s"] += time.perf_counter() - t0
 
 
 class _EvalWorker:
@@ -30,7 +67,8 @@ class _EvalWorker:
         import robo_asym  # noqa: F401  (GL backend before mujoco)
         from robo_asym.evaluation.cli import _policy_for
 
-        self.policy = _policy_for(target, expert)
+        self.times = dict.fromkeys(("busy_s", "env_step_s", "env_reset_s", "policy_s", "episodes"), 0.0)
+        self.policy = _TimedPolicy(_policy_for(target, expert), self.times)
         self._world: str | None = None
         self._env: Any = None
 
@@ -41,15 +79,33 @@ class _EvalWorker:
         if world != self._world:
             self.close()
             self._env, self._world = robo_asym.make(env), world
-        return _Kept(self._env)
+        return _Kept(self._env, self.times)
 
     def episodes(self, env: EnvConfig, seed: int, start: int, count: int) -> list[dict[str, Any]]:
         """Rows of episodes ``start .. start+count`` (env seeds ``seed + start ..``)."""
         from robo_asym.evaluation.core import evaluate
 
+        t0 = time.perf_counter()
         kept = self._env_for(env)
-        return evaluate(self.policy, env, episodes=count, seed=seed + start, per_episode=True,
+        rows = evaluate(self.policy, env, episodes=count, seed=seed + start, per_episode=True,
                         make_env=lambda: kept)["per_episode"]
+        self.times["busy_s"] += time.perf_counter() - t0
+        self.times["episodes"] += count
+        return rows
+
+    def stats(self) -> dict[str, Any]:
+        """Where this worker's time went (eval/ray_bench.py): seconds inside ``episodes`` calls, in env steps
+        (physics and rendering), resets and the policy's forward, the episodes run, this process's CPU
+        seconds (all its threads), and the thread settings that decide how it shares the cores."""
+        import os
+
+        import torch
+
+        cpu = os.times()
+        return {**self.times, "cpu_s": cpu.user + cpu.system, "torch_threads": torch.get_num_threads(),
+                "pid": os.getpid(),
+                "env": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS",
+                                                       "MUJOCO_GL")}}
 
     def close(self) -> None:
         if self._env is not None:
