@@ -1,8 +1,9 @@
 """Ray scale-out on this machine (not a test): evaluation episodes/s with K Ray workers against the
 serial backend (and the identical figures), training collection env steps/s with
 ``--collector ray`` against the in-process collector, and each Ray worker's resident memory.
-``--profile N`` adds where the time goes: N episodes per worker on the Ray workers and the same N
-episodes through the same worker code in this process, each split into env steps (physics and
+``--profile N`` adds where the time goes: N episodes per worker on the Ray workers (worker i takes env
+seeds 1 + iN onwards) and N episodes (the first worker's seeds) through the same worker code in this
+process, each split into env steps (physics and
 rendering), resets, the policy's forward and the rest, with each process's CPU seconds and thread settings.
 
     .venv/bin/python eval/ray_bench.py runs/bench/reach-pixels-s0 --episodes 20 --workers 2 \\
@@ -49,7 +50,7 @@ def eval_bench(run: str, episodes: int, workers: int, tmp: Path) -> dict[str, An
 
     serial_s, serial = _eval(run, episodes, tmp / "serial", [])
     t0 = time.perf_counter()
-    with ray_session(None, num_cpus=workers) as ray:
+    with ray_session(None, num_cpus=workers):
         start_s = time.perf_counter() - t0
         ray_s, on_ray = _eval(run, episodes, tmp / "ray", ["--backend", "ray", "--num-workers", str(workers)])
         # the same workers again, for their memory with the policy loaded and one episode rendered
@@ -59,7 +60,7 @@ def eval_bench(run: str, episodes: int, workers: int, tmp: Path) -> dict[str, An
         probe = RayEvaluator(workers)
         rows = probe.episodes(entry.name, entry.target, entry.expert, entry.env.replace(randomization="train"),
                               workers, 0)
-        pids = ray.get([a.pid.remote() for a in probe.actors(entry.name, entry.target, entry.expert)])
+        pids = probe.pids()  # the workers that just ran those episodes
         rss = [_rss_mib(p) for p in pids]
         probe.close()
         assert len(rows) == workers
@@ -96,6 +97,7 @@ def profile_bench(run: str, episodes: int, workers: int, tmp: Path) -> dict[str,
     t0 = time.perf_counter()
     local.episodes(env, 0, 1, episodes)
     serial = {"wall_s": time.perf_counter() - t0, "worker": _per_episode_ms(_delta(local.stats(), before))}
+    local.close()  # its renderer's GL context, before the Ray workers make theirs
     with ray_session(None, num_cpus=workers) as ray:
         ev = RayEvaluator(workers)
         actors = ev.actors(entry.name, entry.target, entry.expert)
@@ -149,6 +151,10 @@ def main() -> int:
     p.add_argument("--profile", type=int, default=0, metavar="N",
                    help="also time N episodes per worker, split by where the time goes (0: skip)")
     args = p.parse_args()
+    for flag, value, least in (("--episodes", args.episodes, 1), ("--workers", args.workers, 1),
+                               ("--collect-steps", args.collect_steps, 1), ("--profile", args.profile, 0)):
+        if value < least:
+            p.error(f"{flag} must be >= {least}, got {value}")
 
     from robo_asym.io import atomic_write_json, git_revision, machine_info
 

@@ -1,9 +1,11 @@
 """Observation keys, shapes and the actor/critic split: the one place that names them.
 
 The environment returns a ``dict`` observation with the keys below. Which keys the actor
-may see is decided here and nowhere else: :data:`ACTOR_KEYS` are what a real robot has
-(camera, joint encoders, the commanded goal); :data:`PRIVILEGED_KEYS` exist only in the
-simulator and are for the critic and for losses, never for the actor's input.
+may see is decided here and nowhere else: :data:`DEPLOYABLE_ACTOR_KEYS` are what a real robot has
+(camera, joint encoders, the commanded goal); :data:`ACTOR_KEYS` adds ``percept``, a perfect
+perception module's reading that only simulation has, for actors that are never exported;
+:data:`PRIVILEGED_KEYS` exist only in the simulator and are for the critic and for losses, never
+for the actor's input.
 
 ``achieved_goal`` is privileged: for object tasks it *is* the object position.
 """
@@ -23,10 +25,13 @@ ACHIEVED_GOAL = "achieved_goal"
 STATE = "state"
 PERCEPT = "percept"
 
-#: What the actor (and the deployed policy) may receive.  ``percept`` (``obs_mode="percept"`` only) is what a
-#: perfect detector of the block and the marker would give (:data:`PERCEPT_LAYOUT`): exact positions even where
-#: the gripper hides the block, but nothing the scene does not show (never peek_push's side before the reveal).
-ACTOR_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL, PERCEPT)
+#: What a real robot has, so what an exported policy and every image actor may receive.
+DEPLOYABLE_ACTOR_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL)
+#: What any actor may receive: the above plus ``percept`` (``obs_mode="percept"`` only), what a perfect detector of
+#: the block and the marker would give (:data:`PERCEPT_LAYOUT`): exact positions even where the gripper hides
+#: the block, but nothing the scene does not show (never peek_push's side before the reveal). Only the
+#: ``recurrent-percept`` actor reads it, and it cannot be exported.
+ACTOR_KEYS: tuple[str, ...] = (*DEPLOYABLE_ACTOR_KEYS, PERCEPT)
 #: Simulator-only quantities: critic inputs and auxiliary-loss targets.
 PRIVILEGED_KEYS: tuple[str, ...] = (STATE, ACHIEVED_GOAL)
 ALL_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL, STATE, PERCEPT)

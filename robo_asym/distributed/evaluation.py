@@ -159,6 +159,10 @@ class RayEvaluator:
             self._actors[key] = [self._cls.remote(target, expert) for _ in range(self.num_workers)]
         return self._actors[key]
 
+    def pids(self) -> list[int]:
+        """The process ids of the live workers (those of the last policy evaluated)."""
+        return self.ray.get([a.pid.remote() for actors in self._actors.values() for a in actors])
+
     def episodes(self, key: str, target: Any, expert: str | None, env: EnvConfig, episodes: int,
                  seed: int) -> list[dict[str, Any]]:
         """Per-episode rows, in episode order, of ``episodes`` episodes from env seed ``seed``."""

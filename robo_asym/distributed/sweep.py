@@ -240,7 +240,8 @@ def write_report(out: Path) -> dict[str, Any]:
     events = [e for e in RATE_EVENTS if any(e in f for c in report["configs"].values() for f in c["final"].values())]
     lines = [f"# Sweep of {report['preset']} ({len(report['spec']['seeds'])} seeds per configuration)", "",
              "Last in-run evaluation of each finished seed: mean and 95% Student-t interval across seeds"
-             + (" (peeked: the actor saw the flag; decoy: the block ended on the pad that does not count)" if events
+             + (" (peeked: the gripper was over the marker on an unflickered step that the actor acted on; decoy: the "
+                 "block ended on the pad that does not count)" if events
                 else "") + ".", "",
              "| configuration | split | success (95% CI) | " + "".join(f"{e} rate | " for e in events)
              + "seeds | env steps | finished |", "|---|---|---|" + "---|" * len(events) + "---|---|---|"]

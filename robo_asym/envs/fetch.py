@@ -127,7 +127,8 @@ class FetchEnv(gym.Env):
         self.peek_side = 0.0
         self.marker_xy = np.zeros(2)
         self.revealed = False
-        self._ever_revealed = False  # peek_push: the actor saw the flag at some step of this episode
+        self._ever_revealed = False  # peek_push: the actor acted on an observation that showed the flag
+        self._shows_reveal = False  # the latest observation showed it (counted once an action follows it)
         self._max_lift = 0.0  # the block centre's highest point above its resting height, this episode
         self._max_grasped_lift = 0.0  # the same, at steps where both fingers touch the block
         self.domain: DomainSample | None = None
@@ -341,6 +342,7 @@ class FetchEnv(gym.Env):
             raise ValueError(f"action contains NaN or inf at index {bad.tolist()}: {a.tolist()}; "
                              "the env was not stepped")
         a = np.clip(a, -1.0, 1.0)
+        self._ever_revealed |= self._shows_reveal  # this action follows that observation
         if self._latency:  # apply the previous step's action (zero on the first step)
             a, self._pending_action = self._pending_action, a
         m, d = self.model, self.data
@@ -387,8 +389,10 @@ class FetchEnv(gym.Env):
         height above where it rests on the table (a tipped or knocked block counts too). pick_and_place also
         ``goal_height_m``, the goal's height above that (0: a table goal), ``max_grasped_lift_m``, the highest
         lift at a step where both fingers touched the block, and ``held`` (1: both touch it now). peek_push
-        also ``peeked`` (1: the actor's input showed the flag at some step: the gripper was above the marker
-        and the step was not flickered) and ``decoy`` (1: the block is within the success threshold of the pad
+        also ``peeked`` (1: an action followed an observation taken with the gripper above the marker on a
+        step that was not flickered, so the actor could have seen the flag; the last observation, which no
+        action follows, does not count; in pixel mode whether the flag is inside the camera's view is not
+        checked) and ``decoy`` (1: the block is within the success threshold of the pad
         that does not count: the 50/50 gamble lost).
         """
         if not self.task.has_object:
@@ -460,7 +464,7 @@ class FetchEnv(gym.Env):
         elif self.obs_mode == "percept":
             obs[specs.PERCEPT] = self._percept(obj_pos)
         # the flag counts as seen where the actor's input showed it: not on a flickered (blank) step
-        self._ever_revealed |= self.revealed and not self._flickered
+        self._shows_reveal = self.revealed and not self._flickered
         obs[specs.PROPRIO] = proprio
         obs[specs.DESIRED_GOAL] = self.goal.astype(np.float32)
         obs[specs.ACHIEVED_GOAL] = achieved.astype(np.float32)

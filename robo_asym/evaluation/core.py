@@ -200,7 +200,7 @@ class _EpisodeRecording:
             self.recorder.log_critic_values(np.asarray(q).reshape(-1))
         self.recorder.end_episode()
 
-#: A block whose centre is this far above its resting height is off the table (pick failure modes).
+#: A block whose centre is this far above its resting height counts as lifted (pick failure modes).
 LIFTED_M = 0.01
 #: A block whose centre ends this far below its resting height fell off the table.
 OFF_TABLE_M = -0.05

@@ -85,8 +85,8 @@ def test_unknown_expert():
 
 def test_pick_events_and_failure_modes():
     """pick_and_place's episode events, as evaluation reads them: the expert lifts the block in its fingers for
-    an in-air goal and succeeds; a policy that does nothing never lifts it; a push with the fingers open can
-    tip the block up but never lifts it in a grasp; rows classify as off the table, never lifted, dropped or
+    an in-air goal and succeeds; a policy that does nothing never lifts it; a push with the fingers open never
+    lifts it in a grasp; rows classify as off the table, never lifted, dropped or
     held off target, and summarise counts them."""
     from robo_asym.envs import EnvConfig
     from robo_asym.evaluation import ExpertPolicy, evaluate

@@ -238,3 +238,22 @@ def test_episode_events_say_whether_the_flag_showed_and_whether_the_block_ended_
         u.data.qvel[:] = 0.0
         env.step(np.zeros(4, np.float32))
         assert u.episode_events()["decoy"] == decoy and u.episode_events()["peeked"] == 0.0
+
+
+def test_a_reveal_counts_as_peeked_only_once_an_action_follows_it():
+    """peeked_rate counts what the actor could act on: an observation over the marker that ends the episode
+    (no action follows it) does not make the episode peeked; the next action does."""
+    env = robo_asym.make("peek_push", randomization="none", obs_mode="percept")
+    u = env.unwrapped
+    obs, _ = env.reset(seed=11, options={"peek_side": 1})
+    expert = scripted("peek_push")
+    expert.reset()
+    for _ in range(u.task.max_episode_steps):
+        if u.revealed:
+            break
+        assert u.episode_events()["peeked"] == 0.0
+        obs, *_ = env.step(expert.act(obs))
+    assert u.revealed and obs["percept"][-1] == 1.0  # the flag shows in this observation...
+    assert u.episode_events()["peeked"] == 0.0  # ...but no action has followed it yet
+    env.step(expert.act(obs))
+    assert u.episode_events()["peeked"] == 1.0

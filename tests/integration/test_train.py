@@ -529,7 +529,7 @@ def test_a_percept_run_renders_nothing_resumes_exactly_and_evaluates_on_percept(
     out, rrd = tmp_path / "eval", tmp_path / "rollout.rrd"
     argv = [str(tmp_path / "straight"), "--splits", "val", "--episodes", "2", "--out", str(out), "--rerun", str(rrd)]
     assert eval_main(argv) == 0
-    assert rrd.stat().st_size > 0  # the scene and the trajectories; no camera image (the actor saw none)
+    assert rrd.stat().st_size > 0  # a recording of the percept episodes was written
     assert json.loads((out / "eval.json").read_text())["env"]["val"]["obs_mode"] == "percept"
 
 

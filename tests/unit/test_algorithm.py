@@ -1092,8 +1092,12 @@ def test_policy_act_reads_only_the_actor_view(actor: str) -> None:
         hidden, out, read = policy.initial_hidden(3), [], set()
         for t in range(3):
             full = step_obs(batch, t)
-            if poison:  # privileged keys present but NaN
+            if poison:  # privileged keys present but NaN, and the other kind of actor's view key as garbage
                 full = {k: np.full_like(v, np.nan) if k in ("state", "achieved_goal") else v for k, v in full.items()}
+                if actor == "recurrent-percept":  # it never looks at a camera image
+                    full["image"] = np.full((3, 84, 84, 3), 255, np.uint8)
+                else:  # an image actor (what is exported) never reads a perfect-perception percept
+                    full["percept"] = np.full((3, 3), np.nan, np.float32)
             obs = _KeySpy({k: v for k, v in full.items() if poison or k in ACTOR_KEYS})
             a, hidden = policy.act(obs, hidden, np.array([t == 0] * 3), explore=explore)
             out.append(a)
