@@ -11,7 +11,11 @@ run; one that cannot is not. Choose with the `val` split; report heldout once.
         [--rotate-deg 0] [--zoom 0] [--tilt-deg 0] [--target block|block-gripper] \
         [--encoder-head flatten|spatial-softmax] [--image-size 84] \
         [--camera front] [--camera-fovy DEG] [--seed 0] [--cache DIR] [--splits-file F] \
-        [--json eval/results/probe_train.json]
+        [--json eval/results/probe_train.json] [--save-encoder runs/probe/encoder.pt]
+
+With --save-encoder the trained encoder is written to a file that `robo-asym train --init-encoder FILE`
+starts a run's actor from (robo_asym.networks.pretrained): the probe doubles as a perception pretraining
+stage. Its architecture is the actor's default (the file is refused by a run whose encoder differs).
 
 Choosing a viewpoint recipe: val's camera lies inside train's range (its upper half), so a probe
 trained on train says nothing about a camera beyond train's range. eval/probe_splits.json adds
@@ -141,9 +145,10 @@ def augmentation(args: argparse.Namespace) -> AgentConfig:
 class Probe(nn.Module):
     """ConvEncoder (the actor's) + a linear head -> normalised block position."""
 
-    def __init__(self, image_size: int, head: str = "flatten") -> None:
+    def __init__(self, image_size: int, head: str = "flatten", channels: int = 32, feature_dim: int = 64) -> None:
         super().__init__()
-        self.encoder = ConvEncoder((image_size, image_size, 3), head=head)  # type: ignore[arg-type]
+        self.encoder = ConvEncoder((image_size, image_size, 3), channels, feature_dim=feature_dim,
+                                   head=head)  # type: ignore[arg-type]
         self.head = nn.Linear(self.encoder.feature_dim, 3)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
@@ -152,7 +157,7 @@ class Probe(nn.Module):
 
 def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespace) -> tuple[Probe, dict]:
     gen = torch.Generator().manual_seed(args.seed)
-    probe = init_weights_(Probe(images.shape[1], args.encoder_head), gen)
+    probe = init_weights_(Probe(images.shape[1], args.encoder_head, args.encoder_channels, args.feature_dim), gen)
     opt = torch.optim.Adam(probe.parameters(), lr=1e-3)
     mean, std = targets.mean(0), targets.std(0) + 1e-6
     x = torch.from_numpy(images)
@@ -193,6 +198,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--tilt-deg", type=float, default=0.0, help="random pan/tilt (degrees), as --aug-tilt-deg")
     p.add_argument("--target", default="block", choices=TARGETS)
     p.add_argument("--encoder-head", default="flatten", choices=ENCODER_HEADS, help="as --encoder-head")
+    p.add_argument("--encoder-channels", type=int, default=AgentConfig.encoder_channels, help="as --encoder-channels")
+    p.add_argument("--feature-dim", type=int, default=AgentConfig.feature_dim, help="as --feature-dim")
     p.add_argument("--driver", default="random", choices=DRIVERS,
                    help="what moves the arm while frames are taken: random actions or the noisy scripted expert")
     p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
@@ -206,8 +213,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--torch-threads", type=int, default=2)
     p.add_argument("--json", default=None,
                    help="default: eval/results/probe_<split>_<target>_<augment>_pad<P>_rot<R>_zoom<Z>_seed<S>.json")
+    p.add_argument("--save-encoder", default=None, metavar="FILE",
+                   help="also write the trained encoder, for robo-asym train --init-encoder FILE")
     args = p.parse_args(argv)
-    for name in ("frames", "test_frames", "updates", "batch"):
+    for name in ("frames", "test_frames", "updates", "batch", "encoder_channels", "feature_dim"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.splits_file:
@@ -258,7 +267,7 @@ def main(argv: list[str] | None = None) -> dict:
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
         "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
         "aug_zoom": args.aug.aug_zoom, "aug_tilt_deg": args.aug.aug_tilt_deg, "target": args.target,
-        "encoder_head": args.encoder_head,
+        "encoder_head": args.encoder_head, "encoder_channels": args.encoder_channels, "feature_dim": args.feature_dim,
         "image_size": args.image_size,
         "camera": args.camera, "camera_fovy": args.camera_fovy, "driver": args.driver, "frames": args.frames,
         "splits_file": args.splits_file,
@@ -276,6 +285,13 @@ def main(argv: list[str] | None = None) -> dict:
     tag = f"{args.task}_{tag}" if args.task != "push" else tag
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)
+    if args.save_encoder:
+        from robo_asym.networks.pretrained import save_encoder
+
+        meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_size", "driver", "frames",
+                                       "updates", "augment", "target", "encoder_head", "seed", "revision")}
+        meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
+        print(f"wrote the encoder to {save_encoder(args.save_encoder, probe.encoder, meta)}")
     print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "
           f"in {t_train:.0f} s; {args.target} position error (cm):")
     print_errors(rows, "tested on", "predicting the mean (cm)")

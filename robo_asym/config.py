@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
+from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS
 from robo_asym.envs.config import EnvConfig
 from robo_asym.replay.her import HER_STRATEGIES
 
@@ -106,6 +107,12 @@ class TrainConfig:
     task, the observation shapes and the actor's architecture must match (refused, naming what
     differs, before any env starts). Read once, at the start; a resumed run continues from its own
     checkpoint. Empty: the actor starts from the seeded initialisation."""
+    init_encoder: str = ""
+    """A saved image encoder (``eval/perception_probe.py --save-encoder FILE``: trained to read the block's
+    position off randomised frames) that starts the actor's encoder and its target's; the actor's memory
+    and heads, and the critic, start from the seeded initialisation. Its architecture must equal the
+    actor's (refused, naming what differs, before any env starts). An image actor only, and not with
+    init_actor (whose actor brings its own encoder). Read once, at the start. Empty: a random encoder."""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """Agent hyper-parameters and kinds (actor, critic, algo)."""
 
@@ -118,6 +125,13 @@ class TrainConfig:
             if not get_task(self.env.task).has_object:
                 raise ValueError(f"actor {self.agent.actor!r} reads the block's percept, and task {self.env.task!r} "
                                  "has no object; choose push, pick_and_place or peek_push, or a pixel actor")
+        if self.init_encoder:
+            if self.init_actor:
+                raise ValueError("init_encoder and init_actor both start the actor's encoder (init_actor's run brings "
+                                 "its own); give one of them")
+            if not self.agent.uses_pixel_actor:
+                raise ValueError(f"init_encoder starts an image actor's encoder, and actor {self.agent.actor!r} has "
+                                 f"none; valid actors: {list(PIXEL_ACTOR_KINDS)}")
         if self.env.obs_mode != self.obs_mode:
             object.__setattr__(self, "env", self.env.replace(obs_mode=self.obs_mode))
         self._check_counts()

@@ -51,6 +51,7 @@ from robo_asym.networks import (
     init_weights_,
     set_encoder_precision,
 )
+from robo_asym.networks.pretrained import load_encoder_weights
 from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, STATE, ObsSpec
 
 
@@ -332,6 +333,15 @@ class ActorPolicy:
         feats = [o.features for o in outs]
         features = torch.cat(feats, dim=1) if all(f is not None for f in feats) else None  # type: ignore[arg-type]
         return ActorOutput(action, outs[-1].hidden, features)
+
+    def init_encoder(self, saved: dict[str, Any]) -> None:
+        """Start the actor's image encoder and its target's from a saved encoder
+        (:func:`robo_asym.networks.pretrained.read_encoder`); the rest of the actor keeps its initialisation."""
+        encoder = getattr(self.actor, "encoder", None)
+        if encoder is None:
+            raise ValueError(f"actor {self.cfg.actor!r} has no image encoder to start from a saved one")
+        load_encoder_weights(encoder, saved)
+        load_encoder_weights(self.actor_target.encoder, saved)
 
     def soft_update_target(self, tau: float) -> None:
         """Polyak-average the target actor towards the online one (rate ``tau``)."""

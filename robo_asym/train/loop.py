@@ -231,6 +231,29 @@ def _resumed_config(ckpt: dict[str, Any], total_steps: int | None, time_limit_mi
     )
 
 
+def read_init_encoder(cfg: TrainConfig, obs_spec: Any) -> dict[str, Any]:
+    """``cfg.init_encoder``'s saved encoder, checked to fit this run's actor (TrainConfig.init_encoder);
+    ValueError naming the problem when it cannot be read or does not fit. A file trained on another task,
+    camera view or image size is allowed (its weights fit), and said."""
+    from robo_asym.networks.pretrained import read_encoder
+
+    saved = read_encoder(cfg.init_encoder)
+    a = cfg.agent
+    mine = {"image_shape": list(obs_spec.image_shape), "channels": a.encoder_channels,
+            "strides": list(a.encoder_strides), "feature_dim": a.feature_dim, "head": a.encoder_head}
+    differ = [f"{k}: {v} vs {saved['arch'].get(k)}" for k, v in mine.items() if v != saved["arch"].get(k)]
+    if differ:
+        raise ValueError(f"--init-encoder {cfg.init_encoder} does not fit this run's actor encoder (this run vs "
+                         f"file): {'; '.join(differ)}")
+    meta = saved.get("meta", {})
+    seen = {"task": cfg.task, "camera": cfg.env.camera, "camera_fovy": cfg.env.camera_fovy}
+    other = [f"{k}: {v!r} vs {meta.get(k)!r}" for k, v in seen.items() if k in meta and meta[k] != v]
+    if other:
+        print(f"robo-asym train: warning: --init-encoder {cfg.init_encoder} was trained on other frames (this run "
+              f"vs it): {'; '.join(other)}", file=sys.stderr)
+    return saved
+
+
 def read_init_actor(cfg: TrainConfig, obs_spec: Any) -> tuple[dict[str, Any], str, str]:
     """``cfg.init_actor``'s (agent state, evaluated weights, checkpoint path), checked to fit this run's
     actor (TrainConfig.init_actor); ValueError naming the problem when it cannot be read or does not fit."""
@@ -278,6 +301,7 @@ class Trainer:
         obs_spec = self.task.obs_spec_for_mode(cfg.obs_mode, cfg.env.image_size)
         self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
         warm = read_init_actor(cfg, obs_spec) if ckpt is None and cfg.init_actor else None
+        encoder = read_init_encoder(cfg, obs_spec) if ckpt is None and cfg.init_encoder else None
         self.device = prepare_compute(cfg, self.run_dir, resume=resume, overwrite=overwrite)
         self.seeds = _derive_seeds(cfg.seed)
         self.generator = torch.Generator(device="cpu").manual_seed(self.seeds["torch"])
@@ -287,6 +311,10 @@ class Trainer:
         if warm is not None:
             self.agent.policy.warm_start(warm[0], warm[1])
             print(f"actor ({warm[1]} weights) and normalisers from {warm[2]}")
+        if encoder is not None:
+            self.agent.policy.init_encoder(encoder)
+            read = encoder.get("meta", {}).get("error_cm", {})
+            print(f"actor encoder from {cfg.init_encoder}" + (f" (block error, cm: {read})" if read else ""))
         self.replay = EpisodeReplay(obs_spec, cfg.replay_capacity, self.task.max_episode_steps)
         self.reward_fn = functools.partial(sparse_goal_reward, threshold=self.task.distance_threshold)
         self.obs_spec = obs_spec

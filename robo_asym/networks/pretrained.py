@@ -1,0 +1,69 @@
+"""Pretrained image encoders: a :class:`ConvEncoder`'s weights in a file of their own.
+
+``eval/perception_probe.py --save-encoder FILE`` writes one: the encoder it trained to read the block's
+position off randomised camera frames, with what it was trained on and how well it read the block on
+each test split. ``robo-asym train --init-encoder FILE`` starts a run's actor (and its target) from it,
+so that reinforcement learning begins with an encoder that already finds the block instead of a random
+one. The file holds the encoder's architecture, which must equal the run's actor's (refused, naming
+what differs, before any env starts), and tensors and plain values only (read with ``weights_only``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from robo_asym.io import atomic_write
+from robo_asym.networks.encoders import ConvEncoder
+
+KIND = "robo_asym.encoder"
+FORMAT = 1
+
+
+def encoder_arch(encoder: ConvEncoder) -> dict[str, Any]:
+    """What must match for weights to fit: image shape, conv channels and strides, feature size, head."""
+    convs = [m for m in encoder.convs if isinstance(m, torch.nn.Conv2d)]
+    return {"image_shape": list(encoder.image_shape), "channels": int(convs[0].out_channels),
+            "strides": [int(c.stride[0]) for c in convs], "feature_dim": int(encoder.feature_dim),
+            "head": encoder.head}
+
+
+def save_encoder(path: str | Path, encoder: ConvEncoder, meta: dict[str, Any]) -> Path:
+    """Write ``encoder``'s weights, architecture and ``meta`` (plain values: what it was trained on) to
+    ``path`` atomically (a reader never sees half a file)."""
+    state = {k: v.detach().to("cpu", torch.float32).clone() for k, v in encoder.state_dict().items()}
+    payload = {"kind": KIND, "format": FORMAT, "arch": encoder_arch(encoder), "state_dict": state, "meta": meta}
+    return atomic_write(path, lambda f: torch.save(payload, f))
+
+
+def read_encoder(path: str | Path) -> dict[str, Any]:
+    """The saved encoder at ``path``; ValueError naming the problem when it is missing or not one."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{path}: no such file; write one with eval/perception_probe.py --save-encoder {path}")
+    try:
+        saved = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same one-line error
+        raise ValueError(f"{path}: not a readable encoder file ({type(exc).__name__}: {exc})") from None
+    if not isinstance(saved, dict) or saved.get("kind") != KIND:
+        raise ValueError(f"{path}: not an encoder file (a run checkpoint starts a run's whole actor: --init-actor)")
+    if saved.get("format") != FORMAT:
+        raise ValueError(f"{path}: encoder file format {saved.get('format')!r}; this version reads {FORMAT}")
+    return saved
+
+
+def arch_mismatch(encoder: ConvEncoder, saved: dict[str, Any]) -> str:
+    """The architecture fields on which ``saved`` and ``encoder`` differ (``"name: this run vs file"``),
+    or ``""`` when the weights fit."""
+    mine = encoder_arch(encoder)
+    return "; ".join(f"{k}: {mine[k]} vs {saved['arch'].get(k)}" for k in mine if mine[k] != saved["arch"].get(k))
+
+
+def load_encoder_weights(encoder: ConvEncoder, saved: dict[str, Any]) -> None:
+    """Copy ``saved``'s weights into ``encoder`` (checked with :func:`arch_mismatch` first)."""
+    diff = arch_mismatch(encoder, saved)
+    if diff:
+        raise ValueError(f"the saved encoder does not fit this actor's (this run vs file): {diff}")
+    encoder.load_state_dict(saved["state_dict"])

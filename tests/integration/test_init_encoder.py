@@ -1,0 +1,82 @@
+"""A perception-pretrained encoder starts a run's actor: eval/perception_probe.py --save-encoder FILE, then
+robo-asym train --init-encoder FILE; what does not fit is refused before the run directory exists."""
+
+import dataclasses
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from robo_asym.config import TrainConfig, load_preset
+from robo_asym.networks.pretrained import read_encoder
+from robo_asym.train.cli import train_main
+from robo_asym.train.loop import Trainer
+
+
+def _probe_module():
+    spec = importlib.util.spec_from_file_location("perception_probe",
+                                                  Path(__file__).parents[2] / "eval" / "perception_probe.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def encoder_file(tmp_path_factory):
+    """A probe trained for a few updates on push frames at 32 px, with the debug preset's encoder size."""
+    out = tmp_path_factory.mktemp("probe")
+    _probe_module().main(["--task", "push", "--image-size", "32", "--frames", "12", "--test-frames", "6",
+                          "--updates", "3", "--batch", "4", "--test-splits", "train", "--torch-threads", "1",
+                          "--encoder-channels", "8", "--feature-dim", "16", "--json", str(out / "probe.json"),
+                          "--save-encoder", str(out / "encoder.pt")])
+    return out / "encoder.pt"
+
+
+def base() -> TrainConfig:
+    return dataclasses.replace(load_preset("debug"), total_steps=100, warmup_steps=50, torch_threads=1)
+
+
+def test_the_saved_encoder_starts_the_actor_and_its_target_and_nothing_else(encoder_file, tmp_path, capsys):
+    saved = read_encoder(encoder_file)
+    assert saved["meta"]["task"] == "push" and set(saved["meta"]["error_cm"]) == {"train"}
+    cold = Trainer(base(), tmp_path / "cold", progress=False)
+    cold_actor = {k: v.clone() for k, v in cold.agent.actor.state_dict().items()}
+    cold._close()
+    capsys.readouterr()
+    cfg = dataclasses.replace(base(), init_encoder=str(encoder_file))
+    warm = Trainer(cfg, tmp_path / "warm", progress=False)
+    assert "trained on other frames (this run vs it): task: 'reach' vs 'push'" in capsys.readouterr().err
+    for net in (warm.agent.actor, warm.agent.actor_target):
+        for key, value in net.encoder.state_dict().items():
+            assert torch.equal(value, saved["state_dict"][key]), key
+    encoder_keys = {"encoder." + k for k in saved["state_dict"]}
+    actor = warm.agent.actor.state_dict()
+    assert any(not torch.equal(actor[k], cold_actor[k]) for k in encoder_keys)  # it was not the seeded init
+    for key in set(actor) - encoder_keys:  # memory and heads: the seeded initialisation, as without the file
+        assert torch.equal(actor[key], cold_actor[key]), key
+    warm.run()
+    assert json.loads((tmp_path / "warm" / "config.json").read_text())["config"]["init_encoder"] == str(encoder_file)
+
+
+def test_what_does_not_fit_is_refused_before_the_run_directory_exists(encoder_file, tmp_path, capsys):
+    cfg = dataclasses.replace(base(), init_encoder=str(encoder_file))
+    wider = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, encoder_channels=16))
+    bigger = dataclasses.replace(cfg, env=cfg.env.replace(image_size=48))
+    not_one = tmp_path / "not_an_encoder.pt"
+    torch.save({"agent": {}}, not_one)
+    for bad, match in ((wider, r"channels: 16 vs 8"), (bigger, r"image_shape: \[48, 48, 3\] vs \[32, 32, 3\]"),
+                       (dataclasses.replace(cfg, init_encoder=str(tmp_path / "nowhere.pt")), "no such file"),
+                       (dataclasses.replace(cfg, init_encoder=str(not_one)), "not an encoder file")):
+        with pytest.raises(ValueError, match=match):
+            Trainer(bad, tmp_path / "refused", progress=False)
+        assert not (tmp_path / "refused").exists()
+    with pytest.raises(ValueError, match="give one of them"):
+        dataclasses.replace(cfg, init_actor=str(tmp_path))
+    with pytest.raises(ValueError, match=r"actor 'state' has none; valid actors: \['recurrent', 'frame-stack'\]"):
+        dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, actor="state"))
+    capsys.readouterr()
+    assert train_main(["--preset", "debug", "--init-encoder", str(tmp_path / "nowhere.pt"),
+                       "--out", str(tmp_path / "cli")]) != 0
+    assert "no such file" in capsys.readouterr().err and not (tmp_path / "cli").exists()
