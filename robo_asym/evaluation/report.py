@@ -53,17 +53,18 @@ def recipe_label(cfg: Mapping[str, Any]) -> str:
     if agent.get("encoder_head") == "spatial-softmax":
         parts.append("ssm")
     if agent.get("augment", True):
-        if agent.get("aug_rotate_deg"):
-            parts.append(f"rot{agent['aug_rotate_deg']:g}")
-        if agent.get("aug_zoom"):
-            parts.append(f"zoom{agent['aug_zoom']:g}")
-        if agent.get("aug_tilt_deg"):
-            parts.append(f"tilt{agent['aug_tilt_deg']:g}")
-        if agent.get("aug_pad", 4) != 4:
-            parts.append(f"pad{agent['aug_pad']}")
-    if cfg.get("init_actor"):
-        parts.append("from " + Path(str(cfg["init_actor"])).name)
+        parts += _view_augment_words(agent)
+    for key, words in (("init_actor", "from "), ("init_encoder", "encoder from ")):
+        if cfg.get(key):
+            parts.append(words + Path(str(cfg[key])).name)
     return " ".join(parts) or "no demos"
+
+
+def _view_augment_words(agent: Mapping[str, Any]) -> list[str]:
+    """``rot5 zoom0.08 tilt6 pad8``: the view augmentations that differ from the defaults."""
+    words = [f"{tag}{agent[key]:g}" for key, tag in (("aug_rotate_deg", "rot"), ("aug_zoom", "zoom"),
+                                                       ("aug_tilt_deg", "tilt")) if agent.get(key)]
+    return words + ([f"pad{agent['aug_pad']}"] if agent.get("aug_pad", 4) != 4 else [])
 
 
 def run_label(cfg: Mapping[str, Any], actor: bool = False) -> str:

@@ -59,6 +59,8 @@ def test_run_label_names_critic_recipe_and_seed():
         "rot5 zoom0.08 tilt6 pad8 from push-student"
     assert recipe_label({"agent": {**views, "augment": False}}) == "no demos"  # settings that do nothing
     assert recipe_label({"agent": {"encoder_head": "spatial-softmax"}}) == "ssm"
+    assert recipe_label({"agent": {}, "init_encoder": "runs/probe/encoder_train.pt"}) == \
+        "encoder from encoder_train.pt"
     assert recipe_label({"agent": {"encoder_head": "flatten"}}) == "no demos"
 
 
