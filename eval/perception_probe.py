@@ -286,12 +286,13 @@ def main(argv: list[str] | None = None) -> dict:
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)
     if args.save_encoder:
-        from robo_asym.networks.pretrained import save_encoder
+        from robo_asym.networks.pretrained import encoder_payload
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_size", "driver", "frames",
                                        "updates", "augment", "target", "encoder_head", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
-        print(f"wrote the encoder to {save_encoder(args.save_encoder, probe.encoder, meta)}")
+        payload = encoder_payload(probe.encoder, meta)  # written whole or not at all
+        print(f"wrote the encoder to {atomic_write(args.save_encoder, lambda f: torch.save(payload, f))}")
     print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "
           f"in {t_train:.0f} s; {args.target} position error (cm):")
     print_errors(rows, "tested on", "predicting the mean (cm)")

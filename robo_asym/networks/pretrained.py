@@ -1,11 +1,12 @@
 """Pretrained image encoders: a :class:`ConvEncoder`'s weights in a file of their own.
 
-``eval/perception_probe.py --save-encoder FILE`` writes one: the encoder it trained to read the block's
-position off randomised camera frames, with what it was trained on and how well it read the block on
-each test split. ``robo-asym train --init-encoder FILE`` starts a run's actor (and its target) from it,
-so that reinforcement learning begins with an encoder that already finds the block instead of a random
-one. The file holds the encoder's architecture, which must equal the run's actor's (refused, naming
-what differs, before any env starts), and tensors and plain values only (read with ``weights_only``).
+``eval/perception_probe.py --save-encoder FILE`` writes one (:func:`encoder_payload`): the encoder it
+trained to read the block's position off randomised camera frames, with what it was trained on and
+how well it read the block on each test split. ``robo-asym train --init-encoder FILE`` starts a run's
+actor (and its target) from it, so that reinforcement learning begins with an encoder that already
+finds the block instead of a random one. The file holds the encoder's architecture, which must equal
+the run's actor's (refused, naming what differs, before any env starts), and tensors and plain values
+only (read with ``weights_only``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from typing import Any
 
 import torch
 
-from robo_asym.io import atomic_write
 from robo_asym.networks.encoders import ConvEncoder
 
 KIND = "robo_asym.encoder"
@@ -30,12 +30,11 @@ def encoder_arch(encoder: ConvEncoder) -> dict[str, Any]:
             "head": encoder.head}
 
 
-def save_encoder(path: str | Path, encoder: ConvEncoder, meta: dict[str, Any]) -> Path:
-    """Write ``encoder``'s weights, architecture and ``meta`` (plain values: what it was trained on) to
-    ``path`` atomically (a reader never sees half a file)."""
+def encoder_payload(encoder: ConvEncoder, meta: dict[str, Any]) -> dict[str, Any]:
+    """What an encoder file holds (``torch.save`` it): ``encoder``'s weights, its architecture, and ``meta``
+    (plain values: what it was trained on, how well it read the block)."""
     state = {k: v.detach().to("cpu", torch.float32).clone() for k, v in encoder.state_dict().items()}
-    payload = {"kind": KIND, "format": FORMAT, "arch": encoder_arch(encoder), "state_dict": state, "meta": meta}
-    return atomic_write(path, lambda f: torch.save(payload, f))
+    return {"kind": KIND, "format": FORMAT, "arch": encoder_arch(encoder), "state_dict": state, "meta": meta}
 
 
 def read_encoder(path: str | Path) -> dict[str, Any]:
