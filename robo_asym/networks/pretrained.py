@@ -53,11 +53,15 @@ def read_encoder(path: str | Path) -> dict[str, Any]:
     return saved
 
 
+def arch_differences(mine: dict[str, Any], saved: dict[str, Any]) -> list[str]:
+    """The fields of an architecture (:func:`encoder_arch`'s keys) on which ``saved``'s differs from ``mine``,
+    as ``"name: mine vs file"``; empty when the weights fit."""
+    return [f"{k}: {v} vs {saved['arch'].get(k)}" for k, v in mine.items() if v != saved["arch"].get(k)]
+
+
 def arch_mismatch(encoder: ConvEncoder, saved: dict[str, Any]) -> str:
-    """The architecture fields on which ``saved`` and ``encoder`` differ (``"name: this run vs file"``),
-    or ``""`` when the weights fit."""
-    mine = encoder_arch(encoder)
-    return "; ".join(f"{k}: {mine[k]} vs {saved['arch'].get(k)}" for k in mine if mine[k] != saved["arch"].get(k))
+    """:func:`arch_differences` of ``encoder``, joined; ``""`` when the weights fit."""
+    return "; ".join(arch_differences(encoder_arch(encoder), saved))
 
 
 def load_encoder_weights(encoder: ConvEncoder, saved: dict[str, Any]) -> None:

@@ -235,13 +235,13 @@ def read_init_encoder(cfg: TrainConfig, obs_spec: Any) -> dict[str, Any]:
     """``cfg.init_encoder``'s saved encoder, checked to fit this run's actor (TrainConfig.init_encoder);
     ValueError naming the problem when it cannot be read or does not fit. A file trained on another task,
     camera view or image size is allowed (its weights fit), and said."""
-    from robo_asym.networks.pretrained import read_encoder
+    from robo_asym.networks.pretrained import arch_differences, read_encoder
 
     saved = read_encoder(cfg.init_encoder)
     a = cfg.agent
     mine = {"image_shape": list(obs_spec.image_shape), "channels": a.encoder_channels,
             "strides": list(a.encoder_strides), "feature_dim": a.feature_dim, "head": a.encoder_head}
-    differ = [f"{k}: {v} vs {saved['arch'].get(k)}" for k, v in mine.items() if v != saved["arch"].get(k)]
+    differ = arch_differences(mine, saved)
     if differ:
         raise ValueError(f"--init-encoder {cfg.init_encoder} does not fit this run's actor encoder (this run vs "
                          f"file): {'; '.join(differ)}")
