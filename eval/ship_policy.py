@@ -63,6 +63,14 @@ def _training_facts(run: Path, ckpt: dict[str, Any]) -> dict[str, Any]:
     return facts
 
 
+def _start(cfg: dict[str, Any]) -> str:
+    if cfg.get("init_encoder"):
+        return f"encoder from `{cfg['init_encoder']}` (a perception probe's), the rest seeded"
+    if cfg.get("init_actor"):
+        return f"actor from `{cfg['init_actor']}`"
+    return "seeded initialisation"
+
+
 def _wall(wall: float | None, sittings: int) -> str:
     if not wall:
         return "not recorded"
@@ -92,6 +100,7 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
         f"| preset | {facts.get('preset') or 'not recorded (trained without eval/learning_benchmark.py)'} |",
         f"| training split | {split} |",
         f"| weights | {cfg.get('eval_weights', 'online')} |",
+        f"| actor's start | {_start(cfg)} |",
         f"| seed | {facts['seed']} |",
         f"| env steps / updates | {facts['env_steps']:,} / {facts['updates']:,} |",
         f"| wall time | {_wall(wall, sittings)} |",

@@ -78,6 +78,12 @@ class DistillConfig:
     eval_weights: str = "online"
     """Student weights that evaluation (and by default `eval` / `export`) use: online, or target (a Polyak
     average of the online weights with rate agent.tau, updated after every gradient step)."""
+    init_encoder: str = ""
+    """A saved image encoder (``eval/perception_probe.py --save-encoder FILE``: trained to read the block's
+    position off randomised frames) that starts the student's encoder and its target's; the student's memory,
+    heads and auxiliary head start from the seeded initialisation, and the whole student then trains. Its
+    architecture must equal the student's (refused, naming what differs, before the run directory exists).
+    Read once, at the start. Empty: a random encoder."""
     seed: int = 0
     """Run seed: every generator (envs, mixture draws, sampling, networks, augmentation) derives from it."""
     device: str = "auto"

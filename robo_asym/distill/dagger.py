@@ -62,6 +62,7 @@ from robo_asym.train.loop import (
     drop_rows_after,
     evaluate_splits,
     prepare_compute,
+    read_init_encoder,
 )
 
 
@@ -75,7 +76,7 @@ def train_config_for(cfg: DistillConfig) -> TrainConfig:
         batch_size=cfg.batch_size, seq_len=cfg.seq_len, burn_in=cfg.burn_in,
         replay_capacity=episodes * cfg.episode_steps, eval_every=0, eval_episodes=cfg.eval_episodes,
         eval_splits=cfg.eval_splits, eval_weights=cfg.eval_weights, device=cfg.device,
-        torch_threads=cfg.torch_threads, agent=cfg.agent,
+        torch_threads=cfg.torch_threads, agent=cfg.agent, init_encoder=cfg.init_encoder,
     )
 
 
@@ -118,6 +119,8 @@ class Distiller:
         self.task = get_task(cfg.task)
         self.obs_spec = self.task.obs_spec(cfg.env.image_size)
         check_replay_memory(self.train_cfg, self.obs_spec, self.task.max_episode_steps)
+        encoder = read_init_encoder(self.train_cfg, self.obs_spec, "distill") if ckpt is None and cfg.init_encoder \
+            else None
         self.device = prepare_compute(self.train_cfg, self.run_dir, resume=resume, overwrite=overwrite)
         seeds = _derive_seeds(cfg.seed)
         self.generator = torch.Generator(device="cpu").manual_seed(seeds["torch"])
@@ -126,6 +129,10 @@ class Distiller:
         # The critic exists only so that the checkpoint is an ordinary agent checkpoint; it is never trained.
         self.agent = AsymmetricAgent(self.train_cfg.agent, self.obs_spec, self.device, self.generator)
         self.policy = self.agent.policy
+        if encoder is not None:  # before the optimiser exists: it holds the same parameters, loaded in place
+            self.policy.init_encoder(encoder)
+            read = encoder.get("meta", {}).get("error_cm", {})
+            print(f"student encoder from {cfg.init_encoder}" + (f" (block error, cm: {read})" if read else ""))
         # The auxiliary head is the agent's own (saved with it). A run checkpointed before the head was
         # trained here resumes without it, as it ran.
         self.aux_head = self.agent.learner.aux_head

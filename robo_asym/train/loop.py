@@ -231,10 +231,10 @@ def _resumed_config(ckpt: dict[str, Any], total_steps: int | None, time_limit_mi
     )
 
 
-def read_init_encoder(cfg: TrainConfig, obs_spec: Any) -> dict[str, Any]:
+def read_init_encoder(cfg: TrainConfig, obs_spec: Any, command: str = "train") -> dict[str, Any]:
     """``cfg.init_encoder``'s saved encoder, checked to fit this run's actor (TrainConfig.init_encoder);
     ValueError naming the problem when it cannot be read or does not fit. A file trained on another task,
-    camera view or image size is allowed (its weights fit), and said."""
+    camera view or image size is allowed (its weights fit), and said (on stderr, as ``robo-asym COMMAND``)."""
     from robo_asym.networks.pretrained import arch_differences, read_encoder
 
     saved = read_encoder(cfg.init_encoder)
@@ -249,7 +249,7 @@ def read_init_encoder(cfg: TrainConfig, obs_spec: Any) -> dict[str, Any]:
     seen = {"task": cfg.task, "camera": cfg.env.camera, "camera_fovy": cfg.env.camera_fovy}
     other = [f"{k}: {v!r} vs {meta.get(k)!r}" for k, v in seen.items() if k in meta and meta[k] != v]
     if other:
-        print(f"robo-asym train: warning: --init-encoder {cfg.init_encoder} was trained on other frames (this run "
+        print(f"robo-asym {command}: warning: --init-encoder {cfg.init_encoder} was trained on other frames (this run "
               f"vs it): {'; '.join(other)}", file=sys.stderr)
     return saved
 

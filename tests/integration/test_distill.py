@@ -451,6 +451,10 @@ def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, 
                                card["results"], 2, 0)
     assert "randomisation strength ramped from 0 to full over the first 2 iterations; no critic" in other
     assert "acting from the front camera (30 degree field of view), proprioception" in other
+    assert "| actor's start | seeded initialisation |" in text  # and a pretrained encoder is named
+    started = ship.card_markdown("x", {**card, "config": {**card["config"], "init_encoder": "enc.pt"}},
+                                 card["results"], 2, 0)
+    assert "| actor's start | encoder from `enc.pt` (a perception probe's), the rest seeded |" in started
 
 
 def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_fit(distilled, tmp_path, capsys):

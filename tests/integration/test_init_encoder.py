@@ -80,3 +80,51 @@ def test_what_does_not_fit_is_refused_before_the_run_directory_exists(encoder_fi
     assert train_main(["--preset", "debug", "--init-encoder", str(tmp_path / "nowhere.pt"),
                        "--out", str(tmp_path / "cli")]) != 0
     assert "no such file" in capsys.readouterr().err and not (tmp_path / "cli").exists()
+
+
+def _student(**changes):
+    """The debug preset's 32 px reach student, with one DAgger iteration of one episode and no updates."""
+    from robo_asym.distill.cli import preset_base
+
+    fields = dict(iterations=1, episodes_per_iteration=1, updates_per_iteration=0, eval_episodes=1,
+                  eval_splits=("train",), eval_every=0, torch_threads=1)
+    return dataclasses.replace(preset_base("debug"), **{**fields, **changes})
+
+
+def test_a_distillation_student_starts_from_the_saved_encoder_and_what_does_not_fit_is_refused(
+        encoder_file, tmp_path, capsys):
+    """robo-asym distill --init-encoder FILE: the same load as train's, for the DAgger student."""
+    from robo_asym.cli import main as cli_main
+    from robo_asym.distill import Distiller
+
+    saved = read_encoder(encoder_file)
+    cold = Distiller(_student(), tmp_path / "cold", progress=False)
+    cold_actor = {k: v.clone() for k, v in cold.policy.actor.state_dict().items()}
+    cold.close()
+    capsys.readouterr()
+    warm = Distiller(_student(init_encoder=str(encoder_file)), tmp_path / "warm", progress=False)
+    assert "robo-asym distill: warning: --init-encoder" in capsys.readouterr().err
+    for net in (warm.policy.actor, warm.policy.actor_target):
+        for key, value in net.encoder.state_dict().items():
+            assert torch.equal(value, saved["state_dict"][key]), key
+    encoder_keys = {"encoder." + k for k in saved["state_dict"]}
+    actor = warm.policy.actor.state_dict()
+    assert any(not torch.equal(actor[k], cold_actor[k]) for k in encoder_keys)
+    for key in set(actor) - encoder_keys:
+        assert torch.equal(actor[key], cold_actor[key]), key
+    # the optimiser trains the loaded weights themselves (they were copied in place, not replaced)
+    optimised = {id(p) for group in warm.opt.param_groups for p in group["params"]}
+    assert all(id(p) in optimised for p in warm.policy.actor.encoder.parameters())
+    warm.close()
+    written = json.loads((tmp_path / "warm" / "config.json").read_text())
+    assert written["distill"]["init_encoder"] == written["config"]["init_encoder"] == str(encoder_file)
+
+    wider = _student(init_encoder=str(encoder_file))
+    wider = dataclasses.replace(wider, agent=dataclasses.replace(wider.agent, encoder_channels=16))
+    with pytest.raises(ValueError, match=r"channels: 16 vs 8"):
+        Distiller(wider, tmp_path / "refused", progress=False)
+    assert not (tmp_path / "refused").exists()
+    capsys.readouterr()
+    assert cli_main(["distill", "--teacher", "expert", "--preset", "debug", "--init-encoder",
+                     str(tmp_path / "nowhere.pt"), "--out", str(tmp_path / "cli")]) != 0
+    assert "no such file" in capsys.readouterr().err and not (tmp_path / "cli").exists()
