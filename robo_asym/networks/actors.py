@@ -113,6 +113,36 @@ def _mask_prev_action(prev_action: Tensor, first: Tensor) -> Tensor:
     return prev_action * (~first).to(prev_action.dtype).unsqueeze(-1)
 
 
+class _RecurrentMemory:
+    """The recurrent actors' shared memory and head: [sense, proprio, goal, masked previous action] ->
+    GRU/LSTM -> MLP -> tanh. A mixin of an ``nn.Module`` actor that sets proprio_dim, goal_dim and action_dim."""
+
+    proprio_dim: int
+    goal_dim: int
+    action_dim: int
+
+    def _build_memory(self, sense_dim: int, core: CoreKind, rnn_hidden_dim: int, mlp_hidden: Sequence[int]) -> None:
+        width = sense_dim + self.proprio_dim + self.goal_dim + self.action_dim
+        self.core = RecurrentCore(core, width, rnn_hidden_dim)
+        self.head = mlp(rnn_hidden_dim, mlp_hidden, self.action_dim)
+
+    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
+        """Zero recurrent state: ``(h,)`` (GRU) or ``(h, c)`` (LSTM), each ``(B, H)``."""
+        return self.core.initial_state(batch_size, device)
+
+    def _check_common(self, first: Tensor, proprio: Tensor, desired_goal: Tensor, prev_action: Tensor) -> None:
+        lead = tuple(first.shape)
+        _check_seq("proprio", proprio, lead, self.proprio_dim)
+        _check_seq("desired_goal", desired_goal, lead, self.goal_dim)
+        _check_seq("prev_action", prev_action, lead, self.action_dim)
+
+    def _act(self, sense: Tensor, proprio: Tensor, desired_goal: Tensor, prev_action: Tensor, hidden: ActorHidden,
+             first: Tensor, features: Tensor | None) -> ActorOutput:
+        x = torch.cat([sense, proprio, desired_goal, _mask_prev_action(prev_action, first)], dim=-1)
+        c, new_hidden = self.core(x, hidden, first)
+        return ActorOutput(torch.tanh(self.head(c)), new_hidden, features)
+
+
 class SequenceActor(nn.Module):
     """The protocol of every actor kind: how it reads its inputs, and what it costs.
 
@@ -213,7 +243,7 @@ class PixelActor(ViewActor):
         raise NotImplementedError
 
 
-class RecurrentPixelActor(PixelActor):
+class RecurrentPixelActor(_RecurrentMemory, PixelActor):
     """CNN + proprio + goal + previous action -> GRU/LSTM -> MLP -> tanh."""
 
     def __init__(
@@ -233,12 +263,7 @@ class RecurrentPixelActor(PixelActor):
         super().__init__()
         self.proprio_dim, self.goal_dim, self.action_dim = proprio_dim, goal_dim, action_dim
         self.encoder = ConvEncoder(image_shape, encoder_channels, encoder_strides, feature_dim, encoder_head)
-        self.core = RecurrentCore(core, feature_dim + proprio_dim + goal_dim + action_dim, rnn_hidden_dim)
-        self.head = mlp(rnn_hidden_dim, mlp_hidden, action_dim)
-
-    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
-        """Zero recurrent state: ``(h,)`` (GRU) or ``(h, c)`` (LSTM), each ``(B, H)``."""
-        return self.core.initial_state(batch_size, device)
+        self._build_memory(feature_dim, core, rnn_hidden_dim, mlp_hidden)
 
     def forward(
         self,
@@ -251,15 +276,10 @@ class RecurrentPixelActor(PixelActor):
     ) -> ActorOutput:
         """``image`` uint8 ``(B, T, H, W, 3)``, ``proprio`` ``(B, T, P)``, ``desired_goal``
         ``(B, T, G)``, ``prev_action`` ``(B, T, A)``, ``first`` bool ``(B, T)``."""
-        lead = tuple(first.shape)
-        _check_seq("proprio", proprio, lead, self.proprio_dim)
-        _check_seq("desired_goal", desired_goal, lead, self.goal_dim)
-        _check_seq("prev_action", prev_action, lead, self.action_dim)
-        _check_seq("image", image, lead, None)
+        self._check_common(first, proprio, desired_goal, prev_action)
+        _check_seq("image", image, tuple(first.shape), None)
         z = self.encoder(image)  # (B, T, F)
-        x = torch.cat([z, proprio, desired_goal, _mask_prev_action(prev_action, first)], dim=-1)
-        c, new_hidden = self.core(x, hidden, first)
-        return ActorOutput(torch.tanh(self.head(c)), new_hidden, z)
+        return self._act(z, proprio, desired_goal, prev_action, hidden, first, z)
 
 
 class FrameStackPixelActor(PixelActor):
@@ -364,7 +384,7 @@ class FrameStackPixelActor(PixelActor):
         return ActorOutput(action, new_hidden, z_new)
 
 
-class RecurrentPerceptActor(ViewActor):
+class RecurrentPerceptActor(_RecurrentMemory, ViewActor):
     """percept + proprio + goal + previous action -> GRU/LSTM -> MLP -> tanh (no CNN, no state)."""
 
     reads_percept: ClassVar[bool] = True
@@ -386,12 +406,7 @@ class RecurrentPerceptActor(ViewActor):
             raise ValueError(f"a percept actor needs percept_dim >= 1 (obs_mode='percept'), got {percept_dim}")
         self.percept_dim, self.proprio_dim = percept_dim, proprio_dim
         self.goal_dim, self.action_dim = goal_dim, action_dim
-        self.core = RecurrentCore(core, percept_dim + proprio_dim + goal_dim + action_dim, rnn_hidden_dim)
-        self.head = mlp(rnn_hidden_dim, mlp_hidden, action_dim)
-
-    def initial_hidden(self, batch_size: int, device: torch.device | None = None) -> ActorHidden:
-        """Zero recurrent state: ``(h,)`` (GRU) or ``(h, c)`` (LSTM), each ``(B, H)``."""
-        return self.core.initial_state(batch_size, device)
+        self._build_memory(percept_dim, core, rnn_hidden_dim, mlp_hidden)
 
     def forward(
         self,
@@ -404,14 +419,9 @@ class RecurrentPerceptActor(ViewActor):
     ) -> ActorOutput:
         """``percept`` ``(B, T, Dp)``, ``proprio`` ``(B, T, P)``, ``desired_goal`` ``(B, T, G)`` (normalised),
         ``prev_action`` ``(B, T, A)``, ``first`` bool ``(B, T)``."""
-        lead = tuple(first.shape)
-        _check_seq("percept", percept, lead, self.percept_dim)
-        _check_seq("proprio", proprio, lead, self.proprio_dim)
-        _check_seq("desired_goal", desired_goal, lead, self.goal_dim)
-        _check_seq("prev_action", prev_action, lead, self.action_dim)
-        x = torch.cat([percept, proprio, desired_goal, _mask_prev_action(prev_action, first)], dim=-1)
-        c, new_hidden = self.core(x, hidden, first)
-        return ActorOutput(torch.tanh(self.head(c)), new_hidden, None)
+        _check_seq("percept", percept, tuple(first.shape), self.percept_dim)
+        self._check_common(first, proprio, desired_goal, prev_action)
+        return self._act(percept, proprio, desired_goal, prev_action, hidden, first, None)
 
 
 class StateActor(SequenceActor):
