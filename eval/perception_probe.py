@@ -14,8 +14,10 @@ run; one that cannot is not. Choose with the `val` split; report heldout once.
         [--json eval/results/probe_train.json] [--save-encoder runs/probe/encoder.pt]
 
 With --save-encoder the trained encoder is written to a file that `robo-asym train --init-encoder FILE`
-starts a run's actor from (robo_asym.networks.pretrained): the probe doubles as a perception pretraining
-stage. Its architecture is the actor's default (the file is refused by a run whose encoder differs).
+(or `robo-asym distill --init-encoder FILE`) starts a run's actor from (robo_asym.networks.pretrained):
+the probe doubles as a perception pretraining stage. Its architecture is the actor's default strides
+with --encoder-channels, --feature-dim and --encoder-head (the file is refused by a run whose encoder
+differs, naming the field; an actor with other --encoder-strides cannot use a probe file).
 
 Choosing a viewpoint recipe: val's camera lies inside train's range (its upper half), so a probe
 trained on train says nothing about a camera beyond train's range. eval/probe_splits.json adds
@@ -52,6 +54,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import time
 from pathlib import Path
 
@@ -214,8 +217,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--json", default=None,
                    help="default: eval/results/probe_<split>_<target>_<augment>_pad<P>_rot<R>_zoom<Z>_seed<S>.json")
     p.add_argument("--save-encoder", default=None, metavar="FILE",
-                   help="also write the trained encoder, for robo-asym train --init-encoder FILE")
+                   help="also write the trained encoder, for robo-asym train|distill --init-encoder FILE")
     args = p.parse_args(argv)
+    if args.save_encoder:  # refused now, not after minutes of collection and training
+        out = Path(args.save_encoder)
+        if out.is_dir():
+            p.error(f"--save-encoder {out} is a directory; give a file name, e.g. {out / 'encoder.pt'}")
+        parent = out.parent if str(out.parent) else Path(".")
+        if parent.exists() and not (parent.is_dir() and os.access(parent, os.W_OK)):
+            p.error(f"--save-encoder {out}: cannot write into {parent}")
     for name in ("frames", "test_frames", "updates", "batch", "encoder_channels", "feature_dim"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")

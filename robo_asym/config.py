@@ -110,7 +110,8 @@ class TrainConfig:
     init_encoder: str = ""
     """A saved image encoder (``eval/perception_probe.py --save-encoder FILE``: trained to read the block's
     position off randomised frames) that starts the actor's encoder and its target's; the actor's memory
-    and heads, and the critic, start from the seeded initialisation. Its architecture must equal the
+    and heads, and the critic, start from the seeded initialisation (a history critic with
+    agent.critic_share_actor_encoder reads the actor's, so the loaded, encoder). Its architecture must equal the
     actor's (refused, naming what differs, before any env starts). An image actor only, and not with
     init_actor (whose actor brings its own encoder). Read once, at the start. Empty: a random encoder."""
     agent: AgentConfig = field(default_factory=AgentConfig)

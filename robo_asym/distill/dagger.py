@@ -129,7 +129,7 @@ class Distiller:
         # The critic exists only so that the checkpoint is an ordinary agent checkpoint; it is never trained.
         self.agent = AsymmetricAgent(self.train_cfg.agent, self.obs_spec, self.device, self.generator)
         self.policy = self.agent.policy
-        if encoder is not None:  # before the optimiser exists: it holds the same parameters, loaded in place
+        if encoder is not None:  # loaded in place: every optimiser holding these parameters sees the new weights
             self.policy.init_encoder(encoder)
             read = encoder.get("meta", {}).get("error_cm", {})
             print(f"student encoder from {cfg.init_encoder}" + (f" (block error, cm: {read})" if read else ""))

@@ -22,6 +22,10 @@ KIND = "robo_asym.encoder"
 FORMAT = 1
 
 
+#: The fields of an encoder's architecture (:func:`encoder_arch`), in the order they are compared.
+ENCODER_ARCH_KEYS = ("image_shape", "channels", "strides", "feature_dim", "head")
+
+
 def encoder_arch(encoder: ConvEncoder) -> dict[str, Any]:
     """What must match for weights to fit: image shape, conv channels and strides, feature size, head."""
     convs = [m for m in encoder.convs if isinstance(m, torch.nn.Conv2d)]
@@ -47,10 +51,33 @@ def read_encoder(path: str | Path) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same one-line error
         raise ValueError(f"{path}: not a readable encoder file ({type(exc).__name__}: {exc})") from None
     if not isinstance(saved, dict) or saved.get("kind") != KIND:
-        raise ValueError(f"{path}: not an encoder file (a run checkpoint starts a run's whole actor: --init-actor)")
+        raise ValueError(f"{path}: not an encoder file (a run's checkpoint is not one; `robo-asym train --init-actor "
+                         "RUN_DIR` starts a run's whole actor from another run)")
     if saved.get("format") != FORMAT:
         raise ValueError(f"{path}: encoder file format {saved.get('format')!r}; this version reads {FORMAT}")
+    for key, kind in (("arch", dict), ("state_dict", dict), ("meta", dict)):
+        if not isinstance(saved.get(key), kind):
+            raise ValueError(f"{path}: a damaged encoder file: its {key!r} is {type(saved.get(key)).__name__}, "
+                             f"not a {kind.__name__}")
+    missing = [k for k in ENCODER_ARCH_KEYS if k not in saved["arch"]]
+    if missing:
+        raise ValueError(f"{path}: a damaged encoder file: its architecture lacks {missing}")
+    _check_weights_fit(path, saved)
     return saved
+
+
+def _check_weights_fit(path: str | Path, saved: dict[str, Any]) -> None:
+    """Load the file's weights into a throwaway encoder of its own architecture, so that a file whose tensors
+    do not match it is refused when it is read, not after a run has started (no global RNG draw survives)."""
+    a = saved["arch"]
+    try:
+        with torch.random.fork_rng(devices=[]):
+            probe = ConvEncoder(tuple(a["image_shape"]), a["channels"], a["strides"], a["feature_dim"], a["head"])
+        probe.load_state_dict(saved["state_dict"])
+    except (RuntimeError, ValueError, TypeError) as exc:
+        said = " ".join(str(exc).split())[:300] or type(exc).__name__
+        raise ValueError(f"{path}: a damaged encoder file: its weights do not fit its own architecture ({said})") \
+            from None
 
 
 def arch_differences(mine: dict[str, Any], saved: dict[str, Any]) -> list[str]:

@@ -45,7 +45,9 @@ def test_the_saved_encoder_starts_the_actor_and_its_target_and_nothing_else(enco
     cold_actor = {k: v.clone() for k, v in cold.agent.actor.state_dict().items()}
     cold._close()
     capsys.readouterr()
-    cfg = dataclasses.replace(base(), init_encoder=str(encoder_file))
+    copy = tmp_path / "encoder.pt"
+    copy.write_bytes(encoder_file.read_bytes())
+    cfg = dataclasses.replace(base(), init_encoder=str(copy))
     warm = Trainer(cfg, tmp_path / "warm", progress=False)
     assert "trained on other frames (this run vs it): task: 'reach' vs 'push'" in capsys.readouterr().err
     for net in (warm.agent.actor, warm.agent.actor_target):
@@ -56,8 +58,19 @@ def test_the_saved_encoder_starts_the_actor_and_its_target_and_nothing_else(enco
     assert any(not torch.equal(actor[k], cold_actor[k]) for k in encoder_keys)  # it was not the seeded init
     for key in set(actor) - encoder_keys:  # memory and heads: the seeded initialisation, as without the file
         assert torch.equal(actor[key], cold_actor[key]), key
+    # the actor's optimiser existed before the load: it must hold the loaded parameters themselves
+    optimised = {id(p) for group in warm.agent.learner.actor_opt.param_groups for p in group["params"]}
+    assert all(id(p) in optimised for p in warm.agent.actor.encoder.parameters())
     warm.run()
-    assert json.loads((tmp_path / "warm" / "config.json").read_text())["config"]["init_encoder"] == str(encoder_file)
+    assert json.loads((tmp_path / "warm" / "config.json").read_text())["config"]["init_encoder"] == str(copy)
+    # the file is read once, at the start: with it gone, the run still resumes and loads for eval/export
+    copy.unlink()
+    after = Trainer(None, tmp_path / "warm", resume=True, total_steps=150, progress=False)
+    assert after.env_steps == 100 and torch.equal(after.agent.actor.state_dict()[next(iter(encoder_keys))],
+                                                  warm.agent.actor.state_dict()[next(iter(encoder_keys))])
+    after.run()
+    from robo_asym.deploy.export import load_agent
+    assert load_agent(tmp_path / "warm")[1].init_encoder == str(copy)
 
 
 def test_what_does_not_fit_is_refused_before_the_run_directory_exists(encoder_file, tmp_path, capsys):
@@ -66,9 +79,20 @@ def test_what_does_not_fit_is_refused_before_the_run_directory_exists(encoder_fi
     bigger = dataclasses.replace(cfg, env=cfg.env.replace(image_size=48))
     not_one = tmp_path / "not_an_encoder.pt"
     torch.save({"agent": {}}, not_one)
+    saved = read_encoder(encoder_file)
+    no_arch, other_weights = tmp_path / "no_arch.pt", tmp_path / "other_weights.pt"
+    torch.save({**saved, "arch": {k: v for k, v in saved["arch"].items() if k != "strides"}}, no_arch)
+    wide = {"channels": 16}  # the tensors of a 16-channel encoder under the file's 8-channel architecture
+    from robo_asym.networks.encoders import ConvEncoder
+    a = {**saved["arch"], **wide}
+    torch.save({**saved, "state_dict": ConvEncoder(tuple(a["image_shape"]), a["channels"], a["strides"],
+                                                   a["feature_dim"], a["head"]).state_dict()}, other_weights)
     for bad, match in ((wider, r"channels: 16 vs 8"), (bigger, r"image_shape: \[48, 48, 3\] vs \[32, 32, 3\]"),
                        (dataclasses.replace(cfg, init_encoder=str(tmp_path / "nowhere.pt")), "no such file"),
-                       (dataclasses.replace(cfg, init_encoder=str(not_one)), "not an encoder file")):
+                       (dataclasses.replace(cfg, init_encoder=str(not_one)), "not an encoder file"),
+                       (dataclasses.replace(cfg, init_encoder=str(no_arch)), r"architecture lacks \['strides'\]"),
+                       (dataclasses.replace(cfg, init_encoder=str(other_weights)),
+                        "weights do not fit its own architecture.*size mismatch")):
         with pytest.raises(ValueError, match=match):
             Trainer(bad, tmp_path / "refused", progress=False)
         assert not (tmp_path / "refused").exists()
@@ -112,9 +136,6 @@ def test_a_distillation_student_starts_from_the_saved_encoder_and_what_does_not_
     assert any(not torch.equal(actor[k], cold_actor[k]) for k in encoder_keys)
     for key in set(actor) - encoder_keys:
         assert torch.equal(actor[key], cold_actor[key]), key
-    # the optimiser trains the loaded weights themselves (they were copied in place, not replaced)
-    optimised = {id(p) for group in warm.opt.param_groups for p in group["params"]}
-    assert all(id(p) in optimised for p in warm.policy.actor.encoder.parameters())
     warm.close()
     written = json.loads((tmp_path / "warm" / "config.json").read_text())
     assert written["distill"]["init_encoder"] == written["config"]["init_encoder"] == str(encoder_file)
@@ -128,3 +149,11 @@ def test_a_distillation_student_starts_from_the_saved_encoder_and_what_does_not_
     assert cli_main(["distill", "--teacher", "expert", "--preset", "debug", "--init-encoder",
                      str(tmp_path / "nowhere.pt"), "--out", str(tmp_path / "cli")]) != 0
     assert "no such file" in capsys.readouterr().err and not (tmp_path / "cli").exists()
+
+
+def test_the_probe_refuses_a_save_path_it_cannot_write_before_any_frame(tmp_path, capsys, monkeypatch):
+    probe = _probe_module()
+    monkeypatch.setattr(probe, "collect", lambda *a, **k: pytest.fail("frames were collected"))
+    with pytest.raises(SystemExit):
+        probe.main(["--save-encoder", str(tmp_path), "--frames", "12"])
+    assert f"--save-encoder {tmp_path} is a directory" in capsys.readouterr().err
