@@ -121,7 +121,8 @@ class Distiller:
         check_replay_memory(self.train_cfg, self.obs_spec, self.task.max_episode_steps)
         encoder = read_init_encoder(self.train_cfg, self.obs_spec, "distill") if ckpt is None and cfg.init_encoder \
             else None
-        self.device = prepare_compute(self.train_cfg, self.run_dir, resume=resume, overwrite=overwrite)
+        self.device = prepare_compute(self.train_cfg, self.run_dir, resume=resume, overwrite=overwrite,
+                                      command="distill")
         seeds = _derive_seeds(cfg.seed)
         self.generator = torch.Generator(device="cpu").manual_seed(seeds["torch"])
         self.rng = np.random.default_rng(seeds["sampling"])

@@ -113,9 +113,11 @@ def check_encoder_precision(precision: str, device: torch.device) -> None:
         )
 
 
-def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite: bool) -> torch.device:
+def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite: bool,
+                    command: str = "train") -> torch.device:
     """The run's device (refusing emulated bfloat16), a fresh run directory unless resuming, torch threads,
-    and glibc's allocator set to reuse freed activation memory (:mod:`robo_asym.malloc`)."""
+    and glibc's allocator set to reuse freed activation memory (:mod:`robo_asym.malloc`). Warnings name
+    ``robo-asym COMMAND``."""
     keep_freed_memory()
     device = resolve_device(cfg.device)
     check_encoder_precision(cfg.agent.encoder_precision, device)
@@ -126,7 +128,7 @@ def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite:
     torch.set_num_threads(threads)
     warning = busy_cores_warning(threads)
     if warning:
-        print(f"robo-asym train: warning: {warning}", file=sys.stderr)
+        print(f"robo-asym {command}: warning: {warning}", file=sys.stderr)
     return device
 
 

@@ -500,3 +500,11 @@ def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_f
     capsys.readouterr()
     Trainer(dataclasses.replace(cfg, env=cfg.env.replace(camera_fovy=40)), tmp_path / "lens", progress=False)._close()
     assert "trained with another camera view (this run vs it): camera_fovy: 40.0 vs None" in capsys.readouterr().err
+
+
+def test_warnings_name_the_distill_command(tmp_path, monkeypatch, capsys):
+    import os
+
+    monkeypatch.setattr(os, "getloadavg", lambda: (9.0, 9.0, 9.0))
+    Distiller(tiny(torch_threads=1), tmp_path / "busy", progress=False).close()
+    assert "robo-asym distill: warning: the cores are busy" in capsys.readouterr().err
