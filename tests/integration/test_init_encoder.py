@@ -34,6 +34,20 @@ def encoder_file(tmp_path_factory):
     return out / "encoder.pt"
 
 
+def _only_the_encoder_was_loaded(actor, target, saved, cold_actor) -> set[str]:
+    """The actor's and its target's encoders hold the file's weights; everything else in the actor is the
+    seeded initialisation of a run without the file (``cold_actor``). Returns the encoder's keys."""
+    for net in (actor, target):
+        for key, value in net.encoder.state_dict().items():
+            assert torch.equal(value, saved["state_dict"][key]), key
+    encoder_keys = {"encoder." + k for k in saved["state_dict"]}
+    weights = actor.state_dict()
+    assert any(not torch.equal(weights[k], cold_actor[k]) for k in encoder_keys)  # it was not the seeded init
+    for key in set(weights) - encoder_keys:  # memory and heads: the seeded initialisation, as without the file
+        assert torch.equal(weights[key], cold_actor[key]), key
+    return encoder_keys
+
+
 def base() -> TrainConfig:
     return dataclasses.replace(load_preset("debug"), total_steps=100, warmup_steps=50, torch_threads=1)
 
@@ -50,14 +64,7 @@ def test_the_saved_encoder_starts_the_actor_and_its_target_and_nothing_else(enco
     cfg = dataclasses.replace(base(), init_encoder=str(copy))
     warm = Trainer(cfg, tmp_path / "warm", progress=False)
     assert "trained on other frames (this run vs it): task: 'reach' vs 'push'" in capsys.readouterr().err
-    for net in (warm.agent.actor, warm.agent.actor_target):
-        for key, value in net.encoder.state_dict().items():
-            assert torch.equal(value, saved["state_dict"][key]), key
-    encoder_keys = {"encoder." + k for k in saved["state_dict"]}
-    actor = warm.agent.actor.state_dict()
-    assert any(not torch.equal(actor[k], cold_actor[k]) for k in encoder_keys)  # it was not the seeded init
-    for key in set(actor) - encoder_keys:  # memory and heads: the seeded initialisation, as without the file
-        assert torch.equal(actor[key], cold_actor[key]), key
+    encoder_keys = _only_the_encoder_was_loaded(warm.agent.actor, warm.agent.actor_target, saved, cold_actor)
     # the actor's optimiser existed before the load: it must hold the loaded parameters themselves
     optimised = {id(p) for group in warm.agent.learner.actor_opt.param_groups for p in group["params"]}
     assert all(id(p) in optimised for p in warm.agent.actor.encoder.parameters())
@@ -128,14 +135,7 @@ def test_a_distillation_student_starts_from_the_saved_encoder_and_what_does_not_
     capsys.readouterr()
     warm = Distiller(_student(init_encoder=str(encoder_file)), tmp_path / "warm", progress=False)
     assert "robo-asym distill: warning: --init-encoder" in capsys.readouterr().err
-    for net in (warm.policy.actor, warm.policy.actor_target):
-        for key, value in net.encoder.state_dict().items():
-            assert torch.equal(value, saved["state_dict"][key]), key
-    encoder_keys = {"encoder." + k for k in saved["state_dict"]}
-    actor = warm.policy.actor.state_dict()
-    assert any(not torch.equal(actor[k], cold_actor[k]) for k in encoder_keys)
-    for key in set(actor) - encoder_keys:
-        assert torch.equal(actor[key], cold_actor[key]), key
+    _only_the_encoder_was_loaded(warm.policy.actor, warm.policy.actor_target, saved, cold_actor)
     warm.close()
     written = json.loads((tmp_path / "warm" / "config.json").read_text())
     assert written["distill"]["init_encoder"] == written["config"]["init_encoder"] == str(encoder_file)
