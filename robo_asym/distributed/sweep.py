@@ -122,11 +122,27 @@ def run_trial(argv: list[str], run_dir: str) -> dict[str, Any]:
             code = train_main(["--resume", str(d), "--no-progress"])
         else:
             code = train_main([*argv, "--out", str(d), "--overwrite", "--no-progress"])
+        if code == 130:
+            raise TrialUnfinished(f"train was interrupted in {d}")
         if code != 0:
             raise RuntimeError(f"train exited with status {code} in {d}")
         summary = _summary(d)
+        stopped_by = (summary or {}).get("final", {}).get("stopped_by")
+        if stopped_by != "total_steps":
+            # a time limit (or other early stop) is not a finished trial: Tune must record it as not done,
+            # so that ``--resume`` (``resume_errored``) continues it instead of keeping it as finished
+            raise TrialUnfinished(f"train stopped by {stopped_by} before total_steps in {d}")
     final = summary["final"] if summary else {}
     return {k: v for k, v in final.items() if isinstance(v, (int, float))}
+
+
+class TrialUnfinished(RuntimeError):
+    """A trial's run stopped before ``total_steps`` (Ctrl-C, ``--time-limit-minutes``): resumable, not failed."""
+
+
+def _is_unfinished(error: BaseException) -> bool:
+    """Tune hands back the trial's exception wrapped (``RayTaskError(TrialUnfinished)``); match either form."""
+    return isinstance(error, TrialUnfinished) or TrialUnfinished.__name__ in str(error)
 
 
 def _trainable(config: dict[str, Any]) -> None:
@@ -166,7 +182,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
                 name=TUNE_NAME, storage_path=str(out), verbose=0,
                 failure_config=tune.FailureConfig(max_failures=0)))
         grid = tuner.fit()
-        errors = [str(r.error) for r in grid if r.error is not None]
+        errors = [str(r.error) for r in grid if r.error is not None and not _is_unfinished(r.error)]
     report = write_report(out)
     if errors:
         raise RuntimeError(f"{len(errors)} trial(s) failed (resume with robo-asym sweep --resume {out}): "
@@ -180,7 +196,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
 
 
 class SweepInterrupted(RuntimeError):
-    """The sweep stopped (Ctrl-C) before every trial finished; ``--resume`` continues it."""
+    """The sweep stopped (Ctrl-C, a trial's time limit) before every trial finished; ``--resume`` continues it."""
 
 
 # ---------------------------------------------------------------------------------------------- report

@@ -15,7 +15,14 @@ import pytest
 
 from robo_asym.config import load_preset
 from robo_asym.distributed.session import check_address, ray_session
-from robo_asym.distributed.sweep import parse_grid, parse_seeds, sweep_main
+from robo_asym.distributed.sweep import (
+    TrialUnfinished,
+    _is_unfinished,
+    parse_grid,
+    parse_seeds,
+    run_trial,
+    sweep_main,
+)
 from robo_asym.evaluation.cli import eval_main
 from robo_asym.train.loop import Trainer
 
@@ -157,6 +164,22 @@ def test_a_local_ray_is_started_and_shut_down():
     with ray_session(None, num_cpus=1) as r:
         assert r.cluster_resources()["CPU"] == 1
     assert not ray.is_initialized()
+
+
+def test_a_time_limited_trial_is_not_finished_and_its_resume_continues_the_run(tmp_path):
+    # Tune keeps a trial that returned as done, so ``sweep --resume`` would never continue one stopped
+    # by --time-limit-minutes: the trial must raise instead, and the next call resume its run directory
+    d = tmp_path / "trial"
+    argv = ["--preset", "debug", "--total-steps", "2000", "--time-limit-minutes", "0.0001", "--torch-threads", "1"]
+    with pytest.raises(TrialUnfinished, match="stopped by time_limit"):
+        run_trial(argv, str(d))
+    first = json.loads((d / "summary.json").read_text())["final"]["env_steps"]
+    with pytest.raises(TrialUnfinished, match="stopped by time_limit"):
+        run_trial(argv, str(d))
+    assert first < json.loads((d / "summary.json").read_text())["final"]["env_steps"] < 2000
+    # how Tune hands the error back (wrapped), against a real failure
+    assert _is_unfinished(RuntimeError("ray::_Inner.train() RayTaskError(TrialUnfinished): train stopped by ..."))
+    assert not _is_unfinished(RuntimeError("train exited with status 1 in runs/x"))
 
 
 def test_bad_sweep_and_address_input_is_refused_before_ray_starts(tmp_path, capsys):
