@@ -72,7 +72,7 @@ from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_
 from robo_asym.networks import init_weights_
 from robo_asym.networks.encoders import ConvEncoder, random_conv
 from robo_asym.randomisation import get_split
-from robo_asym.specs import PROPRIO_LAYOUT
+from robo_asym.specs import PROPRIO_LAYOUT, block_position
 
 AUGMENTS = ("shift", "shift+conv", "none")
 TARGETS = ("block", "block-gripper")
@@ -114,7 +114,8 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
             for t in range(steps[-1] + 1):
                 if t in steps and len(images) < frames:
                     images.append(obs["image"])
-                    targets.append(np.concatenate([obs["achieved_goal"], obs["proprio"][grip]]))
+                    targets.append(np.concatenate([block_position(obs["achieved_goal"], obs["state"]),
+                                                   obs["proprio"][grip]]))
                 if t < steps[-1]:
                     if expert is None:
                         action = rng.uniform(-1, 1, 4).astype(np.float32)

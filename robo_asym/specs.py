@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -101,6 +101,17 @@ def state_layout(has_object: bool, peek: bool = False) -> dict[str, tuple[int, i
 def state_dim(has_object: bool, peek: bool = False) -> int:
     """Length of ``state``: 28 for peek_push, 25 with an object, 10 without (see :func:`state_layout`)."""
     return max(stop for _, stop in state_layout(has_object, peek).values())
+
+
+def block_position(achieved_goal: Any, state: Any) -> Any:
+    """The auxiliary loss's target (numpy or torch, ``(..., 3)``): what the camera shows the actor's image
+    features should place, the block (``state``'s ``object_pos``) on tasks with an object and the gripper
+    (``achieved_goal``) on reach. Not ``achieved_goal`` on every task: on peek_push that is the block minus
+    the true pad's offset, which the image does not show before the reveal (a target only, never an input)."""
+    if state.shape[-1] == state_dim(False):
+        return achieved_goal
+    a, b = OBJECT_STATE_LAYOUT["object_pos"]
+    return state[..., a:b]
 
 
 def obs_spec_for(has_object: bool, image_size: int | None, *, peek: bool = False, percept: bool = False) -> ObsSpec:

@@ -152,7 +152,8 @@ class AgentConfig:
     """Weight of the actor's action penalty mean(a^2) on the [-1, 1] (pre-scaling) actions (HER: 1.0)."""
     aux_weight: float = 1.0
     """Weight of the auxiliary loss: a linear head on the pixel actor's image features regresses the
-    normalised achieved_goal (object position; gripper for reach). Unit weight: both the loss and
+    normalised object position (gripper for reach; specs.block_position, not achieved_goal, which on
+    peek_push holds the hidden pad's offset). Unit weight: both the loss and
     the normalised target are O(1). A loss term only, never an input. Ignored for actor "state"."""
     bc_weight: float = 0.0
     """Weight of the behaviour-cloning loss on demonstration steps of the batch (Nair et al. 2018):

@@ -30,7 +30,7 @@ Losses over the training mask ``m_t`` (``train_mask`` and both frames valid)::
 
     L_Q  = sum_j  sum_t m_t (Q_j(c_t, g, a_t) - y_t)^2 / sum_t m_t
     L_mu = - sum_t m_t Q_1(c_t, g, mu(x_t)) / sum_t m_t  +  lambda_a * mean_t m_t ||mu(x_t)||^2 / A
-    L_aux = sum_t m'_t ||W z_t + b - norm(achieved_goal_t)||^2 / (3 sum_t m'_t)   (pixel actors)
+    L_aux = sum_t m'_t ||W z_t + b - norm(p_t)||^2 / (3 sum_t m'_t)   (pixel actors; p_t: block_position)
     L_bc  = sum_t m_t d_t f_t ||mu(x_t) - a_t||^2 / (A sum_t m_t d_t)          (demonstrations)
     f_t   = 1[Q_1(c_t, g, a_t) > Q_1(c_t, g, mu(x_t))]                       (Q-filter; else f_t = 1)
 
@@ -111,7 +111,7 @@ from robo_asym.networks import (
     random_shift,
     set_encoder_precision,
 )
-from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, STATE
+from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, STATE, block_position
 
 
 def weak_augment(image: Tensor, cfg: AgentConfig, generator: torch.Generator) -> Tensor:
@@ -275,7 +275,8 @@ def aux_loss(prediction: Tensor, target: Tensor, mask: Tensor, count: Tensor | N
 def aux_error_cm(prediction: Tensor, goal: Tensor, norm: nn.Module, mask: Tensor, count: Tensor) -> Tensor:
     """The auxiliary head's error in the world: ``100 * sum_t m_t ||pred_t * sigma + mu - g_t|| / count``
     (cm), with ``(mu, sigma)`` the goal normaliser's. It says how far from the block the actor's image
-    features place it (``pred`` is normalised; ``g`` the raw ``achieved_goal``). A metric, not a loss."""
+    features place it (``pred`` is normalised; ``g`` the raw :func:`~robo_asym.specs.block_position`). A metric,
+    not a loss."""
     world = prediction.float() * norm.std_f32 + norm.mean_f32
     return 100.0 * masked_mean((world - goal.float()).norm(dim=-1), mask, count)
 
@@ -569,10 +570,11 @@ class Learner:
     def _aux_loss(self, prep: PreparedBatch, head: nn.Linear, features: Tensor) -> tuple[Tensor, Tensor]:
         """``L_aux`` and the head's error in cm (:func:`aux_error_cm`) on the batch."""
         tb, s = prep.batch, prep.steps
-        if ACHIEVED_GOAL not in tb.obs:
-            raise ValueError("the auxiliary loss needs obs['achieved_goal']; set aux_weight=0 to disable")
+        if ACHIEVED_GOAL not in tb.obs or STATE not in tb.obs:
+            raise ValueError("the auxiliary loss needs obs['achieved_goal'] and obs['state']; set aux_weight=0 "
+                             "to disable")
         aux_mask = (tb.train_mask & tb.valid[:, :s]).float()
-        goal = prep.tile(tb.obs[ACHIEVED_GOAL][:, :s])
+        goal = prep.tile(block_position(tb.obs[ACHIEVED_GOAL], tb.obs[STATE])[:, :s])
         prediction = head(features)
         weights, count = prep.weigh(aux_mask), aux_mask.sum().clamp_min(1.0)
         loss = aux_loss(prediction, self.policy.goal_norm(goal), weights, count)

@@ -13,11 +13,12 @@ Loss (Ross et al. 2011's supervised step, as the behaviour-cloning loss of
 real steps of each window; the burn-in runs without gradient)::
 
     L = sum_t m_t ||mu(h_t) - a*_t||^2 / (A sum_t m_t),     a*_t the teacher's label at step t
-      + aux_weight * sum_t m_t ||W z_t + b - norm(achieved_goal_t)||^2 / (3 sum_t m_t)
+      + aux_weight * sum_t m_t ||W z_t + b - norm(p_t)||^2 / (3 sum_t m_t),    p_t the block's position
 
 The second term is the RL actor's auxiliary loss (``agent.aux_weight``; 0 turns it off): a linear
 head on the student's image features ``z_t`` regresses the block's (for reach, the gripper's)
-normalised position. ``achieved_goal`` is a regression target only, never an input. Without it
+normalised position (:func:`robo_asym.specs.block_position`; on peek_push not ``achieved_goal``, which
+holds the hidden pad's offset). It is a regression target only, never an input. Without it
 the student must find the block from action labels alone; on push that did not leave the floor in
 2,700 updates (eval/RESULTS.md).
 
@@ -45,7 +46,7 @@ from robo_asym.algorithms.policy import ActorPolicy
 from robo_asym.io import atomic_write
 from robo_asym.networks import apply_random_conv, draw_random_conv, random_conv
 from robo_asym.replay import EpisodeReplay, SequenceSample
-from robo_asym.specs import ACHIEVED_GOAL, ACTOR_KEYS, IMAGE, ObsSpec
+from robo_asym.specs import ACHIEVED_GOAL, ACTOR_KEYS, IMAGE, STATE, ObsSpec, block_position
 
 
 class LabelledReplay:
@@ -153,8 +154,9 @@ def student_loss(policy: ActorPolicy, sample: SequenceSample, labels: np.ndarray
     Reads only the actor-view keys of ``sample.obs`` (frames ``0 .. S-1``) as inputs, the executed
     actions (as ``prev_action``), the episode-start flags and the train mask. With ``aux_head`` and
     ``aux_weight > 0`` it adds ``aux_weight * L_aux``: the head reads the actor's image features and
-    regresses the normalised ``achieved_goal``, a target only (the RL actor's auxiliary loss,
-    :func:`robo_asym.algorithms.learner.aux_loss`). ``terms`` (if given) receives each term's value.
+    regresses the block's normalised position (:func:`~robo_asym.specs.block_position`), a target only
+    (the RL actor's auxiliary loss, :func:`robo_asym.algorithms.learner.aux_loss`). ``terms`` (if given)
+    receives each term's value.
     """
     dev = policy.device
     s = labels.shape[1]
@@ -173,9 +175,11 @@ def student_loss(policy: ActorPolicy, sample: SequenceSample, labels: np.ndarray
     use_aux = aux_head is not None and aux_weight > 0 and policy.actor.reads_image
     aux_target = goal = None
     if use_aux:
-        if ACHIEVED_GOAL not in sample.obs:
-            raise ValueError("the auxiliary loss needs the samples' achieved_goal; set aux_weight=0 to disable")
-        goal = torch.as_tensor(np.asarray(sample.obs[ACHIEVED_GOAL][:, :s]), dtype=torch.float32, device=dev)
+        if ACHIEVED_GOAL not in sample.obs or STATE not in sample.obs:
+            raise ValueError("the auxiliary loss needs the samples' achieved_goal and state; set aux_weight=0 "
+                             "to disable")
+        goal = torch.as_tensor(np.asarray(block_position(sample.obs[ACHIEVED_GOAL], sample.obs[STATE])[:, :s]),
+                               dtype=torch.float32, device=dev)
         aux_target = policy.goal_norm(goal)
     bc, aux, aux_cm = torch.zeros((), device=dev), torch.zeros((), device=dev), torch.zeros((), device=dev)
     for image, weight in views:

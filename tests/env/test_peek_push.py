@@ -257,3 +257,19 @@ def test_a_reveal_counts_as_peeked_only_once_an_action_follows_it():
     assert u.episode_events()["peeked"] == 0.0  # ...but no action has followed it yet
     env.step(expert.act(obs))
     assert u.episode_events()["peeked"] == 1.0
+
+
+def test_the_auxiliary_target_is_the_block_the_image_shows_not_the_goal_frame():
+    # achieved_goal is the block minus the true pad's offset: a pixel actor cannot read it off a frame
+    # that shows no flag, so the auxiliary head regresses the block's position, the same for either side
+    env = robo_asym.make("peek_push", randomization="none", obs_mode="state")
+    targets = {}
+    for side in (-1, 1):
+        obs, _ = env.reset(seed=3, options={"peek_side": side})
+        targets[side] = specs.block_position(obs["achieved_goal"], obs["state"])
+        np.testing.assert_array_equal(targets[side], obs["state"][OBJ])
+        np.testing.assert_allclose(obs["achieved_goal"] + env.unwrapped.goal_offset, targets[side], atol=1e-6)
+    np.testing.assert_array_equal(targets[-1], targets[1])
+    for task in ("push", "reach"):  # elsewhere the goal frame is the block (the gripper on reach)
+        obs, _ = robo_asym.make(task, randomization="none", obs_mode="state").reset(seed=3)
+        np.testing.assert_array_equal(specs.block_position(obs["achieved_goal"], obs["state"]), obs["achieved_goal"])

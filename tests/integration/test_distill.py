@@ -215,6 +215,25 @@ def test_the_auxiliary_loss_reads_the_block_position_as_a_target_only():
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.actor.encoder.parameters())
 
 
+def test_on_a_task_with_an_object_the_auxiliary_target_is_the_state_block_not_the_goal_frame():
+    spec = obs_spec_for(True, 32, peek=True)  # peek_push: achieved_goal = block minus the hidden pad's offset
+    agent = AsymmetricAgent(preset_base("debug").agent, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
+    policy, head = agent.policy, agent.learner.aux_head
+    sample, labels = _synthetic_replay(spec).sample(4, 8, np.random.default_rng(1), burn_in=2)
+    state = policy.generator.get_state()
+
+    def loss(s):
+        policy.generator.set_state(state)
+        return student_loss(policy, s, labels, head, 1.0).item()
+
+    base = loss(sample)
+    shifted = sample.obs[ACHIEVED_GOAL] + np.float32(0.075)
+    assert loss(sample._replace(obs={**sample.obs, ACHIEVED_GOAL: shifted})) == pytest.approx(base)
+    block = sample.obs[STATE].copy()
+    block[..., 3:6] += 0.3  # the state's object_pos
+    assert loss(sample._replace(obs={**sample.obs, STATE: block})) != pytest.approx(base)
+
+
 def test_labels_follow_the_sampled_windows():
     spec = obs_spec_for(False, 8)
     data = _synthetic_replay(spec)

@@ -722,12 +722,18 @@ def test_nonfinite_actor_and_aux_losses_are_named_and_block_the_actor_step() -> 
     assert info.value.name == "losses/actor"
     assert same(params(agent.actor), actor0)
     handle.remove()
+    # a history critic reads no state, so the block's position in the state reaches the auxiliary target only
+    agent = make_agent(actor="recurrent", critic="history")
+    actor0 = params(agent.actor)
     bad = make_batch()
-    bad.obs["achieved_goal"][2, 3] = np.nan  # only the auxiliary target reads it
+    bad.obs["state"][2, 3, 3] = np.nan  # the block's x
     with pytest.raises(NonFiniteLossError) as info:
         agent.update(bad, update_actor=True)
     assert info.value.name == "losses/aux"
     assert same(params(agent.actor), actor0)
+    unread = make_batch()
+    unread.obs["achieved_goal"][:] = np.nan  # not the target on tasks with an object (peek_push: the hidden pad)
+    assert math.isfinite(agent.update(unread, update_actor=True)["losses/aux"])
     assert math.isfinite(agent.update(batch, update_actor=True)["losses/actor"])
 
 
