@@ -267,6 +267,8 @@ def write_report(out: Path) -> dict[str, Any]:
 
     for label, c in report["configs"].items():
         done = sum(s["finished"] for s in c["seeds"].values())
+        if not c["final"]:  # a partial sweep: say the configuration is still to come rather than drop it
+            lines.append(f"| {label} | - | no finished seed yet | {'- | ' * len(events)}0 | - | 0/{len(c['seeds'])} |")
         for split, f in c["final"].items():
             rates = "".join(f"{cell(f[e], f['n']) if e in f else '-'} | " for e in events)
             lines.append(f"| {label} | {split} | {cell(f, f['n'])} | {rates}{f['n']} | "

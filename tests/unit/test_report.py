@@ -209,3 +209,12 @@ def test_a_peek_sweep_reports_peek_and_decoy_rates_per_critic(tmp_path):
     assert "| configuration | split | success (95% CI) | peeked rate | decoy rate | seeds |" in table
     row = next(line for line in table.splitlines() if line.startswith("| critic=history-state | train |"))
     assert "0.85 [" in row and "0.95 [" in row and "0.05 [" in row  # success, peeked, decoy means
+
+    # a partial sweep: a configuration with no finished seed keeps its row, and says so
+    for seed in (0, 1):
+        (trial_dir(tmp_path, next(t for t in spec.trials() if t.values == {"critic": "state", "seed": str(seed)}))
+         / "summary.json").write_text(json.dumps({"final": {"stopped_by": "time_limit"}}))
+    write_report(tmp_path)
+    table = (tmp_path / "sweep.md").read_text()
+    assert "| critic=state | - | no finished seed yet | - | - | 0 | - | 0/2 |" in table
+    assert "| critic=history-state | train |" in table
