@@ -9,8 +9,10 @@ from collections.abc import Iterator
 from typing import Any
 
 INSTALL_HINT = "install the ray extra: pip install 'robo-asym[ray]' (make setup installs it)"
-WORKER_ENV_KEYS = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "MUJOCO_EGL_DEVICE_ID", "LP_NUM_THREADS")
-"""Environment variables each Ray worker inherits from the driver (rendering backend and device)."""
+WORKER_ENV_KEYS = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "MUJOCO_EGL_DEVICE_ID", "LP_NUM_THREADS", "RAY_CHDIR_TO_TRIAL_DIR")
+"""Environment variables each Ray worker inherits from the driver: the rendering backend and device, and
+(set by ``robo-asym sweep``) whether Tune moves a trial into its own directory. A local Ray's workers would
+inherit them anyway; a joined cluster's workers get only these."""
 
 
 def require_ray() -> Any:
@@ -33,7 +35,7 @@ def check_address(address: str | None) -> str | None:
 
 
 def worker_env() -> dict[str, str]:
-    """The driver's rendering variables, for ``runtime_env``: every worker renders the same way."""
+    """The driver's :data:`WORKER_ENV_KEYS`, for ``runtime_env``: every worker renders the same way."""
     return {k: os.environ[k] for k in WORKER_ENV_KEYS if k in os.environ}
 
 

@@ -62,6 +62,25 @@ class SweepSpec:
         return out
 
 
+PATH_FLAGS = ("--splits-file", "--init-actor", "--init-encoder")
+"""Train flags that name a file or run: made absolute in the spec, so that a trial reads the same file
+whatever its worker's directory (a joined cluster's workers do not start in the driver's)."""
+
+
+def absolute_paths(train_args: Sequence[str]) -> list[str]:
+    """``train_args`` with the value of every :data:`PATH_FLAGS` flag (``--flag V`` or ``--flag=V``) made
+    absolute against this directory; empty values (no file) are kept."""
+    out, args = [], list(train_args)
+    for i, arg in enumerate(args):
+        flag, eq, value = arg.partition("=")
+        if flag in PATH_FLAGS and eq and value:
+            arg = f"{flag}={Path(value).resolve()}"
+        elif i > 0 and args[i - 1] in PATH_FLAGS and arg and not arg.startswith("--"):
+            arg = str(Path(arg).resolve())
+        out.append(arg)
+    return out
+
+
 def trial_dir(out: Path, trial: Trial) -> Path:
     return out / "runs" / re.sub(r"[^A-Za-z0-9.+-]+", "_", "_".join(f"{k}-{v}" for k, v in trial.values.items()))
 
@@ -168,8 +187,8 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
 
     param = {"trial": tune.grid_search([{"name": t.name, "argv": t.argv, "run_dir": str(trial_dir(out, t))}
                                     for t in trials])}
-    # trials keep the driver's working directory (Tune would move them into its own), so relative
-    # paths in the train arguments mean the same in every trial
+    # trials keep their worker's working directory (Tune would move them into its own); the spec's paths
+    # are absolute (absolute_paths) and this variable reaches a joined cluster's workers (WORKER_ENV_KEYS)
     os.environ["RAY_CHDIR_TO_TRIAL_DIR"] = "0"
     with ray_session(address):
         wrapped = tune.with_resources(_trainable, {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial})
@@ -378,7 +397,7 @@ def sweep_main(argv: Sequence[str]) -> int:
             if not args.preset or not args.out:
                 raise ValueError("--preset and --out are required (or --resume DIR / --report DIR)")
             spec = SweepSpec(preset=args.preset, seeds=parse_seeds(args.seeds), grid=parse_grid(args.grid),
-                             train_args=train_args, cpus_per_trial=args.cpus_per_trial,
+                             train_args=absolute_paths(train_args), cpus_per_trial=args.cpus_per_trial,
                              gpus_per_trial=args.gpus_per_trial)
             out, resume = Path(args.out), (Path(args.out) / SPEC_FILE).is_file()
         validate(spec)

@@ -14,10 +14,11 @@ from pathlib import Path
 import pytest
 
 from robo_asym.config import load_preset
-from robo_asym.distributed.session import check_address, ray_session
+from robo_asym.distributed.session import check_address, ray_session, worker_env
 from robo_asym.distributed.sweep import (
     TrialUnfinished,
     _is_unfinished,
+    absolute_paths,
     parse_grid,
     parse_seeds,
     run_trial,
@@ -180,6 +181,16 @@ def test_a_time_limited_trial_is_not_finished_and_its_resume_continues_the_run(t
     # how Tune hands the error back (wrapped), against a real failure
     assert _is_unfinished(RuntimeError("ray::_Inner.train() RayTaskError(TrialUnfinished): train stopped by ..."))
     assert not _is_unfinished(RuntimeError("train exited with status 1 in runs/x"))
+
+
+def test_a_sweep_gives_its_trials_absolute_paths_and_its_directory_setting(tmp_path, monkeypatch):
+    # a joined cluster's workers start elsewhere: relative files in the train arguments must not move
+    monkeypatch.chdir(tmp_path)
+    args = ["--init-encoder", "enc.pt", "--splits-file=my.json", "--init-actor", "", "--seed", "3", "--batch-size", "8"]
+    assert absolute_paths(args) == ["--init-encoder", str(tmp_path / "enc.pt"), f"--splits-file={tmp_path / 'my.json'}",
+                                    "--init-actor", "", "--seed", "3", "--batch-size", "8"]
+    monkeypatch.setenv("RAY_CHDIR_TO_TRIAL_DIR", "0")
+    assert worker_env()["RAY_CHDIR_TO_TRIAL_DIR"] == "0"
 
 
 def test_bad_sweep_and_address_input_is_refused_before_ray_starts(tmp_path, capsys):
