@@ -212,6 +212,9 @@ class ActorPolicy:
         normaliser, ``desired_goal`` and ``achieved_goal`` both update the goal normaliser
         (achieved goals are HER's relabelling candidates), ``state`` the state normaliser,
         ``percept`` the percept normaliser (obs_mode="percept").  Other keys (``image``) are ignored.
+        All-zero ``percept`` rows are flickered steps (the blank a flicker gives; a block on the table is
+        never at the origin): they are left out, so that flicker does not shrink the statistics' mean
+        and inflate their spread.
         """
         routes = ((PROPRIO, self.proprio_norm), (DESIRED_GOAL, self.goal_norm),
                   (ACHIEVED_GOAL, self.goal_norm), (STATE, self.state_norm))
@@ -225,7 +228,12 @@ class ActorPolicy:
             )
         for key, norm in routes:
             if key in episode_obs:
-                norm.update(episode_obs[key])
+                x = episode_obs[key]
+                if key == PERCEPT:
+                    rows = x.detach().cpu().numpy() if isinstance(x, Tensor) else np.asarray(x)
+                    rows = rows.reshape(-1, rows.shape[-1])
+                    x = rows[np.any(rows != 0, axis=1)]
+                norm.update(x)
 
     def sequence_inputs(self, obs: Mapping[str, Tensor], prev_action: Tensor, first: Tensor) -> SequenceInputs:
         """Normalised network inputs from raw ``(B, T, ...)`` tensors; keys absent from ``obs`` stay None.

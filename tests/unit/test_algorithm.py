@@ -1245,3 +1245,19 @@ def test_a_percept_actor_derives_the_percept_world_and_is_refused_on_reach() -> 
         TrainConfig(env=EnvConfig(task="reach"), agent=percept)
     with pytest.raises(ValueError, match="beside a percept actor reads percept"):
         AgentConfig(actor="recurrent-percept", critic="history", random_conv=0.5, strong_aug_mode="svea")
+
+
+def test_flickered_percept_steps_stay_out_of_the_percept_statistics() -> None:
+    # a flickered step's percept is all zeros: counting it would pull the mean to 0 and inflate the spread
+    agent = make_agent(actor="recurrent-percept", spec=PERCEPT_SPEC)
+    rng = np.random.default_rng(0)
+    seen = rng.normal(1.0, 0.1, size=(2, 30, 6)).astype(np.float32)
+    flickered = seen.copy()
+    flickered[:, ::2] = 0.0
+    agent.policy.update_normalizers({"percept": flickered})
+    norm = agent.policy.percept_norm
+    kept = seen[:, 1::2].reshape(-1, 6)
+    assert int(norm.count.item()) == len(kept)
+    np.testing.assert_allclose(norm.mean.numpy(), kept.mean(axis=0), rtol=1e-5)
+    agent.policy.update_normalizers({"percept": np.zeros((5, 6), np.float32)})  # all blank: nothing to add
+    assert int(norm.count.item()) == len(kept)
