@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from robo_asym.envs.config import EnvConfig
-from robo_asym.io import atomic_write_json, git_revision
+from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.randomisation import sweep_factors
 
 #: sweep factor -> randomisation groups scaled by the level (others stay as in ``train``).
@@ -434,7 +434,7 @@ def _split_rows(plan: EvalPlan, recorder, ray_eval=None) -> dict[str, Any]:
     from robo_asym.evaluation.core import events_line
 
     report: dict[str, Any] = {"seed": plan.seed, "episodes": plan.episodes, "overrides": plan.overrides,
-                              "revision": git_revision(), "runs": {}}
+                              "revision": git_revision(), "machine": machine_info(), "runs": {}}
     for e in plan.entries:
         results, envs = {}, {}
         for split in plan.splits:

@@ -53,7 +53,7 @@ def test_eval_writes_reports_and_is_deterministic(run_dir, tmp_path):
     assert a["runs"] == b["runs"]  # same seed, same checkpoint: same numbers, whatever the worker count
     res = a["runs"]["debug"]["splits"]["heldout"]
     assert set(res) >= {"success_rate", "ci95", "episodes", "mean_final_distance", "mean_return"}
-    assert res["episodes"] == 3 and a["seed"] == 5
+    assert res["episodes"] == 3 and a["seed"] == 5 and a["revision"] and a["machine"]["cpu_count"] >= 1
     assert a["runs"]["expert:reach"]["splits"]["train"]["success_rate"] == 1.0
     assert "| expert:reach |" in (tmp_path / "a" / "eval.md").read_text()
     assert (tmp_path / "a" / "eval.png").stat().st_size > 1000
