@@ -92,8 +92,11 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
         fov = "" if env.camera_fovy is None else f"-fovy{env.camera_fovy:g}"
         spec = hashlib.sha1(json.dumps(get_split(env.randomization).to_dict(), sort_keys=True).encode()).hexdigest()
         drive = "" if driver == "random" else f"_{driver}{EXPERT_NOISE:g}-{'-'.join(map(str, FRAME_STEPS[driver]))}"
-        name = (f"{env.task}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_{frames}_"
-                f"{seed}.npz")
+        # peek_push's targets became the block's position (specs.block_position), not achieved_goal: a new name
+        # so that frames cached before cannot be read with the old targets (on the other tasks they are the same)
+        target = "_block" if env.task == "peek_push" else ""
+        name = (f"{env.task}{target}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_"
+                f"{frames}_{seed}.npz")
         path = cache / name
         if path.exists():
             with np.load(path) as z:

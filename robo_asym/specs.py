@@ -7,7 +7,8 @@ perception module's reading that only simulation has, for actors that are never 
 :data:`PRIVILEGED_KEYS` exist only in the simulator and are for the critic and for losses, never
 for the actor's input.
 
-``achieved_goal`` is privileged: for object tasks it *is* the object position.
+``achieved_goal`` is privileged: for push and pick it *is* the object position, on peek_push the object
+position minus the hidden pad's offset (:func:`block_position` gives the object position on every task).
 """
 
 from __future__ import annotations

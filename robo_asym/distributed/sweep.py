@@ -67,18 +67,28 @@ PATH_FLAGS = ("--splits-file", "--init-actor", "--init-encoder")
 whatever its worker's directory (a joined cluster's workers do not start in the driver's)."""
 
 
+def _is_path_flag(flag: str) -> bool:
+    return flag.startswith("--") and flag.replace("_", "-") in PATH_FLAGS
+
+
 def absolute_paths(train_args: Sequence[str]) -> list[str]:
-    """``train_args`` with the value of every :data:`PATH_FLAGS` flag (``--flag V`` or ``--flag=V``) made
-    absolute against this directory; empty values (no file) are kept."""
+    """``train_args`` with the value of every :data:`PATH_FLAGS` flag (``--flag V`` or ``--flag=V``, dashes or
+    underscores) made absolute against this directory (not following links); empty values (no file) stay."""
     out, args = [], list(train_args)
     for i, arg in enumerate(args):
         flag, eq, value = arg.partition("=")
-        if flag in PATH_FLAGS and eq and value:
-            arg = f"{flag}={Path(value).resolve()}"
-        elif i > 0 and args[i - 1] in PATH_FLAGS and arg and not arg.startswith("--"):
-            arg = str(Path(arg).resolve())
+        if _is_path_flag(flag) and eq and value:
+            arg = f"{flag}={os.path.abspath(value)}"
+        elif i > 0 and _is_path_flag(args[i - 1]) and arg and not arg.startswith("--"):
+            arg = os.path.abspath(arg)
         out.append(arg)
     return out
+
+
+def absolute_grid(grid: dict[str, list[str]]) -> dict[str, list[str]]:
+    """``grid`` with the values of path fields (``init_encoder=a.pt,b.pt``) made absolute, as in
+    :func:`absolute_paths`."""
+    return {k: [os.path.abspath(v) if _is_path_flag(f"--{k}") and v else v for v in vals] for k, vals in grid.items()}
 
 
 def trial_dir(out: Path, trial: Trial) -> Path:
@@ -286,8 +296,9 @@ def write_report(out: Path) -> dict[str, Any]:
 
     for label, c in report["configs"].items():
         done = sum(s["finished"] for s in c["seeds"].values())
-        if not c["final"]:  # a partial sweep: say the configuration is still to come rather than drop it
-            lines.append(f"| {label} | - | no finished seed yet | {'- | ' * len(events)}0 | - | 0/{len(c['seeds'])} |")
+        if not c["final"]:  # a partial sweep: keep the configuration's row rather than drop it
+            lines.append(f"| {label} | - | no final evaluation yet | {'- | ' * len(events)}0 | - | "
+                         f"{done}/{len(c['seeds'])} |")
         for split, f in c["final"].items():
             rates = "".join(f"{cell(f[e], f['n']) if e in f else '-'} | " for e in events)
             lines.append(f"| {label} | {split} | {cell(f, f['n'])} | {rates}{f['n']} | "
@@ -343,8 +354,8 @@ def save_spec(out: Path, spec: SweepSpec) -> None:
     path = out / SPEC_FILE
     if path.is_file():
         if load_spec(out) != spec:
-            raise ValueError(f"{out} holds another sweep ({path}); resume it with robo-asym sweep --resume {out}, "
-                             "or choose another --out")
+            raise ValueError(f"{out} holds another sweep ({path}); continue it with robo-asym sweep --resume {out} "
+                             "(it keeps its own spec), or choose another --out")
         return
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(path, asdict(spec))
@@ -396,7 +407,8 @@ def sweep_main(argv: Sequence[str]) -> int:
         else:
             if not args.preset or not args.out:
                 raise ValueError("--preset and --out are required (or --resume DIR / --report DIR)")
-            spec = SweepSpec(preset=args.preset, seeds=parse_seeds(args.seeds), grid=parse_grid(args.grid),
+            spec = SweepSpec(preset=args.preset, seeds=parse_seeds(args.seeds),
+                             grid=absolute_grid(parse_grid(args.grid)),
                              train_args=absolute_paths(train_args), cpus_per_trial=args.cpus_per_trial,
                              gpus_per_trial=args.gpus_per_trial)
             out, resume = Path(args.out), (Path(args.out) / SPEC_FILE).is_file()

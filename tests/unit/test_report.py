@@ -216,5 +216,5 @@ def test_a_peek_sweep_reports_peek_and_decoy_rates_per_critic(tmp_path):
          / "summary.json").write_text(json.dumps({"final": {"stopped_by": "time_limit"}}))
     write_report(tmp_path)
     table = (tmp_path / "sweep.md").read_text()
-    assert "| critic=state | - | no finished seed yet | - | - | 0 | - | 0/2 |" in table
+    assert "| critic=state | - | no final evaluation yet | - | - | 0 | - | 0/2 |" in table
     assert "| critic=history-state | train |" in table
