@@ -7,6 +7,13 @@
     robo-asym sweep --resume runs/sweeps/reach  # after an interruption: finished trials stay,
                                                 # interrupted ones resume from their checkpoint
     robo-asym sweep --report runs/sweeps/reach  # the table and figure again, from the runs alone
+    robo-asym sweep --serial ...                # no Ray: one trial after another in this process
+
+``--serial`` runs the trials in this process, seed by seed (the first seed of every configuration, then
+the second, ...), so that a sweep cut short still compares every configuration. Ctrl-C there is a
+trial's own: it finishes the episode in flight and checkpoints (exactly resumable with ``--save-replay``),
+and the sweep exits 130; ``--resume DIR --serial`` continues it. Under Ray a Ctrl-C stops the trials
+where they are, and they resume from their last scheduled checkpoint.
 
 Layout of ``--out``: ``sweep_spec.json`` (the spec), ``runs/<trial>/`` (train run directories),
 ``tune/`` (Ray Tune's experiment state), ``sweep.md`` / ``sweep.json`` report and ``sweep.png``.
@@ -152,7 +159,7 @@ def run_trial(argv: list[str], run_dir: str) -> dict[str, Any]:
         else:
             code = train_main([*argv, "--out", str(d), "--overwrite", "--no-progress"])
         if code == 130:
-            raise TrialUnfinished(f"train was interrupted in {d}")
+            raise TrialUnfinished(f"train was interrupted in {d}", interrupted=True)
         if code != 0:
             raise RuntimeError(f"train exited with status {code} in {d}")
         summary = _summary(d)
@@ -167,6 +174,10 @@ def run_trial(argv: list[str], run_dir: str) -> dict[str, Any]:
 
 class TrialUnfinished(RuntimeError):
     """A trial's run stopped before ``total_steps`` (Ctrl-C, ``--time-limit-minutes``): resumable, not failed."""
+
+    def __init__(self, message: str, interrupted: bool = False) -> None:
+        super().__init__(message)
+        self.interrupted = interrupted
 
 
 def _is_unfinished(error: BaseException) -> bool:
@@ -216,11 +227,40 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
     if errors:
         raise RuntimeError(f"{len(errors)} trial(s) failed (resume with robo-asym sweep --resume {out}): "
                            + "; ".join(errors))
+    return _finished_or_interrupted(report, f"robo-asym sweep --resume {out}")
+
+
+def serial_order(spec: SweepSpec) -> list[Trial]:
+    """The trials seed by seed: every configuration's first seed, then every configuration's second, ..."""
+    return sorted(spec.trials(), key=lambda t: spec.seeds.index(int(t.values["seed"])))
+
+
+def run_sweep_serial(spec: SweepSpec, out: Path) -> dict[str, Any]:
+    """Every trial in this process, one after another (:func:`serial_order`), without Ray; the report is
+    rewritten after each. A Ctrl-C (the running trial checkpoints at its episode boundary) stops the sweep
+    with :class:`SweepInterrupted`; a trial's time limit only ends that trial's sitting."""
+    out = out.resolve()
+    resume = f"robo-asym sweep --resume {out} --serial"
+    for t in serial_order(spec):
+        print(f"sweep: trial {t.name}", file=sys.stderr)
+        try:
+            run_trial(t.argv, str(trial_dir(out, t)))
+        except TrialUnfinished as exc:
+            if exc.interrupted:
+                write_report(out)
+                raise SweepInterrupted(f"interrupted in trial {t.name!r}; resume with {resume}") from exc
+        except KeyboardInterrupt as exc:  # between trials, or a second Ctrl-C (the trial keeps its last checkpoint)
+            write_report(out)
+            raise SweepInterrupted(f"interrupted in trial {t.name!r}; resume with {resume}") from exc
+        write_report(out)
+    return _finished_or_interrupted(write_report(out), resume)
+
+
+def _finished_or_interrupted(report: dict[str, Any], resume: str) -> dict[str, Any]:
     unfinished = [label for label, c in report["configs"].items() for seed, r in c["seeds"].items()
                   if not r["finished"]]
     if unfinished:
-        raise SweepInterrupted(f"interrupted with {len(unfinished)} trial(s) unfinished; resume with "
-                               f"robo-asym sweep --resume {out}")
+        raise SweepInterrupted(f"interrupted with {len(unfinished)} trial(s) unfinished; resume with {resume}")
     return report
 
 
@@ -382,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "local Ray, shut down at the end")
     p.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs Ray reserves per trial (default: 1)")
     p.add_argument("--gpus-per-trial", type=float, default=0.0, help="GPUs Ray reserves per trial (default: 0)")
+    p.add_argument("--serial", action="store_true", help="no Ray: the trials one after another in this process, "
+                   "seed by seed; Ctrl-C checkpoints the running trial (also with --resume)")
     return p
 
 
@@ -397,6 +439,8 @@ def sweep_main(argv: Sequence[str]) -> int:
         from robo_asym.distributed.session import check_address, require_ray
 
         check_address(args.ray_address)
+        if args.serial and args.ray_address:
+            raise ValueError("--serial runs without Ray; do not pass --ray-address with it")
         if args.resume:
             given = [f for f, v in (("--preset", args.preset), ("--out", args.out), ("--grid", args.grid),
                                     ("-- train args", train_args)) if v]
@@ -413,10 +457,14 @@ def sweep_main(argv: Sequence[str]) -> int:
                              gpus_per_trial=args.gpus_per_trial)
             out, resume = Path(args.out), (Path(args.out) / SPEC_FILE).is_file()
         validate(spec)
-        require_ray()
+        if not args.serial:
+            require_ray()
         save_spec(out, spec)
         print(f"sweep: {len(spec.trials())} trials of {spec.preset} in {out}", file=sys.stderr)
-        run_sweep(spec, out, address=args.ray_address, resume=resume)
+        if args.serial:
+            run_sweep_serial(spec, out)
+        else:
+            run_sweep(spec, out, address=args.ray_address, resume=resume)
     except SweepInterrupted as exc:
         print(f"robo-asym sweep: {exc}", file=sys.stderr)
         return 130
