@@ -245,13 +245,12 @@ def run_sweep_serial(spec: SweepSpec, out: Path) -> dict[str, Any]:
         print(f"sweep: trial {t.name}", file=sys.stderr)
         try:
             run_trial(t.argv, str(trial_dir(out, t)))
-        except TrialUnfinished as exc:
-            if exc.interrupted:
+        except (TrialUnfinished, KeyboardInterrupt) as exc:
+            # a time limit ends only this trial's sitting; a Ctrl-C (in a trial, between trials, or a second one
+            # that keeps the trial's last checkpoint) ends the sweep
+            if not isinstance(exc, TrialUnfinished) or exc.interrupted:
                 write_report(out)
                 raise SweepInterrupted(f"interrupted in trial {t.name!r}; resume with {resume}") from exc
-        except KeyboardInterrupt as exc:  # between trials, or a second Ctrl-C (the trial keeps its last checkpoint)
-            write_report(out)
-            raise SweepInterrupted(f"interrupted in trial {t.name!r}; resume with {resume}") from exc
         write_report(out)
     return _finished_or_interrupted(write_report(out), resume)
 
