@@ -463,9 +463,13 @@ def _write_report(plan: EvalPlan, report: dict[str, Any]) -> None:
     # the chart's legend says what each run is (critic, recipe, seed), not only its directory name
     legend = {(f"{n}: {run_label(r['config'])}" if (r.get("config") or {}).get("agent") else n): r["splits"]
               for n, r in report["runs"].items()}
+    from robo_asym.evaluation.core import events_line
+
+    events = [f"- {n}, {s}: {line}" for n, splits in table.items() for s, r in splits.items()
+              if (line := events_line(r))]
     atomic_write_json(plan.out / "eval.json", report)
     write_markdown(plan.out / "eval.md", f"# Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)\n\n"
-                   + markdown_table(table))
+                   + markdown_table(table) + ("\n## Task events\n\n" + "\n".join(events) + "\n" if events else ""))
     bar_chart(legend, plan.out / "eval.png", title=f"Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)")
 
 

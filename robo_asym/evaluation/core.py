@@ -228,7 +228,12 @@ def pick_failure(row: Mapping[str, Any]) -> str | None:
 def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
     """Aggregate per-episode rows (success, final_distance, return) into the report fields; with
     peek_push's events their rates (``peeked``, ``decoy``: :data:`RATE_EVENTS`), and with pick's the
-    failed episodes by :func:`pick_failure` (``failures``: counts) and the goals in the air (``in_air``)."""
+    failed episodes by :func:`pick_failure` (``failures``: counts) and the goals in the air (``in_air``).
+
+    peek_push also gets ``by_peek``: the episodes that peeked and those that did not, each with its
+    ``episodes``, ``successes`` and ``decoys``. An actor that uses the flag succeeds on nearly every
+    peeked episode, while a blind one splits its on-pad endings between the two pads whether or not it
+    peeked; the overall rates cannot tell these apart."""
     n = len(rows)
     k = int(round(sum(r["success"] for r in rows)))
     out: dict[str, Any] = {
@@ -243,6 +248,13 @@ def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
     for name in RATE_EVENTS:
         if all(name in r for r in rows):
             out[f"{name}_rate"] = float(np.mean([r[name] for r in rows]))
+    if all(e in r for e in RATE_EVENTS for r in rows):
+        out["by_peek"] = {
+            label: {"episodes": len(group), "successes": int(round(sum(r["success"] for r in group))),
+                    "decoys": int(round(sum(r["decoy"] for r in group)))}
+            for label, group in (("peeked", [r for r in rows if r["peeked"]]),
+                                 ("not_peeked", [r for r in rows if not r["peeked"]]))
+        }
     if all("goal_height_m" in r for r in rows):
         modes = [pick_failure(r) for r in rows]
         out["failures"] = {m: modes.count(m) for m in PICK_FAILURES}
@@ -255,6 +267,9 @@ def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
 def events_line(result: Mapping[str, Any]) -> str:
     """The task events of a :func:`summarise` result as a short text (empty without any)."""
     parts = [f"{name} {result[f'{name}_rate']:.2f}" for name in RATE_EVENTS if f"{name}_rate" in result]
+    if "by_peek" in result:
+        parts += [f"{label.replace('_', ' ')}: true pad {g['successes']}/{g['episodes']}, decoy "
+                  f"{g['decoys']}/{g['episodes']}" for label, g in result["by_peek"].items()]
     if "failures" in result:
         f, air = result["failures"], result["in_air"]
         failed = ", ".join(f"{m.replace('_', ' ')} {f[m]}" for m in PICK_FAILURES)

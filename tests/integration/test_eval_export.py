@@ -504,3 +504,15 @@ def test_demo_evaluates_every_shipped_policy(run_dir, tmp_path):
     report = json.loads((where / "eval.json").read_text())
     assert set(report["splits"]) == {"train", "heldout", "heldout-photo"}
     assert (where / "rollouts.rrd").stat().st_size > 0
+
+
+def test_eval_reports_peek_push_episodes_by_whether_they_peeked(tmp_path):
+    """What a user reads to tell a flag-using actor from a blind one: eval.json's by_peek and eval.md's
+    task events (the scripted expert always peeks and always ends on the true pad)."""
+    assert eval_main(["--expert", "peek_push", "--splits", "train", "--episodes", "2", "--seed", "3",
+                      "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "eval.json").read_text())["runs"]["expert:peek_push"]["splits"]["train"]
+    assert res["by_peek"] == {"peeked": {"episodes": 2, "successes": 2, "decoys": 0},
+                              "not_peeked": {"episodes": 0, "successes": 0, "decoys": 0}}
+    md = (tmp_path / "eval.md").read_text()
+    assert "## Task events" in md and "expert:peek_push, train: peeked 1.00; decoy 0.00; peeked: true pad 2/2" in md

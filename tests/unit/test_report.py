@@ -218,3 +218,23 @@ def test_a_peek_sweep_reports_peek_and_decoy_rates_per_critic(tmp_path):
     table = (tmp_path / "sweep.md").read_text()
     assert "| critic=state | - | no final evaluation yet | - | - | 0 | - | 0/2 |" in table
     assert "| critic=history-state | train |" in table
+
+
+def test_peek_push_results_split_the_episodes_by_whether_the_actor_peeked():
+    """by_peek says whether the actor uses the flag: the overall true-pad share mixes peeked and blind
+    episodes, so the breakdown must count each group's successes and decoys, and be absent off peek_push."""
+    from robo_asym.evaluation.core import events_line, summarise
+
+    def row(success, peeked, decoy):
+        return {"success": success, "final_distance": 0.1, "return": -10.0, "peeked": peeked, "decoy": decoy}
+
+    rows = [row(1.0, 1.0, 0.0)] * 3 + [row(0.0, 1.0, 1.0)] + [row(1.0, 0.0, 0.0)] * 2 + [row(0.0, 0.0, 1.0)] * 2 \
+        + [row(0.0, 0.0, 0.0)] * 2
+    res = summarise(rows, seed=0)
+    assert res["by_peek"] == {"peeked": {"episodes": 4, "successes": 3, "decoys": 1},
+                              "not_peeked": {"episodes": 6, "successes": 2, "decoys": 2}}
+    assert res["peeked_rate"] == pytest.approx(0.4) and res["decoy_rate"] == pytest.approx(0.3)
+    line = events_line(res)
+    assert "peeked: true pad 3/4, decoy 1/4" in line and "not peeked: true pad 2/6, decoy 2/6" in line
+    plain = summarise([{k: v for k, v in r.items() if k not in ("peeked", "decoy")} for r in rows], seed=0)
+    assert "by_peek" not in plain and events_line(plain) == ""
