@@ -1,6 +1,8 @@
 """``robo-asym eval``: success per randomisation split (with 95% Wilson intervals), transfer sweeps,
 attribution of a transfer gap to randomisation groups, several runs side by side, the scripted
-expert as a reference row, rerun recordings.
+expert as a reference row, rerun recordings. Runs that are seeds of one configuration (their configs
+differ only in the seed and in how they were run) are also reported together: mean over seeds with a
+Student-t interval, and all their episodes pooled (eval.json's ``across_seeds``, eval_seeds.png).
 
 Each run is evaluated in the world it was trained in: its own :class:`~robo_asym.envs.EnvConfig`
 (task, camera, image size, strength and group strengths, flicker), with only the randomisation split
@@ -463,13 +465,23 @@ def _write_report(plan: EvalPlan, report: dict[str, Any]) -> None:
     # the chart's legend says what each run is (critic, recipe, seed), not only its directory name
     legend = {(f"{n}: {run_label(r['config'])}" if (r.get("config") or {}).get("agent") else n): r["splits"]
               for n, r in report["runs"].items()}
-    from robo_asym.evaluation.core import events_line
+    from robo_asym.evaluation.core import across_seeds, events_line
+    from robo_asym.evaluation.report import seeds_table
 
     events = [f"- {n}, {s}: {line}" for n, splits in table.items() for s, r in splits.items()
               if (line := events_line(r))]
+    report["across_seeds"] = groups = across_seeds(report["runs"])
     atomic_write_json(plan.out / "eval.json", report)
+    text = markdown_table(table) + ("\n## Task events\n\n" + "\n".join(events) + "\n" if events else "")
+    if groups:
+        text += ("\n## Across training seeds\n\nRuns whose configs differ only in the seed (and in how they were run:"
+                 " threads, time limit, logging), evaluated on the same episodes.\n\n" + seeds_table(groups))
+        print("\nacross training seeds:\n" + seeds_table(groups), end="")
+        bar_chart({label: g["splits"] for label, g in groups.items()}, plan.out / "eval_seeds.png",
+                  title=f"Across training seeds (eval seed {plan.seed}, {plan.episodes} episodes per split and run)",
+                  interval="95% Student-t interval across training seeds")
     write_markdown(plan.out / "eval.md", f"# Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)\n\n"
-                   + markdown_table(table) + ("\n## Task events\n\n" + "\n".join(events) + "\n" if events else ""))
+                   + text)
     bar_chart(legend, plan.out / "eval.png", title=f"Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)")
 
 

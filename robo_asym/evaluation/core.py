@@ -264,6 +264,71 @@ def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
     return out
 
 
+#: Config keys that say how a run was run, not what it learned: runs that differ only in these (and the
+#: seed) are seeds of one configuration (:func:`across_seeds`).
+RUN_ONLY_KEYS = frozenset({"seed", "time_limit_minutes", "device", "torch_threads", "log_every", "checkpoint_every",
+                           "save_replay", "rerun_every", "eval_every", "eval_episodes", "eval_splits",
+                           "eval_weights", "eval_split_specs"})
+
+
+def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def across_seeds(runs: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """eval.json's runs (name -> ``config``, ``weights``, ``splits``) grouped into configurations with two
+    or more training seeds: runs whose configs agree but for :data:`RUN_ONLY_KEYS`, evaluated with the
+    same weights. Per group: its ``runs``, ``seeds``, ``differs`` (the config keys, dotted, that tell it
+    from the other groups, with its values) and per split ``success_rate`` (the mean over seeds), ``ci95``
+    (95% Student-t interval across seeds: the seed-to-seed spread, which a single run's Wilson interval
+    does not show), ``per_seed``, ``pooled`` (all episodes together: successes, episodes, Wilson
+    interval), ``mean_final_distance``, the event rates' means and peek_push's ``by_peek`` summed."""
+    keyed: dict[str, list[str]] = {}
+    flats: dict[str, dict[str, Any]] = {}
+    for name, r in runs.items():
+        cfg = r.get("config") or {}
+        if not cfg.get("agent") or cfg.get("seed") is None:
+            continue  # the expert's row, or a run without a training config
+        flats[name] = _flat({k: v for k, v in cfg.items() if k not in RUN_ONLY_KEYS}) | {"weights": r.get("weights")}
+        keyed.setdefault(repr(sorted(flats[name].items())), []).append(name)
+    groups = [names for names in keyed.values() if len({runs[n]["config"]["seed"] for n in names}) >= 2]
+    firsts = [flats[names[0]] for names in groups]
+    varying = sorted(k for k in set().union(*firsts) if len({repr(f.get(k)) for f in firsts}) > 1) if firsts else []
+    short = {k: k.rsplit(".", 1)[-1] for k in varying}
+    short = {k: v if list(short.values()).count(v) == 1 else k for k, v in short.items()}
+    out: dict[str, dict[str, Any]] = {}
+    for names in groups:
+        first = flats[names[0]]
+        differs = {k: first.get(k) for k in varying}
+        label = ", ".join(f"{short[k]}={v}" for k, v in differs.items()) or f"{names[0]} and its other seeds"
+        splits: dict[str, Any] = {}
+        for split in sorted({s for n in names for s in runs[n]["splits"]}):
+            res = [runs[n]["splits"][split] for n in names if split in runs[n]["splits"]]
+            rates = [r["success_rate"] for r in res]
+            m, lo, hi = t_interval(rates)
+            k, n = sum(r["successes"] for r in res), sum(r["episodes"] for r in res)
+            g: dict[str, Any] = {"success_rate": m, "ci95": [lo, hi], "seeds": len(res), "per_seed": rates,
+                                 "episodes": sorted({r["episodes"] for r in res}),
+                                 "pooled": {"successes": k, "episodes": n, "ci95": list(wilson_interval(k, n))},
+                                 "mean_final_distance": float(np.mean([r["mean_final_distance"] for r in res]))}
+            for name in RATE_EVENTS:
+                if all(f"{name}_rate" in r for r in res):
+                    g[f"{name}_rate"] = float(np.mean([r[f"{name}_rate"] for r in res]))
+            if all("by_peek" in r for r in res):
+                g["by_peek"] = {lab: {f: sum(r["by_peek"][lab][f] for r in res)
+                                      for f in ("episodes", "successes", "decoys")} for lab in ("peeked", "not_peeked")}
+            splits[split] = g
+        out[label] = {"runs": names, "seeds": sorted(runs[n]["config"]["seed"] for n in names),
+                      "differs": differs, "splits": splits}
+    return out
+
+
 def events_line(result: Mapping[str, Any]) -> str:
     """The task events of a :func:`summarise` result as a short text (empty without any)."""
     parts = [f"{name} {result[f'{name}_rate']:.2f}" for name in RATE_EVENTS if f"{name}_rate" in result]

@@ -36,6 +36,22 @@ def markdown_table(runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
     return "\n".join(rows) + "\n"
 
 
+def seeds_table(groups: Mapping[str, Mapping[str, Any]]) -> str:
+    """The Markdown table of :func:`robo_asym.evaluation.core.across_seeds`'s groups."""
+    from robo_asym.evaluation.core import events_line
+
+    rows = ["| configuration | split | success: mean over seeds (95% t CI) | seeds | per seed | "
+            "all episodes pooled (95% Wilson) | events (pooled) |", "|---|---|---|---|---|---|---|"]
+    for label, g in groups.items():
+        for split, r in sorted(g["splits"].items(), key=lambda kv: _split_key(kv[0])):
+            p = r["pooled"]
+            rows.append(f"| {label} | {split} | {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] | "
+                        f"{r['seeds']} | {' / '.join(f'{v:.2f}' for v in r['per_seed'])} | "
+                        f"{p['successes']}/{p['episodes']} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}] | "
+                        f"{events_line(r) or '-'} |")
+    return "\n".join(rows) + "\n"
+
+
 # ---------------------------------------------------------------------------------------------- labels
 def recipe_label(cfg: Mapping[str, Any]) -> str:
     """The training recipe of a run's config (``TrainConfig.to_dict()``), in the words of the benchmark
@@ -178,10 +194,10 @@ def _default_bar_title(runs: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> s
 
 
 def bar_chart(runs: Mapping[str, Mapping[str, Mapping[str, Any]]], path: Path,
-              title: str | None = None) -> dict[str, Any]:
-    """Success per split (x) and run (one colour each), its value written on each bar and the 95% Wilson
-    interval (``ci95``) as error bars. ``title``: what was evaluated (default: from the results' episodes
-    and seed). Returns the chart's texts (title, axis labels, split ticks, legend)."""
+              title: str | None = None, interval: str = "95% Wilson interval") -> dict[str, Any]:
+    """Success per split (x) and run (one colour each), its value written on each bar and ``ci95`` as
+    error bars (``interval`` says which interval that is). ``title``: what was evaluated (default: from the
+    results' episodes and seed). Returns the chart's texts (title, axis labels, split ticks, legend)."""
     plt = _pyplot()
     import numpy as np
 
@@ -203,7 +219,7 @@ def bar_chart(runs: Mapping[str, Mapping[str, Mapping[str, Any]]], path: Path,
     ax.set_xlabel("randomisation split")
     ax.set_ylim(0, 1.05)
     ax.set_ylabel(SUCCESS_AXIS)
-    ax.set_title((title or _default_bar_title(runs)) + "\nerror bars: 95% Wilson interval", fontsize=9)
+    ax.set_title((title or _default_bar_title(runs)) + f"\nerror bars: {interval}", fontsize=9)
     legend = _legend_below(ax, min(len(runs), 3), offset=0.2)
     texts = _texts(ax, legend)
     _save_fig(fig, path)

@@ -17,6 +17,7 @@ from robo_asym.deploy.export import export_policy, load_agent
 from robo_asym.evaluation import AgentPolicy, evaluate, wilson_interval
 from robo_asym.evaluation.cli import eval_main
 from robo_asym.evaluation.recording import RolloutRecorder
+from robo_asym.train.checkpoint import find_checkpoint
 from robo_asym.train.loop import Trainer
 
 
@@ -516,3 +517,27 @@ def test_eval_reports_peek_push_episodes_by_whether_they_peeked(tmp_path):
                               "not_peeked": {"episodes": 0, "successes": 0, "decoys": 0}}
     md = (tmp_path / "eval.md").read_text()
     assert "## Task events" in md and "expert:peek_push, train: peeked 1.00; decoy 0.00; peeked: true pad 2/2" in md
+
+
+def test_eval_reports_seeds_of_one_configuration_together(run_dir, tmp_path):
+    """Two runs that differ only in their training seed get the across-seeds section: eval.json's
+    across_seeds, eval.md's table and eval_seeds.png (a second seed made by relabelling the checkpoint)."""
+    import shutil
+
+    import torch
+
+    other = tmp_path / "debug-seed1"
+    shutil.copytree(run_dir, other)
+    ckpt_path = find_checkpoint(other)
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    ckpt["config"]["seed"] = int(ckpt["config"]["seed"]) + 1
+    torch.save(ckpt, ckpt_path)
+    assert eval_main([str(run_dir), str(other), "--splits", "train", "--episodes", "2", "--seed", "1",
+                      "--out", str(tmp_path / "out")]) == 0
+    report = json.loads((tmp_path / "out" / "eval.json").read_text())
+    (label, group), = report["across_seeds"].items()
+    assert label == "debug and its other seeds" and group["runs"] == ["debug", "debug-seed1"]
+    assert group["splits"]["train"]["seeds"] == 2
+    assert group["splits"]["train"]["pooled"]["episodes"] == 4
+    assert f"| {label} | train |" in (tmp_path / "out" / "eval.md").read_text()
+    assert (tmp_path / "out" / "eval_seeds.png").stat().st_size > 1000

@@ -238,3 +238,33 @@ def test_peek_push_results_split_the_episodes_by_whether_the_actor_peeked():
     assert "peeked: true pad 3/4, decoy 1/4" in line and "not peeked: true pad 2/6, decoy 2/6" in line
     plain = summarise([{k: v for k, v in r.items() if k not in ("peeked", "decoy")} for r in rows], seed=0)
     assert "by_peek" not in plain and events_line(plain) == ""
+
+
+def test_seeds_of_one_configuration_are_reported_together_with_a_seed_interval():
+    """across_seeds groups runs that differ only in their seed (and in how they were run), labels each
+    group by the keys that tell the groups apart, and gives the mean over seeds with a Student-t
+    interval besides all episodes pooled; single-seed configurations and the expert's row stay out."""
+    from robo_asym.evaluation.core import across_seeds
+    from robo_asym.evaluation.report import seeds_table
+
+    def run(critic, seed, k, weights="target", minutes=None):
+        cfg = {"seed": seed, "time_limit_minutes": minutes, "agent": {"critic": critic, "gamma": 0.98}}
+        return {"config": cfg, "weights": weights, "splits": {"train": {**_result(k, 10), "mean_final_distance": 0.1,
+                                                                         "peeked_rate": 0.5, "decoy_rate": 0.1}}}
+
+    runs = {"s0": run("state", 0, 5), "s1": run("state", 1, 7, minutes=30), "s2": run("state", 2, 9),
+            "h0": run("history-state", 0, 2), "h1": run("history-state", 1, 4),
+            "h0-online": run("history-state", 0, 1, weights="online"), "x0": run("history", 0, 3),
+            "expert:push": {"config": {"task": "push"}, "weights": None, "splits": {"train": _result(10, 10)}}}
+    groups = across_seeds(runs)
+    assert set(groups) == {"critic=state", "critic=history-state"}  # one seed, or the expert: not a group
+    state = groups["critic=state"]
+    assert state["runs"] == ["s0", "s1", "s2"] and state["seeds"] == [0, 1, 2]
+    assert state["differs"] == {"agent.critic": "state"}
+    tr = state["splits"]["train"]
+    m, lo, hi = t_interval([0.5, 0.7, 0.9])
+    assert tr["success_rate"] == pytest.approx(m) and tr["ci95"] == pytest.approx([lo, hi]) and tr["seeds"] == 3
+    assert tr["pooled"] == {"successes": 21, "episodes": 30, "ci95": pytest.approx(list(wilson_interval(21, 30)))}
+    assert tr["peeked_rate"] == pytest.approx(0.5) and groups["critic=history-state"]["runs"] == ["h0", "h1"]
+    table = seeds_table(groups)
+    assert "| critic=state | train | 0.70 [" in table and "| 0.50 / 0.70 / 0.90 | 21/30 [" in table
