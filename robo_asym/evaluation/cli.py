@@ -68,6 +68,8 @@ class _Entry(NamedTuple):
     agent: Any
     """The loaded agent (one per checkpoint, shared by its weight rows); None for the expert and for
     exported policies."""
+    env_steps: int | None = None
+    """How many env steps the run had trained for at its checkpoint (None: the expert, exported files)."""
 
 
 class EvalPlan(NamedTuple):
@@ -274,7 +276,8 @@ def _load_runs(targets: Sequence[str], weights: list[str] | None, overrides: dic
         run_weights = weights or [cfg.eval_weights]
         for w in run_weights:
             name = (Path(t).name or t) + (f":{w}" if len(run_weights) > 1 else "")
-            entries.append(_Entry(name, _Target(str(ckpt["path"]), w), None, ckpt["config"], env, agent))
+            entries.append(_Entry(name, _Target(str(ckpt["path"]), w), None, ckpt["config"], env, agent,
+                                  ckpt.get("env_steps")))
     return entries
 
 
@@ -420,14 +423,12 @@ def execute(plan: EvalPlan) -> int:
 
             recorder = RolloutRecorder(plan.rerun)
             stack.callback(recorder.close)
-        _write_report(plan, _split_rows(plan, recorder, ray_eval))
+        written = _write_report(plan, _split_rows(plan, recorder, ray_eval))
         if plan.sweep:
             _sweep(plan, ray_eval)
         if plan.attribute:
             _attribute(plan, ray_eval)
-    out = plan.out
-    print(f"wrote {out / 'eval.json'}, {out / 'eval.md'}, {out / 'eval.png'}"
-          + (f", {plan.rerun}" if plan.rerun else ""))
+    print("wrote " + ", ".join(str(p) for p in written) + (f", {plan.rerun}" if plan.rerun else ""))
     return 0
 
 
@@ -450,7 +451,8 @@ def _split_rows(plan: EvalPlan, recorder, ray_eval=None) -> dict[str, Any]:
                   f"[{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]  final dist {r['mean_final_distance']:.3f} m"
                   + (f"  ({events})" if events else ""))
         report["runs"][e.name] = {"checkpoint": e.target and e.target.path, "weights": e.target and e.target.weights,
-                                  "config": e.config, "env": envs, "splits": results}
+                                  "config": e.config, "env_steps": e.env_steps, "env": envs,
+                                  "splits": results}
     if len(plan.entries) == 1:
         only = report["runs"][plan.entries[0].name]
         report.update(splits=only["splits"], checkpoint=only["checkpoint"], weights=only["weights"],
@@ -458,31 +460,38 @@ def _split_rows(plan: EvalPlan, recorder, ray_eval=None) -> dict[str, Any]:
     return report
 
 
-def _write_report(plan: EvalPlan, report: dict[str, Any]) -> None:
-    from robo_asym.evaluation.report import bar_chart, markdown_table, run_label, write_markdown
+def _write_report(plan: EvalPlan, report: dict[str, Any]) -> list[Path]:
+    """eval.json, eval.md and eval.png (and, with seeds of one configuration, eval_seeds.png); returns
+    the paths written."""
+    from robo_asym.evaluation.core import across_seeds, events_line
+    from robo_asym.evaluation.report import bar_chart, markdown_table, run_label, seeds_table, write_markdown
 
     table = {n: r["splits"] for n, r in report["runs"].items()}
     # the chart's legend says what each run is (critic, recipe, seed), not only its directory name
     legend = {(f"{n}: {run_label(r['config'])}" if (r.get("config") or {}).get("agent") else n): r["splits"]
               for n, r in report["runs"].items()}
-    from robo_asym.evaluation.core import across_seeds, events_line
-    from robo_asym.evaluation.report import seeds_table
-
     events = [f"- {n}, {s}: {line}" for n, splits in table.items() for s, r in splits.items()
               if (line := events_line(r))]
     report["across_seeds"] = groups = across_seeds(report["runs"])
-    atomic_write_json(plan.out / "eval.json", report)
-    text = markdown_table(table) + ("\n## Task events\n\n" + "\n".join(events) + "\n" if events else "")
+    title = f"Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)"
+    text = f"# {title}\n\n" + markdown_table(table)
+    if events:
+        text += "\n## Task events\n\n" + "\n".join(events) + "\n"
+    out = plan.out
+    written = [out / "eval.json", out / "eval.md", out / "eval.png"]
     if groups:
-        text += ("\n## Across training seeds\n\nRuns whose configs differ only in the seed (and in how they were run:"
-                 " threads, time limit, logging), evaluated on the same episodes.\n\n" + seeds_table(groups))
+        text += ("\n## Across training seeds\n\nRuns whose configs differ only in the seed (and in how they were run: "
+                 "threads, logging, in-run evaluation), at the same env steps, evaluated on the same episodes.\n\n"
+                 + seeds_table(groups))
         print("\nacross training seeds:\n" + seeds_table(groups), end="")
-        bar_chart({label: g["splits"] for label, g in groups.items()}, plan.out / "eval_seeds.png",
+        bar_chart({label: g["splits"] for label, g in groups.items()}, out / "eval_seeds.png",
                   title=f"Across training seeds (eval seed {plan.seed}, {plan.episodes} episodes per split and run)",
                   interval="95% Student-t interval across training seeds")
-    write_markdown(plan.out / "eval.md", f"# Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)\n\n"
-                   + text)
-    bar_chart(legend, plan.out / "eval.png", title=f"Evaluation (seed {plan.seed}, {plan.episodes} episodes per split)")
+        written.append(out / "eval_seeds.png")
+    atomic_write_json(out / "eval.json", report)
+    write_markdown(out / "eval.md", text)
+    bar_chart(legend, out / "eval.png", title=title)
+    return written
 
 
 def _sweep_env(base: EnvConfig, factor: str, level: float) -> EnvConfig:

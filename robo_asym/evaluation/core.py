@@ -265,10 +265,12 @@ def summarise(rows: list[Mapping[str, Any]], seed: int) -> dict[str, Any]:
 
 
 #: Config keys that say how a run was run, not what it learned: runs that differ only in these (and the
-#: seed) are seeds of one configuration (:func:`across_seeds`).
-RUN_ONLY_KEYS = frozenset({"seed", "time_limit_minutes", "device", "torch_threads", "log_every", "checkpoint_every",
-                           "save_replay", "rerun_every", "eval_every", "eval_episodes", "eval_splits",
-                           "eval_weights", "eval_split_specs"})
+#: seed) are seeds of one configuration (:func:`across_seeds`). The time limit is among them because the
+#: env steps each run trained for are compared instead: a limit that stopped a run early shows there.
+RUN_ONLY_KEYS = frozenset({"seed", "device", "torch_threads", "log_every", "checkpoint_every", "save_replay",
+                           "rerun_every", "eval_every", "eval_episodes", "eval_splits", "eval_weights",
+                           "eval_split_specs", "time_limit_minutes"})
+_MISSING = "<missing>"
 
 
 def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -282,39 +284,56 @@ def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def across_seeds(runs: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
-    """eval.json's runs (name -> ``config``, ``weights``, ``splits``) grouped into configurations with two
-    or more training seeds: runs whose configs agree but for :data:`RUN_ONLY_KEYS`, evaluated with the
-    same weights. Per group: its ``runs``, ``seeds``, ``differs`` (the config keys, dotted, that tell it
-    from the other groups, with its values) and per split ``success_rate`` (the mean over seeds), ``ci95``
-    (95% Student-t interval across seeds: the seed-to-seed spread, which a single run's Wilson interval
-    does not show), ``per_seed``, ``pooled`` (all episodes together: successes, episodes, Wilson
-    interval), ``mean_final_distance``, the event rates' means and peek_push's ``by_peek`` summed."""
+    """eval.json's runs (name -> ``config``, ``weights``, ``env_steps``, ``splits``) grouped into
+    configurations with two or more training seeds: trained runs whose configs agree but for
+    :data:`RUN_ONLY_KEYS`, trained for the same env steps and evaluated with the same weights (the expert's
+    row and exported policy files stay out; ``init_actor`` / ``init_encoder`` paths must match as written).
+    A seed given twice (a copy, or a run and its checkpoint) counts once: the first is kept, the others
+    are listed under ``duplicates``.
+
+    Per group, its runs in seed order: ``runs``, ``seeds``, ``env_steps``, ``differs`` (the dotted config
+    keys that tell it from the other groups, with its values) and per split ``success_rate`` (the mean over
+    seeds), ``ci95`` (95% Student-t interval across seeds: the seed-to-seed spread, which a single run's
+    Wilson interval does not show), ``n_seeds``, ``per_seed`` (in ``seeds``' order), ``episodes_per_seed``,
+    ``pooled`` (all episodes together: successes, episodes, Wilson interval), ``mean_final_distance``, the
+    event rates' means and peek_push's ``by_peek`` summed."""
     keyed: dict[str, list[str]] = {}
     flats: dict[str, dict[str, Any]] = {}
     for name, r in runs.items():
         cfg = r.get("config") or {}
         if not cfg.get("agent") or cfg.get("seed") is None:
-            continue  # the expert's row, or a run without a training config
-        flats[name] = _flat({k: v for k, v in cfg.items() if k not in RUN_ONLY_KEYS}) | {"weights": r.get("weights")}
+            continue  # the expert's row, an exported policy, or a run without a training config
+        flats[name] = _flat({k: v for k, v in cfg.items() if k not in RUN_ONLY_KEYS}) | {
+            "weights": r.get("weights"), "trained env_steps": r.get("env_steps")}
         keyed.setdefault(repr(sorted(flats[name].items())), []).append(name)
-    groups = [names for names in keyed.values() if len({runs[n]["config"]["seed"] for n in names}) >= 2]
-    firsts = [flats[names[0]] for names in groups]
-    varying = sorted(k for k in set().union(*firsts) if len({repr(f.get(k)) for f in firsts}) > 1) if firsts else []
+    groups: list[tuple[list[str], list[str]]] = []
+    for names in keyed.values():
+        by_seed: dict[int, str] = {}
+        for n in names:
+            by_seed.setdefault(int(runs[n]["config"]["seed"]), n)
+        if len(by_seed) >= 2:
+            kept = [by_seed[sd] for sd in sorted(by_seed)]
+            groups.append((kept, [n for n in names if n not in kept]))
+    firsts = [flats[kept[0]] for kept, _ in groups]
+    keys = set().union(*firsts) if firsts else set()
+    varying = sorted(k for k in keys if len({repr(f.get(k, _MISSING)) for f in firsts}) > 1)
     short = {k: k.rsplit(".", 1)[-1] for k in varying}
     short = {k: v if list(short.values()).count(v) == 1 else k for k, v in short.items()}
     out: dict[str, dict[str, Any]] = {}
-    for names in groups:
+    for names, duplicates in groups:
         first = flats[names[0]]
-        differs = {k: first.get(k) for k in varying}
+        differs = {k: first.get(k, _MISSING) for k in varying}
         label = ", ".join(f"{short[k]}={v}" for k, v in differs.items()) or f"{names[0]} and its other seeds"
+        if label in out:  # configs that differ only where a key is missing in one: keep both, told apart
+            label = f"{label} ({names[0]})"
         splits: dict[str, Any] = {}
         for split in sorted({s for n in names for s in runs[n]["splits"]}):
             res = [runs[n]["splits"][split] for n in names if split in runs[n]["splits"]]
             rates = [r["success_rate"] for r in res]
             m, lo, hi = t_interval(rates)
             k, n = sum(r["successes"] for r in res), sum(r["episodes"] for r in res)
-            g: dict[str, Any] = {"success_rate": m, "ci95": [lo, hi], "seeds": len(res), "per_seed": rates,
-                                 "episodes": sorted({r["episodes"] for r in res}),
+            g: dict[str, Any] = {"success_rate": m, "ci95": [lo, hi], "n_seeds": len(res), "per_seed": rates,
+                                 "episodes_per_seed": sorted({r["episodes"] for r in res}),
                                  "pooled": {"successes": k, "episodes": n, "ci95": list(wilson_interval(k, n))},
                                  "mean_final_distance": float(np.mean([r["mean_final_distance"] for r in res]))}
             for name in RATE_EVENTS:
@@ -324,8 +343,9 @@ def across_seeds(runs: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, A
                 g["by_peek"] = {lab: {f: sum(r["by_peek"][lab][f] for r in res)
                                       for f in ("episodes", "successes", "decoys")} for lab in ("peeked", "not_peeked")}
             splits[split] = g
-        out[label] = {"runs": names, "seeds": sorted(runs[n]["config"]["seed"] for n in names),
-                      "differs": differs, "splits": splits}
+        out[label] = {"runs": names, "seeds": [int(runs[n]["config"]["seed"]) for n in names],
+                      "env_steps": first["trained env_steps"], "duplicates": duplicates, "differs": differs,
+                      "splits": splits}
     return out
 
 
@@ -334,7 +354,7 @@ def events_line(result: Mapping[str, Any]) -> str:
     parts = [f"{name} {result[f'{name}_rate']:.2f}" for name in RATE_EVENTS if f"{name}_rate" in result]
     if "by_peek" in result:
         parts += [f"{label.replace('_', ' ')}: true pad {g['successes']}/{g['episodes']}, decoy "
-                  f"{g['decoys']}/{g['episodes']}" for label, g in result["by_peek"].items()]
+                  f"{g['decoys']}/{g['episodes']}" for label, g in result["by_peek"].items() if g["episodes"]]
     if "failures" in result:
         f, air = result["failures"], result["in_air"]
         failed = ", ".join(f"{m.replace('_', ' ')} {f[m]}" for m in PICK_FAILURES)

@@ -46,7 +46,7 @@ def seeds_table(groups: Mapping[str, Mapping[str, Any]]) -> str:
         for split, r in sorted(g["splits"].items(), key=lambda kv: _split_key(kv[0])):
             p = r["pooled"]
             rows.append(f"| {label} | {split} | {r['success_rate']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] | "
-                        f"{r['seeds']} | {' / '.join(f'{v:.2f}' for v in r['per_seed'])} | "
+                        f"{r['n_seeds']} | {' / '.join(f'{v:.2f}' for v in r['per_seed'])} | "
                         f"{p['successes']}/{p['episodes']} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}] | "
                         f"{events_line(r) or '-'} |")
     return "\n".join(rows) + "\n"

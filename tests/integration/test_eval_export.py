@@ -530,14 +530,15 @@ def test_eval_reports_seeds_of_one_configuration_together(run_dir, tmp_path):
     shutil.copytree(run_dir, other)
     ckpt_path = find_checkpoint(other)
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-    ckpt["config"]["seed"] = int(ckpt["config"]["seed"]) + 1
+    seed = int(ckpt["config"]["seed"])
+    ckpt["config"]["seed"] = seed + 1
     torch.save(ckpt, ckpt_path)
     assert eval_main([str(run_dir), str(other), "--splits", "train", "--episodes", "2", "--seed", "1",
                       "--out", str(tmp_path / "out")]) == 0
     report = json.loads((tmp_path / "out" / "eval.json").read_text())
     (label, group), = report["across_seeds"].items()
     assert label == "debug and its other seeds" and group["runs"] == ["debug", "debug-seed1"]
-    assert group["splits"]["train"]["seeds"] == 2
+    assert group["seeds"] == [seed, seed + 1] and group["splits"]["train"]["n_seeds"] == 2
     assert group["splits"]["train"]["pooled"]["episodes"] == 4
     assert f"| {label} | train |" in (tmp_path / "out" / "eval.md").read_text()
     assert (tmp_path / "out" / "eval_seeds.png").stat().st_size > 1000

@@ -247,24 +247,45 @@ def test_seeds_of_one_configuration_are_reported_together_with_a_seed_interval()
     from robo_asym.evaluation.core import across_seeds
     from robo_asym.evaluation.report import seeds_table
 
-    def run(critic, seed, k, weights="target", minutes=None):
+    def run(critic, seed, k, weights="target", minutes=None, steps=1000):
         cfg = {"seed": seed, "time_limit_minutes": minutes, "agent": {"critic": critic, "gamma": 0.98}}
-        return {"config": cfg, "weights": weights, "splits": {"train": {**_result(k, 10), "mean_final_distance": 0.1,
-                                                                         "peeked_rate": 0.5, "decoy_rate": 0.1}}}
+        return {"config": cfg, "weights": weights, "env_steps": steps,
+                "splits": {"train": {**_result(k, 10), "peeked_rate": 0.5, "decoy_rate": 0.1}}}
 
-    runs = {"s0": run("state", 0, 5), "s1": run("state", 1, 7, minutes=30), "s2": run("state", 2, 9),
+    # given out of seed order (a shell glob puts s10 before s2), with one seed resumed under a time limit
+    runs = {"s2": run("state", 2, 9), "s0": run("state", 0, 5), "s1": run("state", 1, 7, minutes=30),
             "h0": run("history-state", 0, 2), "h1": run("history-state", 1, 4),
             "h0-online": run("history-state", 0, 1, weights="online"), "x0": run("history", 0, 3),
             "expert:push": {"config": {"task": "push"}, "weights": None, "splits": {"train": _result(10, 10)}}}
     groups = across_seeds(runs)
     assert set(groups) == {"critic=state", "critic=history-state"}  # one seed, or the expert: not a group
     state = groups["critic=state"]
-    assert state["runs"] == ["s0", "s1", "s2"] and state["seeds"] == [0, 1, 2]
-    assert state["differs"] == {"agent.critic": "state"}
+    assert state["runs"] == ["s0", "s1", "s2"] and state["seeds"] == [0, 1, 2] and state["duplicates"] == []
+    assert state["differs"] == {"agent.critic": "state"} and state["env_steps"] == 1000
     tr = state["splits"]["train"]
+    assert tr["per_seed"] == [0.5, 0.7, 0.9]  # in the seeds' order
     m, lo, hi = t_interval([0.5, 0.7, 0.9])
-    assert tr["success_rate"] == pytest.approx(m) and tr["ci95"] == pytest.approx([lo, hi]) and tr["seeds"] == 3
+    assert tr["success_rate"] == pytest.approx(m) and tr["ci95"] == pytest.approx([lo, hi]) and tr["n_seeds"] == 3
     assert tr["pooled"] == {"successes": 21, "episodes": 30, "ci95": pytest.approx(list(wilson_interval(21, 30)))}
     assert tr["peeked_rate"] == pytest.approx(0.5) and groups["critic=history-state"]["runs"] == ["h0", "h1"]
     table = seeds_table(groups)
     assert "| critic=state | train | 0.70 [" in table and "| 0.50 / 0.70 / 0.90 | 21/30 [" in table
+
+
+def test_across_seeds_counts_a_seed_once_and_keeps_runs_of_other_lengths_apart():
+    """A copy of a run (or a run and its checkpoint) is one seed, not two: it would narrow the interval
+    with the same episodes. A seed stopped early (fewer env steps) is another point, not another seed. A
+    key missing in one config and None in another must not give two groups one label (one would be lost)."""
+    from robo_asym.evaluation.core import across_seeds
+
+    def run(seed, k, steps=1000, critic="state", **agent):
+        return {"config": {"seed": seed, "agent": {"critic": critic, **agent}}, "weights": "target",
+                "env_steps": steps, "splits": {"train": _result(k, 10)}}
+
+    groups = across_seeds({"a0": run(0, 5), "a0-copy": run(0, 5), "a1": run(1, 7), "short2": run(2, 1, steps=200)})
+    (g,) = groups.values()
+    assert g["runs"] == ["a0", "a1"] and g["duplicates"] == ["a0-copy"] and g["splits"]["train"]["n_seeds"] == 2
+    mixed = across_seeds({"o0": run(0, 5), "o1": run(1, 5), "n0": run(0, 6, clip=None), "n1": run(1, 6, clip=None),
+                          "h0": run(0, 7, critic="history"), "h1": run(1, 7, critic="history")})
+    assert sorted(r for g in mixed.values() for r in g["runs"]) == ["h0", "h1", "n0", "n1", "o0", "o1"]
+    assert len(mixed) == 3
