@@ -480,10 +480,11 @@ def _write_report(plan: EvalPlan, report: dict[str, Any]) -> list[Path]:
     out = plan.out
     written = [out / "eval.json", out / "eval.md", out / "eval.png"]
     if groups:
+        seeds_md = seeds_table(groups)
         text += ("\n## Across training seeds\n\nRuns whose configs differ only in the seed (and in how they were run: "
                  "threads, logging, in-run evaluation), at the same env steps, evaluated on the same episodes.\n\n"
-                 + seeds_table(groups))
-        print("\nacross training seeds:\n" + seeds_table(groups), end="")
+                 + seeds_md)
+        print("\nacross training seeds:\n" + seeds_md, end="")
         bar_chart({label: g["splits"] for label, g in groups.items()}, out / "eval_seeds.png",
                   title=f"Across training seeds (eval seed {plan.seed}, {plan.episodes} episodes per split and run)",
                   interval="95% Student-t interval across training seeds")
