@@ -133,6 +133,10 @@ class TrainConfig:
             if not self.agent.uses_pixel_actor:
                 raise ValueError(f"init_encoder starts an image actor's encoder, and actor {self.agent.actor!r} has "
                                  f"none; valid actors: {list(PIXEL_ACTOR_KINDS)}")
+        if self.agent.freeze_encoder and not (self.init_encoder or self.init_actor):
+            raise ValueError("agent.freeze_encoder keeps the actor's CNN at the weights it starts from, and this run's "
+                             "start is random; give init_encoder (a saved encoder) or init_actor (a run), or leave "
+                             "freeze_encoder off")
         if self.env.obs_mode != self.obs_mode:
             object.__setattr__(self, "env", self.env.replace(obs_mode=self.obs_mode))
         self._check_counts()

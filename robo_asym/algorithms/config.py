@@ -122,6 +122,12 @@ class AgentConfig:
     """History critics only: reuse the actor's CNN features (detached; target critic uses the
     target actor's) instead of an own CNN. Saves the critic's CNN backward and target forward;
     Ni et al. 2022 found separate encoders better, hence off."""
+    freeze_encoder: bool = False
+    """Keep the pixel actor's CNN fixed at the weights it starts from (a pretrained encoder:
+    TrainConfig.init_encoder or init_actor, DistillConfig.init_encoder); only the memory and heads
+    (and the auxiliary head) train. The encoder is then a fixed perception module, as with frozen
+    pretrained visual representations, and each update skips its backward pass. Needs a pixel actor;
+    a history critic's own CNN still trains."""
 
     gamma: float = 0.98
     """Discount factor (HER baselines: 0.98)."""
@@ -292,6 +298,9 @@ class AgentConfig:
             raise ValueError(f"AgentConfig.random_conv must be a probability in [0, 1], got {self.random_conv}")
 
     def _check_encoder_sharing(self) -> None:
+        if self.freeze_encoder and not self.uses_pixel_actor:
+            raise ValueError(f"AgentConfig.freeze_encoder keeps a pixel actor's CNN fixed, and actor {self.actor!r} "
+                             f"has none; valid actors: {list(PIXEL_ACTOR_KINDS)}")
         if self.critic_share_actor_encoder and not self.uses_history_critic:
             raise ValueError(
                 "AgentConfig.critic_share_actor_encoder applies to history critics only; "

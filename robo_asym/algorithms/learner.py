@@ -375,7 +375,7 @@ class Learner:
             if module is not None:
                 init_weights_(module, policy.generator)
         self.critic_target: Critic = frozen_copy(self.critic)  # type: ignore[assignment]
-        actor_params = list(policy.actor.parameters())
+        actor_params = policy.trainable_actor_parameters()
         if self.aux_head is not None:
             actor_params += list(self.aux_head.parameters())
         self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.actor_lr, eps=cfg.adam_eps)
@@ -682,7 +682,8 @@ class Learner:
         if actor.reads_image:  # target actor over all frames, online actor with burn-in
             counts.append(unroll_images(b, t1, t1, False, actor.buffered_frames))
             if update_actor:
-                counts.append(unroll_images(online_b, s, burn_in, True, actor.buffered_frames))
+                counts.append(unroll_images(online_b, s, burn_in, not self.cfg.freeze_encoder,
+                                            actor.buffered_frames))
         history = self.critic.history
         if history is not None and history.owns_encoder:  # target critic CNN, online critic with burn-in
             counts += [unroll_images(b, t1, t1, False), unroll_images(online_b, s, burn_in, True)]

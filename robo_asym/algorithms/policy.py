@@ -185,6 +185,8 @@ class ActorPolicy:
             self.actor.to(self.device)
             set_encoder_precision(self.actor, cfg.encoder_precision)
         init_weights_(self.actor, generator)
+        if cfg.freeze_encoder:  # no optimiser holds it, and no update builds its backward graph
+            self.actor.encoder.requires_grad_(False)  # type: ignore[union-attr]
         self.actor_target: SequenceActor = frozen_copy(self.actor)  # type: ignore[assignment]
 
     # ------------------------------------------------------------------ normalisers
@@ -385,9 +387,13 @@ class ActorPolicy:
         exported.requires_grad_(False)
         return exported.cpu().eval()  # a robot computer runs it on its CPU, whatever trained it
 
+    def trainable_actor_parameters(self) -> list[nn.Parameter]:
+        """The actor's parameters an optimiser trains: all of them, less the CNN with ``cfg.freeze_encoder``."""
+        return [p for p in self.actor.parameters() if p.requires_grad]
+
     def num_parameters(self) -> int:
-        """Trainable parameters of the actor (the target and the normalisers are not trained)."""
-        return sum(p.numel() for p in self.actor.parameters())
+        """Trainable parameters of the actor (the target, the normalisers and a frozen encoder are not trained)."""
+        return sum(p.numel() for p in self.trainable_actor_parameters())
 
     def state_dict(self) -> dict[str, Any]:
         """``actor``, ``actor_target`` and ``normalizers`` state dicts."""

@@ -137,6 +137,9 @@ class DistillConfig:
         if self.agent.actor not in PIXEL_ACTOR_KINDS:
             raise ValueError(f"the student must be a pixel actor (one of {list(PIXEL_ACTOR_KINDS)}), got actor "
                              f"{self.agent.actor!r}: a state actor reads privileged state and cannot be deployed")
+        if self.agent.freeze_encoder and not self.init_encoder:
+            raise ValueError("agent.freeze_encoder keeps the student's CNN at the weights it starts from, and this "
+                             "run's start is random; give init_encoder (a saved encoder) or leave freeze_encoder off")
         splits = available_splits()
         for s in self.eval_splits:
             if s not in splits:

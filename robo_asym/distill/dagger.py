@@ -139,7 +139,7 @@ class Distiller:
         self.aux_head = self.agent.learner.aux_head
         if ckpt is not None and not ckpt["distill"].get("aux", False):
             self.aux_head = None
-        self.params = list(self.policy.actor.parameters())
+        self.params = self.policy.trainable_actor_parameters()
         self.params += list(self.aux_head.parameters()) if self.aux_head is not None else []
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=cfg.agent.adam_eps)
         self.data = LabelledReplay(self.obs_spec, self.train_cfg.replay_capacity // cfg.episode_steps,

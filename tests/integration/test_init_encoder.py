@@ -157,3 +157,56 @@ def test_the_probe_refuses_a_save_path_it_cannot_write_before_any_frame(tmp_path
     with pytest.raises(SystemExit):
         probe.main(["--save-encoder", str(tmp_path), "--frames", "12"])
     assert f"--save-encoder {tmp_path} is a directory" in capsys.readouterr().err
+
+
+def _encoder_unchanged_and_the_rest_trained(actor, target, saved, before) -> None:
+    for net in (actor, target):
+        for key, value in net.encoder.state_dict().items():
+            assert torch.equal(value, saved["state_dict"][key]), key
+    after = actor.state_dict()
+    assert any(not torch.equal(after[k], v) for k, v in before.items() if not k.startswith("encoder."))
+
+
+def test_a_frozen_encoder_keeps_the_saved_weights_through_training_and_resume(encoder_file, tmp_path):
+    """--freeze-encoder: the loaded CNN is a fixed perception module; the memory and heads still learn."""
+    cfg = dataclasses.replace(base(), init_encoder=str(encoder_file))
+    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, freeze_encoder=True))
+    saved = read_encoder(encoder_file)
+    run = Trainer(cfg, tmp_path / "frozen", progress=False)
+    before = {k: v.clone() for k, v in run.agent.actor.state_dict().items()}
+    optimised = {id(p) for group in run.agent.learner.actor_opt.param_groups for p in group["params"]}
+    assert not any(id(p) in optimised for p in run.agent.actor.encoder.parameters())
+    assert run.agent.policy.num_parameters() == sum(p.numel() for n, p in run.agent.actor.named_parameters()
+                                                    if not n.startswith("encoder."))
+    run.run()
+    assert run.agent.learner.num_updates > 0
+    _encoder_unchanged_and_the_rest_trained(run.agent.actor, run.agent.actor_target, saved, before)
+    resumed = Trainer(None, tmp_path / "frozen", resume=True, total_steps=150, progress=False)
+    assert resumed.agent.learner.cfg.freeze_encoder
+    resumed.run()
+    _encoder_unchanged_and_the_rest_trained(resumed.agent.actor, resumed.agent.actor_target, saved, before)
+
+
+def test_a_frozen_student_encoder_keeps_the_saved_weights(encoder_file, tmp_path):
+    from robo_asym.distill import Distiller
+
+    student = _student(init_encoder=str(encoder_file), updates_per_iteration=4)
+    student = dataclasses.replace(student, agent=dataclasses.replace(student.agent, freeze_encoder=True))
+    run = Distiller(student, tmp_path / "frozen", progress=False)
+    before = {k: v.clone() for k, v in run.policy.actor.state_dict().items()}
+    run.run()
+    assert run.updates == 4
+    _encoder_unchanged_and_the_rest_trained(run.policy.actor, run.policy.actor_target, read_encoder(encoder_file),
+                                            before)
+
+
+def test_freezing_a_random_encoder_is_refused(tmp_path):
+    frozen = dataclasses.replace(base().agent, freeze_encoder=True)
+    with pytest.raises(ValueError, match="give init_encoder .* or init_actor"):
+        dataclasses.replace(base(), agent=frozen)
+    with pytest.raises(ValueError, match="give init_encoder"):
+        dataclasses.replace(_student(), agent=dataclasses.replace(_student().agent, freeze_encoder=True))
+    with pytest.raises(ValueError, match=r"actor 'state' has none; valid actors"):
+        dataclasses.replace(frozen, actor="state")
+    assert train_main(["--preset", "debug", "--freeze-encoder", "--out", str(tmp_path / "cli")]) != 0
+    assert not (tmp_path / "cli").exists()

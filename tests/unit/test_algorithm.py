@@ -276,6 +276,7 @@ def test_encoder_image_counts_match_what_runs() -> None:
         dict(actor="recurrent", critic="history-state"),
         dict(actor="frame-stack", critic="history"),
         dict(actor="recurrent", critic="history-state", critic_share_actor_encoder=True),
+        dict(actor="recurrent", critic="history-state", freeze_encoder=True),  # the actor's CNN: forward only
         *SVEA_COMBOS,
     ):
         agent = make_agent(**kw)
