@@ -61,6 +61,7 @@ from robo_asym.train.loop import (
     check_run_dir,
     drop_rows_after,
     evaluate_splits,
+    note_run_end,
     prepare_compute,
     read_init_encoder,
 )
@@ -336,6 +337,7 @@ class Distiller:
     def close(self) -> None:
         self.logger.close()
         self.pool.close()
+        note_run_end()
 
 
 def distill(cfg: DistillConfig, run_dir: str | Path, **kwargs: Any) -> dict[str, Any]:

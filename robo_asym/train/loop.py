@@ -129,6 +129,7 @@ def prepare_compute(cfg: TrainConfig, run_dir: Path, *, resume: bool, overwrite:
     warning = busy_cores_warning(threads)
     if warning:
         print(f"robo-asym {command}: warning: {warning}", file=sys.stderr)
+    note_run_start()
     return device
 
 
@@ -149,18 +150,58 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def busy_cores_warning(threads: int, load: float | None = None, cpus: int | None = None) -> str | None:
+#: This process's own runs (train, distill): when the last one ended (time.monotonic()) and the CPUs it kept
+#: busy on average, its env workers included. A serial sweep's next trial subtracts what is left of it from
+#: the load average, which would otherwise report the previous trial as other work.
+_OWN_RUNS: dict[str, float] = {}
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the env workers a run closed)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def note_run_start() -> None:
+    _OWN_RUNS.update(start=time.monotonic(), cpu_start=_cpu_seconds())
+
+
+def note_run_end() -> None:
+    """Called when a run closes: the mean CPUs it kept busy since :func:`note_run_start`."""
+    start = _OWN_RUNS.pop("start", None)
+    cpu_start = _OWN_RUNS.pop("cpu_start", None)
+    if start is None or cpu_start is None:
+        return
+    now = time.monotonic()
+    if now > start:
+        _OWN_RUNS.update(end=now, busy=(_cpu_seconds() - cpu_start) / (now - start))
+
+
+def own_recent_load(now: float | None = None) -> float:
+    """What this process's last run still adds to the 1-minute load average: its busy CPUs, decayed with
+    the kernel's 60 s time constant since it ended (0 when this process has run nothing)."""
+    if "end" not in _OWN_RUNS:
+        return 0.0
+    elapsed = max(0.0, (time.monotonic() if now is None else now) - _OWN_RUNS["end"])
+    return _OWN_RUNS["busy"] * math.exp(-elapsed / 60.0)
+
+
+def busy_cores_warning(threads: int, load: float | None = None, cpus: int | None = None,
+                       own: float | None = None) -> str | None:
     """One line when the 1-minute load average says other work already uses half the CPUs or more:
-    torch's intra-op threads then compete with it (measured in eval/RESULTS.md), else None."""
+    torch's intra-op threads then compete with it (measured in eval/RESULTS.md), else None. ``own``
+    (default :func:`own_recent_load`) is this process's previous run's share of ``load``, not other work."""
     if load is None:
         try:
             load = os.getloadavg()[0]
         except OSError:
             return None
+    own = own_recent_load() if own is None else own
     cpus = usable_cpus() if cpus is None else cpus
-    if load < 0.5 * cpus:
+    if load - own < 0.5 * cpus:
         return None
-    return (f"the cores are busy (1-minute load average {load:.1f} on {cpus} CPUs); this run's {threads} torch "
+    mine = f", about {own:.1f} of it this process's previous run" if own >= 0.05 else ""
+    return (f"the cores are busy (1-minute load average {load:.1f} on {cpus} CPUs{mine}); this run's {threads} torch "
             f"thread(s) will compete with that work and both slow down far more than sharing explains. Train "
             "alone, or pass --torch-threads 1 beside other jobs")
 
@@ -664,6 +705,7 @@ class Trainer:
             self.progress.close()
         self.logger.close()
         self.pool.close()
+        note_run_end()
 
 
 class _Clock:

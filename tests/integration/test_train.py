@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -486,10 +487,29 @@ def test_progress_without_a_terminal_writes_one_line_per_log_period():
 def test_busy_cores_warning_names_the_load_and_the_remedy():
     from robo_asym.train.loop import busy_cores_warning
 
-    assert busy_cores_warning(2, load=0.9, cpus=2) is None
-    msg = busy_cores_warning(2, load=1.5, cpus=2)
+    assert busy_cores_warning(2, load=0.9, cpus=2, own=0.0) is None
+    msg = busy_cores_warning(2, load=1.5, cpus=2, own=0.0)
     assert msg.startswith("the cores are busy (1-minute load average 1.5 on 2 CPUs); this run's 2 torch thread(s)")
     assert msg.endswith("pass --torch-threads 1 beside other jobs")
+    # what this process's previous run (a serial sweep's last trial) left in the load is not other work
+    assert busy_cores_warning(2, load=1.9, cpus=2, own=1.8) is None
+    assert "1.9 on 2 CPUs, about 0.6 of it this process's previous run)" in busy_cores_warning(2, load=1.9, cpus=2,
+                                                                                                 own=0.6)
+
+
+def test_a_finished_run_counts_as_this_process_s_own_load(tmp_path, monkeypatch):
+    """A serial sweep's second trial must not warn about its first: the run's own CPU use is recorded when it
+    closes and decays as the kernel's 1-minute load average does."""
+    from robo_asym.train import loop
+
+    monkeypatch.setattr(loop, "_OWN_RUNS", {})
+    assert loop.own_recent_load() == 0.0
+    cfg = dataclasses.replace(load_preset("debug"), total_steps=100, warmup_steps=50, torch_threads=1)
+    loop.Trainer(cfg, tmp_path / "run", progress=False).run()
+    end, busy = loop._OWN_RUNS["end"], loop._OWN_RUNS["busy"]
+    assert 0.05 < busy <= os.cpu_count() + 1  # CPUs kept busy on average, the env workers included
+    assert loop.own_recent_load(now=end) == pytest.approx(busy)
+    assert loop.own_recent_load(now=end + 60.0) == pytest.approx(busy / math.e)
 
 
 def test_every_shipped_preset_is_a_valid_config():
