@@ -150,10 +150,14 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
-#: This process's own runs (train, distill): when the last one ended (time.monotonic()) and the CPUs it kept
-#: busy on average, its env workers included. A serial sweep's next trial subtracts what is left of it from
-#: the load average, which would otherwise report the previous trial as other work.
+#: This process's own runs (train, distill): when the last one ended (time.monotonic()), how long it ran, the
+#: CPUs it kept busy on average (its env workers included) and its share of the 1-minute load average when it
+#: ended. A serial sweep's next trial subtracts what is left of that share, which the load average would
+#: otherwise report as other work.
 _OWN_RUNS: dict[str, float] = {}
+
+#: The kernel's 1-minute load average: an exponential average with this time constant (s).
+_LOAD_TAU_S = 60.0
 
 
 def _cpu_seconds() -> float:
@@ -163,27 +167,31 @@ def _cpu_seconds() -> float:
 
 
 def note_run_start() -> None:
-    _OWN_RUNS.update(start=time.monotonic(), cpu_start=_cpu_seconds())
+    _OWN_RUNS.update(start=time.monotonic(), cpu_start=_cpu_seconds(), prior=own_recent_load())
 
 
 def note_run_end() -> None:
-    """Called when a run closes: the mean CPUs it kept busy since :func:`note_run_start`."""
-    start = _OWN_RUNS.pop("start", None)
-    cpu_start = _OWN_RUNS.pop("cpu_start", None)
+    """Called when a run closes. The load average ramps towards a run's busy CPUs with a 60 s time constant,
+    so a run of D seconds adds busy * (1 - exp(-D/60)) to what the earlier runs left, itself decayed."""
+    start, cpu_start, prior = (_OWN_RUNS.pop(k, None) for k in ("start", "cpu_start", "prior"))
     if start is None or cpu_start is None:
         return
     now = time.monotonic()
-    if now > start:
-        _OWN_RUNS.update(end=now, busy=(_cpu_seconds() - cpu_start) / (now - start))
+    duration = now - start
+    if duration <= 0:
+        return
+    busy = (_cpu_seconds() - cpu_start) / duration
+    kept = math.exp(-duration / _LOAD_TAU_S)
+    _OWN_RUNS.update(end=now, duration=duration, busy=busy, load=(prior or 0.0) * kept + busy * (1.0 - kept))
 
 
 def own_recent_load(now: float | None = None) -> float:
-    """What this process's last run still adds to the 1-minute load average: its busy CPUs, decayed with
-    the kernel's 60 s time constant since it ended (0 when this process has run nothing)."""
+    """What this process's earlier runs still add to the 1-minute load average: their share when the last
+    ended, decayed with the kernel's 60 s time constant since (0 when this process has run nothing)."""
     if "end" not in _OWN_RUNS:
         return 0.0
     elapsed = max(0.0, (time.monotonic() if now is None else now) - _OWN_RUNS["end"])
-    return _OWN_RUNS["busy"] * math.exp(-elapsed / 60.0)
+    return _OWN_RUNS["load"] * math.exp(-elapsed / _LOAD_TAU_S)
 
 
 def busy_cores_warning(threads: int, load: float | None = None, cpus: int | None = None,

@@ -200,7 +200,7 @@ def test_a_frozen_student_encoder_keeps_the_saved_weights(encoder_file, tmp_path
                                             before)
 
 
-def test_freezing_a_random_encoder_is_refused(tmp_path):
+def test_freezing_a_random_encoder_is_refused(tmp_path, capsys):
     frozen = dataclasses.replace(base().agent, freeze_encoder=True)
     with pytest.raises(ValueError, match="give init_encoder .* or init_actor"):
         dataclasses.replace(base(), agent=frozen)
@@ -208,5 +208,7 @@ def test_freezing_a_random_encoder_is_refused(tmp_path):
         dataclasses.replace(_student(), agent=dataclasses.replace(_student().agent, freeze_encoder=True))
     with pytest.raises(ValueError, match=r"actor 'state' has none; valid actors"):
         dataclasses.replace(frozen, actor="state")
+    capsys.readouterr()
     assert train_main(["--preset", "debug", "--freeze-encoder", "--out", str(tmp_path / "cli")]) != 0
+    assert "this run's start is random; give init_encoder" in capsys.readouterr().err
     assert not (tmp_path / "cli").exists()

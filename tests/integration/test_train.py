@@ -506,10 +506,19 @@ def test_a_finished_run_counts_as_this_process_s_own_load(tmp_path, monkeypatch)
     assert loop.own_recent_load() == 0.0
     cfg = dataclasses.replace(load_preset("debug"), total_steps=100, warmup_steps=50, torch_threads=1)
     loop.Trainer(cfg, tmp_path / "run", progress=False).run()
-    end, busy = loop._OWN_RUNS["end"], loop._OWN_RUNS["busy"]
-    assert 0.05 < busy <= os.cpu_count() + 1  # CPUs kept busy on average, the env workers included
-    assert loop.own_recent_load(now=end) == pytest.approx(busy)
-    assert loop.own_recent_load(now=end + 60.0) == pytest.approx(busy / math.e)
+    first = dict(loop._OWN_RUNS)
+    assert 0.05 < first["busy"] <= os.cpu_count() + 1  # CPUs kept busy on average, the env workers included
+    # a run of D seconds has raised the load average by busy * (1 - exp(-D/60)), not by busy
+    ramp = first["busy"] * (1.0 - math.exp(-first["duration"] / 60.0))
+    assert loop.own_recent_load(now=first["end"]) == pytest.approx(ramp)
+    assert loop.own_recent_load(now=first["end"] + 60.0) == pytest.approx(ramp / math.e)
+    # a second run adds its own ramp to what the first left, decayed over the second's duration
+    loop.Trainer(dataclasses.replace(cfg, seed=1), tmp_path / "second", progress=False).run()
+    second = loop._OWN_RUNS
+    gap = second["end"] - second["duration"] - first["end"]  # between the first's close and the second's start
+    prior = ramp * math.exp(-gap / 60.0)
+    kept = math.exp(-second["duration"] / 60.0)
+    assert second["load"] == pytest.approx(prior * kept + second["busy"] * (1.0 - kept), rel=1e-3)
 
 
 def test_every_shipped_preset_is_a_valid_config():
