@@ -83,15 +83,21 @@ def _help(capsys, monkeypatch, main, args) -> str:
     return capsys.readouterr().out
 
 
+def _flat(text: str) -> str:
+    """tyro's boxed help with its frame and line wraps removed: where a long help text wraps depends on
+    the widest flag, which any new field may change."""
+    return " ".join(text.replace("\u2502", " ").split())
+
+
 def test_train_help_says_which_defaults_it_shows_and_lists_the_splits(capsys, monkeypatch):
     text = _help(capsys, monkeypatch, train_main, ["--help"])
     assert "- defaults shown: no --preset given, so the built-in defaults (task push, 100000" in text
     assert "robo-asym train --preset NAME --help shows that preset's defaults" in text
     assert f"--randomization {CHOICES}" in text and "--eval-splits [" + CHOICES in text
-    assert "(default: 100000)" in text
+    assert "(default: 100000)" in _flat(text)
     text = _help(capsys, monkeypatch, train_main, ["--preset", "debug", "--help"])
-    assert "- defaults shown: preset 'debug' (train/debug.json)" in text and "(default: 300)" in text
-    assert "(default: 100000)" not in text
+    assert "- defaults shown: preset 'debug' (train/debug.json)" in text and "(default: 300)" in _flat(text)
+    assert "(default: 100000)" not in _flat(text)
 
 
 def test_distill_help_says_which_defaults_it_shows(capsys, monkeypatch):
