@@ -182,10 +182,18 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
 
 
 @torch.no_grad()
-def error_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray) -> float:
+def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Per-frame distances (cm) between where the probe puts the target and where it is."""
     pred = torch.cat([probe(torch.from_numpy(images[i : i + 256])) for i in range(0, len(images), 256)])
     pos = pred.numpy() * norm["std"] + norm["mean"]
-    return float(np.linalg.norm(pos - targets, axis=1).mean() * 100)
+    return np.linalg.norm(pos - targets, axis=1) * 100
+
+
+def error_row(errors: np.ndarray) -> dict[str, float]:
+    """A split's row: the mean error (cm) the tables report, and its median and 90th percentile, which
+    say whether a few gross misses (an occluded block, a distractor taken for it) make the mean."""
+    return {"error_cm": float(errors.mean()), "median_cm": float(np.median(errors)),
+            "p90_cm": float(np.percentile(errors, 90))}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -275,7 +283,7 @@ def main(argv: list[str] | None = None) -> dict:
                                               seed=10_000_000 + args.seed * 1_000_003, cache=cache,
                                               driver=args.driver)
         test_targets = target_of(test_positions, args.target)
-        rows[split] = {"error_cm": error_cm(probe, norm, test_images, test_targets),
+        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets)),
                        "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
@@ -315,10 +323,14 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def print_errors(rows: dict, first: str, baseline: str) -> None:
-    """The markdown table of ``{split: {"error_cm", "mean_baseline_cm"}}`` rows."""
-    print(f"| {first} | error (cm) | {baseline} |\n|---|---|---|")
+    """The markdown table of ``{split: {"error_cm", "mean_baseline_cm"}}`` rows (with ``median_cm`` and
+    ``p90_cm`` when every row has them)."""
+    spread = all("median_cm" in r and "p90_cm" in r for r in rows.values())
+    extra = " median (cm) | 90th percentile (cm) |" if spread else ""
+    print(f"| {first} | error (cm) |{extra} {baseline} |\n|---|---|{'---|---|' if spread else ''}---|")
     for split, r in rows.items():
-        print(f"| {split} | {r['error_cm']:.1f} | {r['mean_baseline_cm']:.1f} |")
+        cells = f" {r['median_cm']:.1f} | {r['p90_cm']:.1f} |" if spread else ""
+        print(f"| {split} | {r['error_cm']:.1f} |{cells} {r['mean_baseline_cm']:.1f} |")
 
 
 if __name__ == "__main__":
