@@ -139,6 +139,7 @@ class TrainConfig:
                              "freeze_encoder off")
         if self.env.obs_mode != self.obs_mode:
             object.__setattr__(self, "env", self.env.replace(obs_mode=self.obs_mode))
+        self.env.check_percept_error(f"actor {self.agent.actor!r}")
         self._check_counts()
         self._check_choices()
         self._check_rates()

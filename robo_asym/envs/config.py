@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 OBS_MODES: tuple[str, ...] = ("pixels", "state", "percept")
+#: EnvConfig fields that perturb ``percept`` (obs_mode percept only; see :meth:`EnvConfig.percept_error`).
+PERCEPT_ERROR_FIELDS: tuple[str, ...] = ("percept_bias_cm", "percept_noise_cm")
 
 
 def _finite_at_least_zero(name: str, value: Any) -> float:
@@ -50,6 +52,14 @@ class EnvConfig:
     """Groups to randomise (None: every group the split names)."""
     flicker: float = 0.0
     """Probability per step that the actor's image is blanked (partial observability)."""
+    percept_bias_cm: float = 0.0
+    """obs_mode percept only: a fixed error on the block's position in ``percept`` for the whole episode,
+    this many cm in a direction drawn per episode in the table plane (what a shifted camera or a biased
+    detector gives a perception module). The reward, the critic's state and the auxiliary targets keep
+    the true position. 0: perfect perception."""
+    percept_noise_cm: float = 0.0
+    """obs_mode percept only: fresh Gaussian error on the block's position in ``percept`` at every step,
+    this standard deviation per axis in cm (a perception module's frame-to-frame jitter). 0: none."""
     obs_mode: str = "pixels"
     """pixels (image + proprio + goals + state), state (no image) or percept (no image; ``percept``, what a
     perfect perception module would read off the image: tasks with an object only). Training derives it
@@ -79,6 +89,8 @@ class EnvConfig:
             raise ValueError(f"flicker must be a probability in [0, 1], got {flicker!r}")
         object.__setattr__(self, "flicker", float(flicker))
         object.__setattr__(self, "strength", _finite_at_least_zero("strength", self.strength))
+        for name in ("percept_bias_cm", "percept_noise_cm"):
+            object.__setattr__(self, name, _finite_at_least_zero(name, getattr(self, name)))
         if self.groups is not None:
             if isinstance(self.groups, str) or not isinstance(self.groups, Sequence):
                 raise ValueError(f"groups must be a list of group names or None, got {self.groups!r}")
@@ -108,6 +120,14 @@ class EnvConfig:
             object.__setattr__(self, "camera_fovy", float(fovy))
 
     # ------------------------------------------------------------------ derived
+    def check_percept_error(self, reader: str) -> None:
+        """ValueError when a percept error is set but ``obs['percept']`` is not what the actor reads
+        (``reader``: who would have read it, for the message), so the error would silently do nothing."""
+        set_fields = [k for k in PERCEPT_ERROR_FIELDS if getattr(self, k)]
+        if set_fields and self.obs_mode != "percept":
+            raise ValueError(f"{', '.join(set_fields)} perturb obs['percept'], which {reader} does not read "
+                             f"(obs_mode {self.obs_mode!r}); use a percept actor (a *-percept preset) or set them to 0")
+
     @property
     def split(self):
         """The validated :class:`~robo_asym.randomisation.Split`."""
@@ -138,8 +158,10 @@ class EnvConfig:
         rand: Any = self.randomization
         if isinstance(rand, (Split, Mapping)):
             rand = get_split(rand).to_dict()
-        # camera_fovy only when set, so that configs without it stay readable by versions before it
+        # camera_fovy and the percept errors only when set, so that configs without them stay readable by
+        # versions before them
         fovy = {} if self.camera_fovy is None else {"camera_fovy": self.camera_fovy}
+        fovy.update({k: getattr(self, k) for k in PERCEPT_ERROR_FIELDS if getattr(self, k)})
         return {
             "task": self.task, "image_size": self.image_size, "camera": self.camera, **fovy, "randomization": rand,
             "strength": self.strength, "group_strength": dict(self.group_strength),

@@ -110,6 +110,8 @@ class FetchEnv(gym.Env):
         self.obs_mode = config.obs_mode
         self.image_size = int(config.image_size)
         self.flicker = config.flicker
+        self.percept_bias, self.percept_noise = config.percept_bias_cm / 100, config.percept_noise_cm / 100
+        self._percept_offset = np.zeros(3)
         self.camera = config.camera
         self.render_mode = render_mode
         self.peek = self.task.peek
@@ -268,6 +270,9 @@ class FetchEnv(gym.Env):
             self.peek_side = float(drawn if side is None else side)
             self.goal_offset = np.array([0.0, self.peek_side * self.peek.pad_offset, 0.0])
         self._place_distractors(block_xy)
+        if self.obs_mode == "percept" and self.percept_bias > 0:  # drawn only then: other streams unchanged
+            angle = self._domain_rng.uniform(0.0, 2 * np.pi)
+            self._percept_offset = self.percept_bias * np.array([np.cos(angle), np.sin(angle), 0.0])
         mujoco.mj_forward(m, d)
         self._steps = 0
         self._ever_revealed, self._max_lift, self._max_grasped_lift = False, 0.0, 0.0
@@ -473,7 +478,12 @@ class FetchEnv(gym.Env):
 
     def _percept(self, obj_pos: np.ndarray) -> np.ndarray:
         """``obs_mode="percept"``: what the image shows, as numbers (:data:`robo_asym.specs.PERCEPT_LAYOUT`);
-        all zeros on a flickered step, like the blank image."""
+        all zeros on a flickered step, like the blank image. The block's position carries the episode's
+        ``percept_bias_cm`` offset and a fresh ``percept_noise_cm`` draw (EnvConfig) when they are set."""
+        if self.percept_bias > 0 or self.percept_noise > 0:
+            obj_pos = obj_pos + self._percept_offset
+            if self.percept_noise > 0:
+                obj_pos = obj_pos + self._domain_rng.normal(0.0, self.percept_noise, 3)
         parts = [obj_pos]
         if self.peek is not None:
             parts += [self.marker_xy, [self.peek_side if self.revealed else 0.0]]

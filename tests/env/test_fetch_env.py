@@ -57,6 +57,59 @@ def test_percept_is_the_block_as_the_camera_shows_it_and_flicker_blanks_it(task)
     assert info["flicker"] and not obs["percept"].any() and obs["state"][3:6].any()
 
 
+def _percept_errors(episodes=3, steps=30, **error):
+    """``(episodes, steps + 1, 3)`` differences between ``percept`` and the true block, and the reset states."""
+    env = robo_asym.make("push", obs_mode="percept", **error)
+    errors, states = [], []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=ep)
+        states.append(obs["state"])
+        rows = [obs["percept"] - obs["state"][3:6]]
+        for _ in range(steps):
+            obs, *_ = env.step(np.array([0.3, -0.2, 0.0, 0.0], np.float32))
+            rows.append(obs["percept"] - obs["state"][3:6])
+        errors.append(rows)
+    env.close()
+    return np.array(errors, dtype=np.float64), np.array(states)
+
+
+def test_percept_bias_is_one_offset_per_episode_in_the_table_plane_and_the_world_is_unchanged():
+    err, states = _percept_errors(percept_bias_cm=3.0)
+    assert np.abs(err - err[:, :1]).max() < 1e-6  # the same offset at every step of an episode
+    np.testing.assert_allclose(np.linalg.norm(err[..., :2], axis=-1), 0.03, atol=1e-6)  # 3 cm in x-y
+    assert np.abs(err[..., 2]).max() < 1e-6
+    assert np.linalg.norm(err[0, 0] - err[1, 0]) > 1e-3  # a new direction each episode
+    _, perfect_states = _percept_errors()  # the error is drawn after the world: same layouts and domains
+    np.testing.assert_array_equal(states, perfect_states)
+    again, _ = _percept_errors(percept_bias_cm=3.0)
+    np.testing.assert_array_equal(err, again)  # same seeds, same errors
+
+
+def test_percept_noise_is_fresh_each_step_with_the_given_std():
+    err, _ = _percept_errors(episodes=4, steps=60, percept_noise_cm=2.0)
+    flat = err.reshape(-1, 3)
+    assert np.linalg.norm(flat[0] - flat[1]) > 1e-4
+    np.testing.assert_allclose(flat.std(axis=0), 0.02, rtol=0.15)
+    assert np.abs(flat.mean(axis=0)).max() < 0.003
+    perfect, _ = _percept_errors(episodes=1, steps=5)
+    assert np.abs(perfect).max() == 0.0
+
+
+def test_a_percept_error_is_refused_where_nothing_reads_percept():
+    import dataclasses
+
+    from robo_asym.config import load_preset
+
+    cfg = load_preset("push-pixels")
+    noisy = cfg.env.replace(percept_noise_cm=2.0)
+    with pytest.raises(ValueError, match=r"percept_noise_cm perturb obs\['percept'\], which actor 'recurrent'"):
+        dataclasses.replace(cfg, env=noisy)
+    percept = load_preset("push-percept")
+    dataclasses.replace(percept, env=percept.env.replace(percept_noise_cm=2.0))  # a percept actor reads it
+    with pytest.raises(ValueError, match="percept_bias_cm must be a finite number >= 0"):
+        robo_asym.make("push", obs_mode="percept", percept_bias_cm=-1.0)
+
+
 def test_state_mode_has_no_image_and_no_renderer():
     env = robo_asym.make("push", obs_mode="state")
     obs, _ = env.reset(seed=0)
