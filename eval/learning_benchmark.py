@@ -163,6 +163,8 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     demos += f"-rconv{agent.random_conv:g}" if agent.random_conv else ""
     demos += "-initenc" if cfg.init_encoder else ""  # never the same file as the run it is compared with
     demos += "-frozen" if agent.freeze_encoder else ""
+    demos += f"-pbias{cfg.env.percept_bias_cm:g}" if cfg.env.percept_bias_cm else ""
+    demos += f"-pnoise{cfg.env.percept_noise_cm:g}" if cfg.env.percept_noise_cm else ""
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"
     previous = out / "benchmark.json"
     given = json.loads(previous.read_text()).get("name") if args.resume and previous.is_file() else None
