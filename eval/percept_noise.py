@@ -17,6 +17,7 @@ The errors come from each episode's seeded domain stream: the same command gives
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from robo_asym.io import atomic_write_json, git_revision, machine_info
@@ -27,8 +28,8 @@ def _levels(text: str, name: str) -> list[float]:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise SystemExit(f"--{name} must be comma-separated numbers of cm, got {text!r}") from None
-    if values and min(values) < 0:
-        raise SystemExit(f"--{name} needs values >= 0 (cm), got {text!r}")
+    if any(not (math.isfinite(v) and v >= 0) for v in values):
+        raise SystemExit(f"--{name} needs finite values >= 0 (cm), got {text!r}")
     return values
 
 
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--noise", default="1,2,3,5", help="per-step Gaussian sigmas to try, cm (bias 0)")
     p.add_argument("--both", default="", help="BIAS:NOISE pairs in cm, rows with both errors at once")
     p.add_argument("--seed", type=int, default=0, help="first env seed (episode i: seed + i)")
-    p.add_argument("--weights", default="target", choices=("online", "target"))
+    p.add_argument("--weights", default=None, choices=("online", "target"), help="default: the run's eval_weights")
     p.add_argument("--json", default=None, help="default: RUN/percept_noise.json")
     args = p.parse_args(argv)
     if args.episodes < 1:
@@ -76,15 +77,16 @@ def main(argv: list[str] | None = None) -> dict:
     if not agent.policy.actor.reads_percept:
         p.error(f"{args.run}: actor {cfg.agent.actor!r} does not read obs['percept']; "
                 "train one with a *-percept preset")
+    weights = args.weights or cfg.eval_weights
     trained = {k: getattr(cfg.env, k) for k in ("percept_bias_cm", "percept_noise_cm")}
     rows = []
     print(f"{args.run}: {args.episodes} episodes per row, split {args.split}, env seeds {args.seed}-"
-          f"{args.seed + args.episodes - 1}, {args.weights} actor; trained with bias "
+          f"{args.seed + args.episodes - 1}, {weights} actor; trained with bias "
           f"{trained['percept_bias_cm']:g} cm, noise {trained['percept_noise_cm']:g} cm")
     print(f"{'bias (cm)':>9}  {'noise (cm)':>10}  {'success [95% CI]':<22}  final distance (m)")
     for bias, noise in rows_spec:
         env = cfg.env.replace(randomization=args.split, percept_bias_cm=bias, percept_noise_cm=noise)
-        r = evaluate(AgentPolicy(agent, args.weights), env, episodes=args.episodes, seed=args.seed)
+        r = evaluate(AgentPolicy(agent, weights), env, episodes=args.episodes, seed=args.seed)
         lo, hi = r["ci95"]
         rows.append({"bias_cm": bias, "noise_cm": noise, "success_rate": r["success_rate"],
                      "success_ci95": [lo, hi], "mean_final_distance": r["mean_final_distance"]})
@@ -94,7 +96,7 @@ def main(argv: list[str] | None = None) -> dict:
     path = Path(args.json) if args.json else (run if run.is_dir() else run.parent) / "percept_noise.json"
     report = {"benchmark": "percept_noise", "run": str(args.run), "env_steps": ckpt.get("env_steps"),
               "trained_with": trained, "split": args.split, "episodes": args.episodes, "seed": args.seed,
-              "weights": args.weights,
+              "weights": weights,
               "rows": rows, "revision": git_revision(), "machine": machine_info()}
     atomic_write_json(path, report)
     print(f"wrote {path}")

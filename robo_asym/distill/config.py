@@ -102,7 +102,7 @@ class DistillConfig:
                                                               critic_share_actor_encoder=False))
         if self.env.obs_mode != "pixels":
             object.__setattr__(self, "env", self.env.replace(obs_mode="pixels"))
-        self.env.check_percept_error("a distilled image student")
+        self.env.check_percept_error("a distilled image student", remedy="")
         object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
         self._check_counts()
         self._check_rates()

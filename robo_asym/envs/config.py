@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 OBS_MODES: tuple[str, ...] = ("pixels", "state", "percept")
-#: EnvConfig fields that perturb ``percept`` (obs_mode percept only; see :meth:`EnvConfig.percept_error`).
+#: EnvConfig fields that perturb ``percept`` (obs_mode percept only; see :meth:`EnvConfig.check_percept_error`).
 PERCEPT_ERROR_FIELDS: tuple[str, ...] = ("percept_bias_cm", "percept_noise_cm")
 
 
@@ -89,7 +89,7 @@ class EnvConfig:
             raise ValueError(f"flicker must be a probability in [0, 1], got {flicker!r}")
         object.__setattr__(self, "flicker", float(flicker))
         object.__setattr__(self, "strength", _finite_at_least_zero("strength", self.strength))
-        for name in ("percept_bias_cm", "percept_noise_cm"):
+        for name in PERCEPT_ERROR_FIELDS:
             object.__setattr__(self, name, _finite_at_least_zero(name, getattr(self, name)))
         if self.groups is not None:
             if isinstance(self.groups, str) or not isinstance(self.groups, Sequence):
@@ -120,13 +120,15 @@ class EnvConfig:
             object.__setattr__(self, "camera_fovy", float(fovy))
 
     # ------------------------------------------------------------------ derived
-    def check_percept_error(self, reader: str) -> None:
-        """ValueError when a percept error is set but ``obs['percept']`` is not what the actor reads
-        (``reader``: who would have read it, for the message), so the error would silently do nothing."""
-        set_fields = [k for k in PERCEPT_ERROR_FIELDS if getattr(self, k)]
-        if set_fields and self.obs_mode != "percept":
-            raise ValueError(f"{', '.join(set_fields)} perturb obs['percept'], which {reader} does not read "
-                             f"(obs_mode {self.obs_mode!r}); use a percept actor (a *-percept preset) or set them to 0")
+    def check_percept_error(self, reader: str, remedy: str = "use a percept actor (--actor recurrent-percept, "
+                            "or a *-percept preset)") -> None:
+        """ValueError when a percept error is set but ``obs['percept']`` is not what the actor reads, so the
+        error would silently do nothing. ``reader`` names who would have read it and ``remedy`` the other
+        way out than setting the errors to 0, for the message."""
+        for name in PERCEPT_ERROR_FIELDS:
+            if getattr(self, name) and self.obs_mode != "percept":
+                raise ValueError(f"{name} perturbs obs['percept'], which {reader} does not read "
+                                 f"(obs_mode {self.obs_mode!r}); {remedy + ' or ' if remedy else ''}set {name} to 0")
 
     @property
     def split(self):

@@ -110,8 +110,10 @@ class FetchEnv(gym.Env):
         self.obs_mode = config.obs_mode
         self.image_size = int(config.image_size)
         self.flicker = config.flicker
+        config.check_percept_error("this env's actor")  # obs_mode is final here: an error must have a reader
         self.percept_bias, self.percept_noise = config.percept_bias_cm / 100, config.percept_noise_cm / 100
         self._percept_offset = np.zeros(3)
+        self._percept_rng = np.random.default_rng(0)
         self.camera = config.camera
         self.render_mode = render_mode
         self.peek = self.task.peek
@@ -270,8 +272,10 @@ class FetchEnv(gym.Env):
             self.peek_side = float(drawn if side is None else side)
             self.goal_offset = np.array([0.0, self.peek_side * self.peek.pad_offset, 0.0])
         self._place_distractors(block_xy)
-        if self.obs_mode == "percept" and self.percept_bias > 0:  # drawn only then: other streams unchanged
-            angle = self._domain_rng.uniform(0.0, 2 * np.pi)
+        if self.percept_bias > 0 or self.percept_noise > 0:
+            # a stream of their own, from the episode's domain seed: no other draw (flicker, noise) moves
+            self._percept_rng = np.random.default_rng((int(domain_seed), 1))
+            angle = self._percept_rng.uniform(0.0, 2 * np.pi)
             self._percept_offset = self.percept_bias * np.array([np.cos(angle), np.sin(angle), 0.0])
         mujoco.mj_forward(m, d)
         self._steps = 0
@@ -483,7 +487,7 @@ class FetchEnv(gym.Env):
         if self.percept_bias > 0 or self.percept_noise > 0:
             obj_pos = obj_pos + self._percept_offset
             if self.percept_noise > 0:
-                obj_pos = obj_pos + self._domain_rng.normal(0.0, self.percept_noise, 3)
+                obj_pos = obj_pos + self._percept_rng.normal(0.0, self.percept_noise, 3)
         parts = [obj_pos]
         if self.peek is not None:
             parts += [self.marker_xy, [self.peek_side if self.revealed else 0.0]]

@@ -5,8 +5,9 @@ differ only in the seed and in how they were run) are also reported together: me
 Student-t interval, and all their episodes pooled (eval.json's ``across_seeds``, eval_seeds.png).
 
 Each run is evaluated in the world it was trained in: its own :class:`~robo_asym.envs.EnvConfig`
-(task, camera, image size, strength and group strengths, flicker), with only the randomisation split
-changed per split. ``--flicker`` and ``--strength`` override those values for every row (the
+(task, camera, image size, strength and group strengths, flicker, a percept actor's percept errors), with
+only the randomisation split changed per split (eval/percept_noise.py scores a percept run at other
+errors). ``--flicker`` and ``--strength`` override those values for every row (the
 scripted expert's reference row otherwise uses 84 px images from the front camera). ``eval.json``
 records the env config each row ran in.
 

@@ -57,55 +57,86 @@ def test_percept_is_the_block_as_the_camera_shows_it_and_flicker_blanks_it(task)
     assert info["flicker"] and not obs["percept"].any() and obs["state"][3:6].any()
 
 
-def _percept_errors(episodes=3, steps=30, **error):
-    """``(episodes, steps + 1, 3)`` differences between ``percept`` and the true block, and the reset states."""
-    env = robo_asym.make("push", obs_mode="percept", **error)
-    errors, states = [], []
+def _percept_rollout(task="push", episodes=3, steps=30, **env_kw):
+    """``obs['percept']`` minus the true block ``(episodes, steps + 1, 3)``, the full percepts and states
+    at every step, and the reset infos' domain summaries, of a percept env under fixed actions."""
+    env = robo_asym.make(task, obs_mode="percept", **env_kw)
+    errors, percepts, states, domains = [], [], [], []
     for ep in range(episodes):
-        obs, _ = env.reset(seed=ep)
-        states.append(obs["state"])
-        rows = [obs["percept"] - obs["state"][3:6]]
+        obs, info = env.reset(seed=ep)
+        domains.append(info["domain"])
+        ep_obs = [obs]
         for _ in range(steps):
             obs, *_ = env.step(np.array([0.3, -0.2, 0.0, 0.0], np.float32))
-            rows.append(obs["percept"] - obs["state"][3:6])
-        errors.append(rows)
+            ep_obs.append(obs)
+        errors.append([o["percept"][:3] - o["state"][3:6] for o in ep_obs])
+        percepts.append([o["percept"] for o in ep_obs])
+        states.append([o["state"] for o in ep_obs])
     env.close()
-    return np.array(errors, dtype=np.float64), np.array(states)
+    return np.array(errors, np.float64), np.array(percepts), np.array(states), domains
 
 
 def test_percept_bias_is_one_offset_per_episode_in_the_table_plane_and_the_world_is_unchanged():
-    err, states = _percept_errors(percept_bias_cm=3.0)
+    err, _, states, domains = _percept_rollout(percept_bias_cm=3.0)
     assert np.abs(err - err[:, :1]).max() < 1e-6  # the same offset at every step of an episode
     np.testing.assert_allclose(np.linalg.norm(err[..., :2], axis=-1), 0.03, atol=1e-6)  # 3 cm in x-y
     assert np.abs(err[..., 2]).max() < 1e-6
     assert np.linalg.norm(err[0, 0] - err[1, 0]) > 1e-3  # a new direction each episode
-    _, perfect_states = _percept_errors()  # the error is drawn after the world: same layouts and domains
+    # the world is the one without the error: the same domains and the same trajectories of the true state
+    _, _, perfect_states, perfect_domains = _percept_rollout()
+    assert domains == perfect_domains
     np.testing.assert_array_equal(states, perfect_states)
-    again, _ = _percept_errors(percept_bias_cm=3.0)
+    again, *_ = _percept_rollout(percept_bias_cm=3.0)
     np.testing.assert_array_equal(err, again)  # same seeds, same errors
 
 
-def test_percept_noise_is_fresh_each_step_with_the_given_std():
-    err, _ = _percept_errors(episodes=4, steps=60, percept_noise_cm=2.0)
+def test_percept_noise_is_fresh_each_step_with_the_given_std_and_leaves_flicker_alone():
+    err, *_ = _percept_rollout(episodes=4, steps=60, percept_noise_cm=2.0)
     flat = err.reshape(-1, 3)
     assert np.linalg.norm(flat[0] - flat[1]) > 1e-4
     np.testing.assert_allclose(flat.std(axis=0), 0.02, rtol=0.15)
     assert np.abs(flat.mean(axis=0)).max() < 0.003
-    perfect, _ = _percept_errors(episodes=1, steps=5)
-    assert np.abs(perfect).max() == 0.0
+    # with flicker, the same steps are blanked (all zeros) as without the noise
+    _, noisy, _, _ = _percept_rollout(episodes=2, steps=40, flicker=0.5, percept_noise_cm=2.0)
+    _, clean, _, _ = _percept_rollout(episodes=2, steps=40, flicker=0.5)
+    blank_noisy, blank_clean = ~noisy.any(axis=-1), ~clean.any(axis=-1)
+    assert blank_clean.any() and (~blank_clean).any()
+    np.testing.assert_array_equal(blank_noisy, blank_clean)
+
+
+def test_percept_error_moves_only_the_block_on_peek_push():
+    _, noisy, _, _ = _percept_rollout("peek_push", episodes=2, steps=20, percept_bias_cm=2.0, percept_noise_cm=1.0)
+    _, clean, _, _ = _percept_rollout("peek_push", episodes=2, steps=20)
+    np.testing.assert_array_equal(noisy[..., 3:], clean[..., 3:])  # marker and flag as the scene shows them
+    assert np.abs(noisy[..., :3] - clean[..., :3]).min(axis=-1).max() > 0
+
+
+def test_percept_errors_round_trip_in_the_config_and_stay_out_of_it_when_zero():
+    from robo_asym.envs import EnvConfig
+
+    cfg = EnvConfig(task="push", obs_mode="percept", percept_bias_cm=2.0, percept_noise_cm=1.5)
+    assert EnvConfig.from_dict(cfg.to_dict()) == cfg
+    assert not {"percept_bias_cm", "percept_noise_cm"} & set(EnvConfig(task="push").to_dict())
 
 
 def test_a_percept_error_is_refused_where_nothing_reads_percept():
     import dataclasses
 
     from robo_asym.config import load_preset
+    from robo_asym.distill.config import DistillConfig
 
     cfg = load_preset("push-pixels")
     noisy = cfg.env.replace(percept_noise_cm=2.0)
-    with pytest.raises(ValueError, match=r"percept_noise_cm perturb obs\['percept'\], which actor 'recurrent'"):
+    with pytest.raises(ValueError, match=r"percept_noise_cm perturbs obs\['percept'\], which actor 'recurrent' .*"
+                                         r"--actor recurrent-percept.* or set percept_noise_cm to 0"):
         dataclasses.replace(cfg, env=noisy)
     percept = load_preset("push-percept")
     dataclasses.replace(percept, env=percept.env.replace(percept_noise_cm=2.0))  # a percept actor reads it
+    with pytest.raises(ValueError, match=r"percept_bias_cm perturbs .* a distilled image student .*; "
+                                         r"set percept_bias_cm to 0"):
+        DistillConfig(env=cfg.env.replace(percept_bias_cm=1.0))
+    with pytest.raises(ValueError, match="percept_noise_cm perturbs obs"):
+        robo_asym.make("push", percept_noise_cm=2.0)  # a pixel env: the camera, not percept, is what is read
     with pytest.raises(ValueError, match="percept_bias_cm must be a finite number >= 0"):
         robo_asym.make("push", obs_mode="percept", percept_bias_cm=-1.0)
 
