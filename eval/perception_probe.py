@@ -43,7 +43,11 @@ actions; frames are taken at steps 0, 5 and 10, so the gripper is in several pla
 occludes or moves the block. With --driver expert the task's scripted expert drives instead (its
 actions plus Gaussian noise of std 0.2), and frames are taken at steps 0, 10, 20, 30 and 40: the
 gripper reaches and occludes the block (and on pick grasps and carries it) as a policy's does.
-Test frames use other env seeds than training frames. With --cache, the frames of each (task, split,
+Test frames use other env seeds than training frames. With --replay RUN the training frames are instead
+the policy's own: drawn from a run's saved replay (every stored step alike, demonstrations included), with
+the block's position from the stored state; every 10th episode is held out and gives a "replay" test row,
+the error on the frames a policy meets. The --test-splits rows still come from rendered episodes (--driver).
+With --cache, the frames of each (task, split,
 image size, camera, driver, count, seed) are kept as .npz files and read back, so several
 augmentation settings train on identical data. Not a test: it prints a table and
 writes JSON (with seed, revision and machine).
@@ -136,6 +140,74 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
     return out
 
 
+#: Every REPLAY_HOLDOUT-th episode of a replay (index % REPLAY_HOLDOUT == REPLAY_HOLDOUT - 1) is kept for testing.
+REPLAY_HOLDOUT = 10
+
+
+def replay_file(source: str | Path) -> Path:
+    """A saved replay: the file itself, or the newest ``checkpoints/replay-*.npz`` of a run directory
+    (``robo-asym train --save-replay``); ValueError naming what is missing."""
+    path = Path(source)
+    if path.is_dir():
+        found = sorted((path / "checkpoints").glob("replay-*.npz"))
+        if not found:
+            raise ValueError(f"--replay {source}: no checkpoints/replay-*.npz in this run directory; train with "
+                             "--save-replay, or give a replay file")
+        return found[-1]
+    if not path.is_file():
+        raise ValueError(f"--replay {source}: no such run directory or replay file")
+    return path
+
+
+def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_size: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Training and test frames from a policy's own replay: ``frames`` and ``test_frames`` (image, block and
+    gripper position) drawn uniformly, with ``default_rng(seed)``, from the stored steps of the training
+    episodes and of the held-out ones (every REPLAY_HOLDOUT-th). The images are streamed: RAM holds the
+    chosen frames and one episode."""
+    from robo_asym.replay.buffer import npz_rows
+
+    with np.load(path) as z:
+        try:
+            n = int(z["ring.num_filled"])
+            lengths = np.asarray(z["length"][:n])
+            state, achieved, proprio = z["obs.state"], z["obs.achieved_goal"], z["obs.proprio"]
+        except KeyError as exc:
+            raise ValueError(f"{path}: not a replay file written by --save-replay (no {exc})") from None
+    episodes = np.arange(n)
+    held = episodes % REPLAY_HOLDOUT == REPLAY_HOLDOUT - 1
+    rng = np.random.default_rng(seed)
+
+    def draw(mask: np.ndarray, count: int) -> list[tuple[int, int]]:
+        steps = [(int(i), t) for i in episodes[mask] for t in range(int(lengths[i]) + 1)]
+        if count > len(steps):
+            raise ValueError(f"{path}: {count} frames asked, {len(steps)} stored in its "
+                             f"{'held-out' if mask is held else 'training'} episodes")
+        return [steps[k] for k in sorted(rng.choice(len(steps), size=count, replace=False))]
+
+    chosen = {"train": draw(~held, frames), "test": draw(held, test_frames)}
+    grip = slice(*PROPRIO_LAYOUT["grip_pos"])
+    out = {}
+    for part, picks in chosen.items():
+        out[part] = (np.empty((len(picks), image_size, image_size, 3), np.uint8),
+                     np.stack([np.concatenate([block_position(achieved[i, t], state[i, t]), proprio[i, t, grip]])
+                               for i, t in picks]).astype(np.float32))
+    wanted: dict[int, list[tuple[str, int, int]]] = {}
+    for part, picks in chosen.items():
+        for slot, (i, t) in enumerate(picks):
+            wanted.setdefault(i, []).append((part, slot, t))
+    last = max(wanted)
+    for i, row in enumerate(npz_rows(path, "obs.image")):
+        if i in wanted:
+            if row.shape[1:] != (image_size, image_size, 3):
+                raise ValueError(f"{path}: its images are {row.shape[1:]}, the probe's --image-size {image_size}")
+            for part, slot, t in wanted[i]:
+                out[part][0][slot] = row[t]
+        if i == last:
+            break
+    return out["train"][0], out["train"][1], out["test"][0], out["test"][1]
+
+
 def target_of(positions: np.ndarray, target: str) -> np.ndarray:
     """The regressed quantity (N, 3) from :func:`collect`'s (N, 6) block and gripper positions."""
     return positions[:, :3] if target == "block" else positions[:, :3] - positions[:, 3:]
@@ -217,6 +289,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--feature-dim", type=int, default=AgentConfig.feature_dim, help="as --feature-dim")
     p.add_argument("--driver", default="random", choices=DRIVERS,
                    help="what moves the arm while frames are taken: random actions or the noisy scripted expert")
+    p.add_argument("--replay", default=None, metavar="RUN_OR_FILE",
+                   help="train on frames of a policy's own replay (a run directory trained with --save-replay, or "
+                        "its replay file) instead of rendered ones; its held-out episodes add a 'replay' test row")
     p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
     p.add_argument("--splits-file", default=None,
                    help="add the splits of a JSON file (e.g. eval/probe_splits.json: train-inner, train-outer-camera)")
@@ -248,6 +323,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             load_splits(args.splits_file)
         except ValueError as exc:
             p.error(str(exc))
+    if args.replay:
+        try:
+            args.replay = replay_file(args.replay)
+        except ValueError as exc:
+            p.error(str(exc))
     if args.augment == "none" and (args.rotate_deg or args.zoom or args.tilt_deg):
         p.error("--rotate-deg, --zoom and --tilt-deg need an augmentation: --augment shift or shift+conv")
     try:
@@ -272,12 +352,26 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.torch_threads)
     t0 = time.time()
     cache = Path(args.cache) if args.cache else None
-    images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache, driver=args.driver)
+    tests: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    if args.replay:
+        try:
+            images, positions, *held_out = replay_frames(args.replay, args.frames, args.test_frames, args.seed,
+                                                         args.image_size)
+        except ValueError as exc:
+            raise SystemExit(f"perception_probe: {exc}") from None
+        tests["replay"] = tuple(held_out)
+    else:
+        images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache,
+                                    driver=args.driver)
     targets = target_of(positions, args.target)
     t_collect = time.time() - t0
     probe, norm = train_probe(images, targets, args)
     t_train = time.time() - t0 - t_collect
     rows = {}
+    for split, (test_images, test_positions) in tests.items():
+        test_targets = target_of(test_positions, args.target)
+        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets)),
+                       "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
     for split in args.tests:
         test_images, test_positions = collect(args.env.replace(randomization=split), args.test_frames,
                                               seed=10_000_000 + args.seed * 1_000_003, cache=cache,
@@ -292,6 +386,7 @@ def main(argv: list[str] | None = None) -> dict:
         "encoder_head": args.encoder_head, "encoder_channels": args.encoder_channels, "feature_dim": args.feature_dim,
         "image_size": args.image_size,
         "camera": args.camera, "camera_fovy": args.camera_fovy, "driver": args.driver, "frames": args.frames,
+        "replay": None if args.replay is None else str(args.replay),
         "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
@@ -311,7 +406,7 @@ def main(argv: list[str] | None = None) -> dict:
         from robo_asym.networks.pretrained import encoder_payload
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_size", "driver", "frames",
-                                       "updates", "augment", "target", "encoder_head", "seed", "revision")}
+                                       "replay", "updates", "augment", "target", "encoder_head", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
         payload = encoder_payload(probe.encoder, meta)  # written whole or not at all
         print(f"wrote the encoder to {atomic_write(args.save_encoder, lambda f: torch.save(payload, f))}")

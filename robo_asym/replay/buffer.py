@@ -658,6 +658,39 @@ class _NpzMembers(Mapping):
             raise ValueError(f"replay file {self._path}: cannot read {key!r}: {exc}") from exc
 
 
+def npz_rows(path: str | Path, key: str) -> Iterator[np.ndarray]:
+    """The rows (axis 0) of array ``key`` in a replay file written by :meth:`EpisodeReplay.save`, one at a
+    time and streamed: a reader that keeps a few frames of a many-GiB image replay holds one episode in RAM,
+    not the file. Each row is a fresh array. ValueError naming the problem for a missing key or bad file."""
+    path = Path(path)
+    try:
+        zf = zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"replay file {path} is unreadable: {exc}") from exc
+    with zf:
+        members = _NpzMembers(zf, path)
+        if key not in members:
+            raise ValueError(f"replay file {path} has no {key!r}; it has {sorted(members)}")
+        try:
+            with zf.open(members._members[key]) as f:
+                shape, fortran, dtype = _read_npy_header(f)
+                if fortran:
+                    raise ValueError("Fortran-ordered arrays are not supported")
+                row_shape = tuple(shape[1:])
+                row_bytes = int(np.prod(row_shape, dtype=np.int64)) * dtype.itemsize
+                for _ in range(shape[0]):
+                    row = np.empty(row_shape, dtype)
+                    out, pos = memoryview(row.reshape(-1).view(np.uint8)), 0
+                    while pos < row_bytes:
+                        got = f.readinto(out[pos:])
+                        if not got:
+                            raise ValueError("the array ends early")
+                        pos += got
+                    yield row
+        except (OSError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"replay file {path}: cannot read {key!r}: {exc}") from exc
+
+
 def _copy_into(dest: np.ndarray, src: np.ndarray | _StoredArray) -> None:
     if isinstance(src, _StoredArray):
         src.read_into(dest)

@@ -1,0 +1,77 @@
+"""Frames from a saved replay: the perception probe's --replay (eval/perception_probe.py) and the streamed
+row reader under it (robo_asym.replay.buffer.npz_rows)."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robo_asym.replay.buffer import npz_rows
+
+EPISODES, STEPS, SIZE = 23, 6, 8
+
+
+def _probe():
+    spec = importlib.util.spec_from_file_location("perception_probe",
+                                                  Path(__file__).parents[2] / "eval" / "perception_probe.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture()
+def replay(tmp_path):
+    """A replay file in --save-replay's layout whose every frame says which (episode, step) it is: its
+    pixels are ``episode * 10 + step`` and its block sits at (episode, step, 0.4)."""
+    i, t = np.meshgrid(np.arange(EPISODES), np.arange(STEPS + 1), indexing="ij")
+    image = np.broadcast_to((i * 10 + t).astype(np.uint8)[..., None, None, None], (EPISODES, STEPS + 1, SIZE, SIZE, 3))
+    state = np.zeros((EPISODES, STEPS + 1, 25), np.float32)
+    state[..., 3], state[..., 4], state[..., 5] = i, t, 0.4
+    proprio = np.zeros((EPISODES, STEPS + 1, 10), np.float32)
+    lengths = np.full(EPISODES, STEPS, np.int64)
+    lengths[4] = 3  # a short episode: its steps 4-6 are empty slots and never drawn
+    path = tmp_path / "checkpoints" / "replay-0000000100.npz"
+    path.parent.mkdir()
+    np.savez(path, **{"obs.image": np.ascontiguousarray(image), "obs.state": state, "obs.proprio": proprio,
+                      "obs.achieved_goal": state[..., 3:6].copy(), "length": lengths,
+                      "ring.num_filled": np.asarray(EPISODES)})
+    return path
+
+
+def test_npz_rows_streams_each_episode(replay):
+    with np.load(replay) as z:
+        whole = z["obs.image"]
+    rows = list(npz_rows(replay, "obs.image"))
+    assert len(rows) == EPISODES and all(np.array_equal(r, w) for r, w in zip(rows, whole, strict=True))
+    with pytest.raises(ValueError, match="has no 'obs.missing'"):
+        next(npz_rows(replay, "obs.missing"))
+
+
+def test_replay_frames_pair_each_image_with_its_block_and_hold_out_every_tenth_episode(replay):
+    probe = _probe()
+    assert probe.replay_file(replay.parent.parent) == replay  # a run directory finds its replay
+    train_img, train_pos, test_img, test_pos = probe.replay_frames(replay, 100, 12, seed=0, image_size=SIZE)
+    assert train_img.shape == (100, SIZE, SIZE, 3) and test_img.shape == (12, SIZE, SIZE, 3)
+    for img, pos in ((train_img, train_pos), (test_img, test_pos)):
+        # the image of frame (episode, step) came with that frame's block position
+        np.testing.assert_array_equal(img[:, 0, 0, 0], (pos[:, 0] * 10 + pos[:, 1]).astype(np.uint8))
+        assert np.all(pos[:, 2] == np.float32(0.4))
+    train_eps, test_eps = set(train_pos[:, 0].astype(int)), set(test_pos[:, 0].astype(int))
+    assert test_eps <= {9, 19} and not train_eps & {9, 19}
+    assert len({(int(e), int(s)) for e, s in train_pos[:, :2]}) == 100  # no frame drawn twice
+    short = train_pos[train_pos[:, 0] == 4]
+    assert np.all(short[:, 1] <= 3)  # only the stored steps of a short episode
+    again = probe.replay_frames(replay, 100, 12, seed=0, image_size=SIZE)
+    assert all(np.array_equal(a, b) for a, b in zip(again, (train_img, train_pos, test_img, test_pos), strict=True))
+
+
+def test_replay_frames_refuse_what_does_not_fit(replay, tmp_path):
+    probe = _probe()
+    with pytest.raises(ValueError, match="15 frames asked, 14 stored in its held-out episodes"):
+        probe.replay_frames(replay, 10, 15, seed=0, image_size=SIZE)
+    with pytest.raises(ValueError, match="the probe's --image-size 84"):
+        probe.replay_frames(replay, 10, 5, seed=0, image_size=84)
+    with pytest.raises(ValueError, match="no checkpoints/replay-"):
+        (tmp_path / "empty").mkdir()
+        probe.replay_file(tmp_path / "empty")
