@@ -43,10 +43,11 @@ actions; frames are taken at steps 0, 5 and 10, so the gripper is in several pla
 occludes or moves the block. With --driver expert the task's scripted expert drives instead (its
 actions plus Gaussian noise of std 0.2), and frames are taken at steps 0, 10, 20, 30 and 40: the
 gripper reaches and occludes the block (and on pick grasps and carries it) as a policy's does.
-Test frames use other env seeds than training frames. With --replay RUN the training frames are instead
-the policy's own: drawn from a run's saved replay (every stored step alike, demonstrations included), with
-the block's position from the stored state; every 10th episode is held out and gives a "replay" test row,
-the error on the frames a policy meets. The --test-splits rows still come from rendered episodes (--driver).
+Test frames use other env seeds than training frames. --replay RUN adds a "replay" test row: frames of
+every 10th episode of a run's saved replay (every stored step alike, demonstrations included; the block's
+position from the stored state), the frames a policy meets. With --train-on replay the training frames
+come from the replay's other episodes instead of rendered ones. The --test-splits rows always come from
+rendered episodes (--driver).
 With --cache, the frames of each (task, split,
 image size, camera, driver, count, seed) are kept as .npz files and read back, so several
 augmentation settings train on identical data. Not a test: it prints a table and
@@ -190,8 +191,8 @@ def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_si
     out = {}
     for part, picks in chosen.items():
         out[part] = (np.empty((len(picks), image_size, image_size, 3), np.uint8),
-                     np.stack([np.concatenate([block_position(achieved[i, t], state[i, t]), proprio[i, t, grip]])
-                               for i, t in picks]).astype(np.float32))
+                     np.array([np.concatenate([block_position(achieved[i, t], state[i, t]), proprio[i, t, grip]])
+                               for i, t in picks], np.float32).reshape(len(picks), 6))
     wanted: dict[int, list[tuple[str, int, int]]] = {}
     for part, picks in chosen.items():
         for slot, (i, t) in enumerate(picks):
@@ -290,8 +291,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--driver", default="random", choices=DRIVERS,
                    help="what moves the arm while frames are taken: random actions or the noisy scripted expert")
     p.add_argument("--replay", default=None, metavar="RUN_OR_FILE",
-                   help="train on frames of a policy's own replay (a run directory trained with --save-replay, or "
-                        "its replay file) instead of rendered ones; its held-out episodes add a 'replay' test row")
+                   help="a policy's own replay (a run directory trained with --save-replay, or its replay file): its "
+                        "held-out episodes add a 'replay' test row, the frames a policy meets")
+    p.add_argument("--train-on", default="rendered", choices=("rendered", "replay"),
+                   help="training frames: rendered episodes (--train-split, --driver) or the --replay's own")
     p.add_argument("--cache", default=None, help="folder for the collected frames (reused across settings)")
     p.add_argument("--splits-file", default=None,
                    help="add the splits of a JSON file (e.g. eval/probe_splits.json: train-inner, train-outer-camera)")
@@ -323,6 +326,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             load_splits(args.splits_file)
         except ValueError as exc:
             p.error(str(exc))
+    if args.train_on == "replay" and not args.replay:
+        p.error("--train-on replay needs --replay RUN_OR_FILE (a run trained with --save-replay)")
     if args.replay:
         try:
             args.replay = replay_file(args.replay)
@@ -355,12 +360,13 @@ def main(argv: list[str] | None = None) -> dict:
     tests: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if args.replay:
         try:
-            images, positions, *held_out = replay_frames(args.replay, args.frames, args.test_frames, args.seed,
+            replay_train = args.frames if args.train_on == "replay" else 0
+            images, positions, *held_out = replay_frames(args.replay, replay_train, args.test_frames, args.seed,
                                                          args.image_size)
         except ValueError as exc:
             raise SystemExit(f"perception_probe: {exc}") from None
         tests["replay"] = tuple(held_out)
-    else:
+    if args.train_on == "rendered":
         images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache,
                                     driver=args.driver)
     targets = target_of(positions, args.target)
@@ -386,7 +392,7 @@ def main(argv: list[str] | None = None) -> dict:
         "encoder_head": args.encoder_head, "encoder_channels": args.encoder_channels, "feature_dim": args.feature_dim,
         "image_size": args.image_size,
         "camera": args.camera, "camera_fovy": args.camera_fovy, "driver": args.driver, "frames": args.frames,
-        "replay": None if args.replay is None else str(args.replay),
+        "replay": None if args.replay is None else str(args.replay), "train_on": args.train_on,
         "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
@@ -406,7 +412,8 @@ def main(argv: list[str] | None = None) -> dict:
         from robo_asym.networks.pretrained import encoder_payload
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_size", "driver", "frames",
-                                       "replay", "updates", "augment", "target", "encoder_head", "seed", "revision")}
+                                       "replay", "train_on", "updates", "augment", "target", "encoder_head", "seed",
+                                       "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
         payload = encoder_payload(probe.encoder, meta)  # written whole or not at all
         print(f"wrote the encoder to {atomic_write(args.save_encoder, lambda f: torch.save(payload, f))}")
