@@ -20,12 +20,11 @@ def _probe():
     return module
 
 
-@pytest.fixture()
-def replay(tmp_path):
+def _write_replay(tmp_path, size=SIZE):
     """A replay file in --save-replay's layout whose every frame says which (episode, step) it is: its
     pixels are ``episode * 10 + step`` and its block sits at (episode, step, 0.4)."""
     i, t = np.meshgrid(np.arange(EPISODES), np.arange(STEPS + 1), indexing="ij")
-    image = np.broadcast_to((i * 10 + t).astype(np.uint8)[..., None, None, None], (EPISODES, STEPS + 1, SIZE, SIZE, 3))
+    image = np.broadcast_to((i * 10 + t).astype(np.uint8)[..., None, None, None], (EPISODES, STEPS + 1, size, size, 3))
     state = np.zeros((EPISODES, STEPS + 1, 25), np.float32)
     state[..., 3], state[..., 4], state[..., 5] = i, t, 0.4
     proprio = np.zeros((EPISODES, STEPS + 1, 10), np.float32)
@@ -37,6 +36,11 @@ def replay(tmp_path):
                       "obs.achieved_goal": state[..., 3:6].copy(), "length": lengths,
                       "ring.num_filled": np.asarray(EPISODES)})
     return path
+
+
+@pytest.fixture()
+def replay(tmp_path):
+    return _write_replay(tmp_path)
 
 
 def test_npz_rows_streams_each_episode(replay):
@@ -77,3 +81,14 @@ def test_replay_frames_refuse_what_does_not_fit(replay, tmp_path):
     with pytest.raises(ValueError, match="no checkpoints/replay-"):
         (tmp_path / "empty").mkdir()
         probe.replay_file(tmp_path / "empty")
+
+
+def test_a_probe_trains_on_a_replay_and_reports_its_held_out_row(tmp_path):
+    run = _write_replay(tmp_path, size=32).parent.parent
+    report = _probe().main(["--replay", str(run), "--train-on", "replay", "--task", "push", "--image-size", "32",
+                            "--frames", "20", "--test-frames", "6", "--updates", "2", "--batch", "4",
+                            "--test-splits", "train", "--encoder-channels", "8", "--feature-dim", "16",
+                            "--torch-threads", "1", "--json", str(tmp_path / "probe.json")])
+    assert report["train_on"] == "replay" and report["replay"].endswith("replay-0000000100.npz")
+    assert set(report["results"]) == {"replay", "train"}
+    assert all(np.isfinite(r["error_cm"]) and r["p90_cm"] >= r["median_cm"] for r in report["results"].values())
