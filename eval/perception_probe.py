@@ -161,11 +161,11 @@ def replay_file(source: str | Path) -> Path:
 
 
 def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_size: int
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Training and test frames from a policy's own replay: ``frames`` and ``test_frames`` (image, block and
     gripper position) drawn uniformly, with ``default_rng(seed)``, from the stored steps of the training
-    episodes and of the held-out ones (every REPLAY_HOLDOUT-th). The images are streamed: RAM holds the
-    chosen frames and one episode."""
+    episodes and of the held-out ones (every REPLAY_HOLDOUT-th), and the test frames' episode indices. The
+    images are streamed: RAM holds the chosen frames and one episode."""
     from robo_asym.replay.buffer import npz_rows
 
     with np.load(path) as z:
@@ -206,7 +206,8 @@ def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_si
                 out[part][0][slot] = row[t]
         if i == last:
             break
-    return out["train"][0], out["train"][1], out["test"][0], out["test"][1]
+    return (out["train"][0], out["train"][1], out["test"][0], out["test"][1],
+            np.array([i for i, _ in chosen["test"]], np.int64))
 
 
 def target_of(positions: np.ndarray, target: str) -> np.ndarray:
@@ -256,17 +257,36 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
 
 @torch.no_grad()
 def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """Per-frame distances (cm) between where the probe puts the target and where it is."""
+    """Per-frame error vectors ``(N, 3)`` in cm: where the probe puts the target minus where it is."""
     pred = torch.cat([probe(torch.from_numpy(images[i : i + 256])) for i in range(0, len(images), 256)])
     pos = pred.numpy() * norm["std"] + norm["mean"]
-    return np.linalg.norm(pos - targets, axis=1) * 100
+    return (pos - targets) * 100
 
 
-def error_row(errors: np.ndarray) -> dict[str, float]:
-    """A split's row: the mean error (cm) the tables report, and its median and 90th percentile, which
-    say whether a few gross misses (an occluded block, a distractor taken for it) make the mean."""
-    return {"error_cm": float(errors.mean()), "median_cm": float(np.median(errors)),
-            "p90_cm": float(np.percentile(errors, 90))}
+def rendered_episodes(count: int, driver: str) -> np.ndarray:
+    """The episode index of each of :func:`collect`'s ``count`` frames (len(FRAME_STEPS[driver]) per episode)."""
+    return np.arange(count) // len(FRAME_STEPS[driver])
+
+
+def error_row(errors: np.ndarray, episodes: np.ndarray | None = None) -> dict[str, float]:
+    """A split's row from per-frame error vectors ``(N, 3)`` (cm): the mean distance the tables report, its
+    median and 90th percentile (do a few gross misses make the mean?), and, given each frame's episode,
+    the error split as a policy meets it (eval/percept_noise.py): ``bias_cm``, the mean length of each
+    episode's mean error (an offset that stays for the episode; with a handful of frames per episode it
+    keeps a share of the jitter), and ``jitter_cm``, the mean distance of a frame's error from its
+    episode's (what a memory can average away). Episodes with one frame count in neither."""
+    dist = np.linalg.norm(errors, axis=1)
+    row = {"error_cm": float(dist.mean()), "median_cm": float(np.median(dist)),
+           "p90_cm": float(np.percentile(dist, 90))}
+    if episodes is not None:
+        ids, inverse, counts = np.unique(episodes, return_inverse=True, return_counts=True)
+        means = np.stack([errors[inverse == k].mean(axis=0) for k in range(len(ids))])
+        keep = counts >= 2
+        if keep.any():
+            row["bias_cm"] = float(np.linalg.norm(means[keep], axis=1).mean())
+            frames = keep[inverse]
+            row["jitter_cm"] = float(np.linalg.norm(errors[frames] - means[inverse[frames]], axis=1).mean())
+    return row
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -357,7 +377,7 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.torch_threads)
     t0 = time.time()
     cache = Path(args.cache) if args.cache else None
-    tests: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    tests: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # replay row: images, positions, episodes
     if args.replay:
         try:
             replay_train = args.frames if args.train_on == "replay" else 0
@@ -374,16 +394,17 @@ def main(argv: list[str] | None = None) -> dict:
     probe, norm = train_probe(images, targets, args)
     t_train = time.time() - t0 - t_collect
     rows = {}
-    for split, (test_images, test_positions) in tests.items():
+    for split, (test_images, test_positions, test_episodes) in tests.items():
         test_targets = target_of(test_positions, args.target)
-        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets)),
+        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets), test_episodes),
                        "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
     for split in args.tests:
         test_images, test_positions = collect(args.env.replace(randomization=split), args.test_frames,
                                               seed=10_000_000 + args.seed * 1_000_003, cache=cache,
                                               driver=args.driver)
         test_targets = target_of(test_positions, args.target)
-        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets)),
+        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets),
+                                   rendered_episodes(len(test_images), args.driver)),
                        "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
@@ -424,15 +445,20 @@ def main(argv: list[str] | None = None) -> dict:
     return report
 
 
+#: Optional row fields (:func:`error_row`) and their column titles, shown when every row has them.
+EXTRA_COLUMNS = (("median_cm", "median (cm)"), ("p90_cm", "90th percentile (cm)"),
+                 ("bias_cm", "per-episode offset (cm)"), ("jitter_cm", "within-episode jitter (cm)"))
+
+
 def print_errors(rows: dict, first: str, baseline: str) -> None:
-    """The markdown table of ``{split: {"error_cm", "mean_baseline_cm"}}`` rows (with ``median_cm`` and
-    ``p90_cm`` when every row has them)."""
-    spread = all("median_cm" in r and "p90_cm" in r for r in rows.values())
-    extra = " median (cm) | 90th percentile (cm) |" if spread else ""
-    print(f"| {first} | error (cm) |{extra} {baseline} |\n|---|---|{'---|---|' if spread else ''}---|")
+    """The markdown table of ``{split: {"error_cm", "mean_baseline_cm", ...}}`` rows (with the
+    :data:`EXTRA_COLUMNS` every row has)."""
+    extra = [(k, title) for k, title in EXTRA_COLUMNS if all(k in r for r in rows.values())]
+    print(f"| {first} | error (cm) |{''.join(f' {t} |' for _, t in extra)} {baseline} |")
+    print("|---|---|" + "---|" * len(extra) + "---|")
     for split, r in rows.items():
-        cells = f" {r['median_cm']:.1f} | {r['p90_cm']:.1f} |" if spread else ""
-        print(f"| {split} | {r['error_cm']:.1f} |{cells} {r['mean_baseline_cm']:.1f} |")
+        print(f"| {split} | {r['error_cm']:.1f} |{''.join(f' {r[k]:.1f} |' for k, _ in extra)} "
+              f"{r['mean_baseline_cm']:.1f} |")
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from perception_probe import DRIVERS, collect, error_row, print_errors  # noqa: E402
+from perception_probe import DRIVERS, collect, error_row, print_errors, rendered_episodes  # noqa: E402
 
 from robo_asym.io import atomic_write_json, git_revision, machine_info  # noqa: E402
 
@@ -33,14 +33,14 @@ TEST_SEED = 10_000_000  # the perception probe's test frames (seed 0)
 
 @torch.no_grad()
 def block_errors_cm(agent, images: np.ndarray, block: np.ndarray, weights: str = "online") -> np.ndarray:
-    """Per-frame distances (cm) between the block positions ``(N, 3)`` and where the actor's encoder and
-    the auxiliary head put them in the ``(N, H, W, 3)`` images."""
+    """Per-frame error vectors ``(N, 3)`` (cm): where the actor's encoder and the auxiliary head put the
+    block in the ``(N, H, W, 3)`` images minus its positions ``(N, 3)``."""
     actor = agent.policy.actor if weights == "online" else agent.policy.actor_target
     pred = torch.cat([agent.learner.aux_head(actor.encoder(torch.from_numpy(images[i : i + 128]).to(agent.device)))
                       for i in range(0, len(images), 128)])
     norm = agent.policy.goal_norm
     pos = pred.float() * norm.std_f32 + norm.mean_f32  # the head regresses the normalised position (L_aux)
-    return (torch.linalg.norm(pos.cpu() - torch.as_tensor(block, dtype=torch.float32), dim=-1) * 100).numpy()
+    return ((pos.cpu() - torch.as_tensor(block, dtype=torch.float32)) * 100).numpy()
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> dict:
     for split in splits:
         env = cfg.env.replace(randomization=split)
         images, positions = collect(env, args.frames, seed=TEST_SEED, cache=cache, driver=args.driver)
-        rows[split] = {**error_row(block_errors_cm(agent, images, positions[:, :3], args.weights)),
+        rows[split] = {**error_row(block_errors_cm(agent, images, positions[:, :3], args.weights),
+                                   rendered_episodes(len(images), args.driver)),
                        "mean_baseline_cm": float(np.linalg.norm(positions[:, :3] - positions[:, :3].mean(0),
                                                                 axis=1).mean() * 100)}
     run = Path(args.run)

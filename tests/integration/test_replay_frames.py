@@ -55,21 +55,24 @@ def test_npz_rows_streams_each_episode(replay):
 def test_replay_frames_pair_each_image_with_its_block_and_hold_out_every_tenth_episode(replay):
     probe = _probe()
     assert probe.replay_file(replay.parent.parent) == replay  # a run directory finds its replay
-    train_img, train_pos, test_img, test_pos = probe.replay_frames(replay, 100, 12, seed=0, image_size=SIZE)
+    train_img, train_pos, test_img, test_pos, test_eps = probe.replay_frames(replay, 100, 12, seed=0,
+                                                                             image_size=SIZE)
+    np.testing.assert_array_equal(test_eps, test_pos[:, 0].astype(int))  # each test frame's own episode
     assert train_img.shape == (100, SIZE, SIZE, 3) and test_img.shape == (12, SIZE, SIZE, 3)
     for img, pos in ((train_img, train_pos), (test_img, test_pos)):
         # the image of frame (episode, step) came with that frame's block position
         np.testing.assert_array_equal(img[:, 0, 0, 0], (pos[:, 0] * 10 + pos[:, 1]).astype(np.uint8))
         assert np.all(pos[:, 2] == np.float32(0.4))
-    train_eps, test_eps = set(train_pos[:, 0].astype(int)), set(test_pos[:, 0].astype(int))
-    assert test_eps <= {9, 19} and not train_eps & {9, 19}
+    train_set, test_set = set(train_pos[:, 0].astype(int)), set(test_pos[:, 0].astype(int))
+    assert test_set <= {9, 19} and not train_set & {9, 19}
     assert len({(int(e), int(s)) for e, s in train_pos[:, :2]}) == 100  # no frame drawn twice
     short = train_pos[train_pos[:, 0] == 4]
     assert np.all(short[:, 1] <= 3)  # only the stored steps of a short episode
-    _, none, only_test, _ = probe.replay_frames(replay, 0, 12, seed=0, image_size=SIZE)  # a test row alone
+    _, none, only_test, _, _ = probe.replay_frames(replay, 0, 12, seed=0, image_size=SIZE)  # a test row alone
     assert none.shape == (0, 6) and only_test.shape == (12, SIZE, SIZE, 3)
     again = probe.replay_frames(replay, 100, 12, seed=0, image_size=SIZE)
-    assert all(np.array_equal(a, b) for a, b in zip(again, (train_img, train_pos, test_img, test_pos), strict=True))
+    assert all(np.array_equal(a, b)
+               for a, b in zip(again, (train_img, train_pos, test_img, test_pos, test_eps), strict=True))
 
 
 def test_replay_frames_refuse_what_does_not_fit(replay, tmp_path):
@@ -92,3 +95,15 @@ def test_a_probe_trains_on_a_replay_and_reports_its_held_out_row(tmp_path):
     assert report["train_on"] == "replay" and report["replay"].endswith("replay-0000000100.npz")
     assert set(report["results"]) == {"replay", "train"}
     assert all(np.isfinite(r["error_cm"]) and r["p90_cm"] >= r["median_cm"] for r in report["results"].values())
+
+
+def test_error_row_splits_an_episode_offset_from_the_jitter_around_it():
+    probe = _probe()
+    offsets = np.array([[3.0, 0.0, 0.0], [0.0, -4.0, 0.0]])
+    jitter = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]] * 2)
+    errors = np.repeat(offsets, 2, axis=0) + jitter  # two frames per episode
+    row = probe.error_row(errors, episodes=np.array([0, 0, 1, 1]))
+    assert row["bias_cm"] == pytest.approx(3.5) and row["jitter_cm"] == pytest.approx(1.0)
+    assert row["error_cm"] == pytest.approx(np.linalg.norm(errors, axis=1).mean())
+    assert "bias_cm" not in probe.error_row(errors)  # without episodes: the distances only
+    np.testing.assert_array_equal(probe.rendered_episodes(7, "expert"), [0, 0, 0, 0, 0, 1, 1])
