@@ -425,7 +425,7 @@ def main(argv: list[str] | None = None) -> dict:
     tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
     tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
     tag += "" if args.camera == "front" else f"_{args.camera}"
-    tag += "" if args.driver == "random" else f"_{args.driver}"
+    tag += "_replay" if args.train_on == "replay" else "" if args.driver == "random" else f"_{args.driver}"
     tag = f"{args.task}_{tag}" if args.task != "push" else tag
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)
@@ -438,7 +438,8 @@ def main(argv: list[str] | None = None) -> dict:
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
         payload = encoder_payload(probe.encoder, meta)  # written whole or not at all
         print(f"wrote the encoder to {atomic_write(args.save_encoder, lambda f: torch.save(payload, f))}")
-    print(f"probe: trained on {args.train_split} ({args.frames} frames, {args.updates} updates, {tag}) "
+    where = f"{args.replay}'s replay" if args.train_on == "replay" else args.train_split
+    print(f"probe: trained on {where} ({args.frames} frames, {args.updates} updates, {tag}) "
           f"in {t_train:.0f} s; {args.target} position error (cm):")
     print_errors(rows, "tested on", "predicting the mean (cm)")
     print(f"wrote {path}")
