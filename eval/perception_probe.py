@@ -163,9 +163,10 @@ def replay_file(source: str | Path) -> Path:
 def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_size: int
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Training and test frames from a policy's own replay: ``frames`` and ``test_frames`` (image, block and
-    gripper position) drawn uniformly, with ``default_rng(seed)``, from the stored steps of the training
-    episodes and of the held-out ones (every REPLAY_HOLDOUT-th), and the test frames' episode indices. The
-    images are streamed: RAM holds the chosen frames and one episode."""
+    gripper position) drawn uniformly from the stored steps of the training episodes and of the held-out
+    ones (every REPLAY_HOLDOUT-th), each part with its own generator (``default_rng((seed, 0))``, ``((seed,
+    1))``: the test frames do not depend on ``frames``), and the test frames' episode indices. The images
+    are streamed: RAM holds the chosen frames and one episode."""
     from robo_asym.replay.buffer import npz_rows
 
     with np.load(path) as z:
@@ -177,9 +178,9 @@ def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_si
             raise ValueError(f"{path}: not a replay file written by --save-replay (no {exc})") from None
     episodes = np.arange(n)
     held = episodes % REPLAY_HOLDOUT == REPLAY_HOLDOUT - 1
-    rng = np.random.default_rng(seed)
-
     def draw(mask: np.ndarray, count: int) -> list[tuple[int, int]]:
+        # a generator per part: the test frames are the same whatever number of training frames is drawn
+        rng = np.random.default_rng((seed, int(mask is held)))
         steps = [(int(i), t) for i in episodes[mask] for t in range(int(lengths[i]) + 1)]
         if count > len(steps):
             raise ValueError(f"{path}: {count} frames asked, {len(steps)} stored in its "
@@ -425,7 +426,9 @@ def main(argv: list[str] | None = None) -> dict:
     tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
     tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
     tag += "" if args.camera == "front" else f"_{args.camera}"
-    tag += "_replay" if args.train_on == "replay" else "" if args.driver == "random" else f"_{args.driver}"
+    tag += "" if args.driver == "random" or args.train_on == "replay" else f"_{args.driver}"
+    tag += f"_replay-{Path(args.replay).stem}" if args.replay else ""
+    tag += "_trained-on-replay" if args.train_on == "replay" else ""
     tag = f"{args.task}_{tag}" if args.task != "push" else tag
     path = Path(args.json or f"eval/results/probe_{args.train_split}_{args.target}_{tag}_seed{args.seed}.json")
     atomic_write_json(path, report)

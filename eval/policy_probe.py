@@ -90,7 +90,9 @@ def main(argv: list[str] | None = None) -> dict:
     rows, frames = {}, {}
     if args.replay:
         try:
-            _, _, images, positions, episodes = replay_frames(replay_file(args.replay), 0, args.frames, TEST_SEED,
+            args.replay = str(replay_file(args.replay))  # the file read, recorded in the JSON
+            # seed 0, as the probe's: the same held-out frames as perception_probe.py --replay
+            _, _, images, positions, episodes = replay_frames(Path(args.replay), 0, args.frames, 0,
                                                               cfg.env.image_size)
         except ValueError as exc:
             p.error(str(exc))

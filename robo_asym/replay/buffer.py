@@ -687,7 +687,7 @@ def npz_rows(path: str | Path, key: str) -> Iterator[np.ndarray]:
                             raise ValueError("the array ends early")
                         pos += got
                     yield row
-        except (OSError, zipfile.BadZipFile) as exc:
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
             raise ValueError(f"replay file {path}: cannot read {key!r}: {exc}") from exc
 
 

@@ -68,8 +68,9 @@ def test_replay_frames_pair_each_image_with_its_block_and_hold_out_every_tenth_e
     assert len({(int(e), int(s)) for e, s in train_pos[:, :2]}) == 100  # no frame drawn twice
     short = train_pos[train_pos[:, 0] == 4]
     assert np.all(short[:, 1] <= 3)  # only the stored steps of a short episode
-    _, none, only_test, _, _ = probe.replay_frames(replay, 0, 12, seed=0, image_size=SIZE)  # a test row alone
-    assert none.shape == (0, 6) and only_test.shape == (12, SIZE, SIZE, 3)
+    _, none, only_test, only_test_pos, _ = probe.replay_frames(replay, 0, 12, seed=0, image_size=SIZE)
+    assert none.shape == (0, 6) and only_test.shape == (12, SIZE, SIZE, 3)  # a test row alone
+    np.testing.assert_array_equal(only_test_pos, test_pos)  # the same test frames whatever trains
     again = probe.replay_frames(replay, 100, 12, seed=0, image_size=SIZE)
     assert all(np.array_equal(a, b)
                for a, b in zip(again, (train_img, train_pos, test_img, test_pos, test_eps), strict=True))
