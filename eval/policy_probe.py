@@ -150,7 +150,7 @@ def worst_frames_png(path: str | Path, images: np.ndarray, block: np.ndarray, er
     fig.suptitle(f"{title}: the {len(order)} worst-read frames", fontsize=9)
     fig.tight_layout()
     out = Path(path)
-    atomic_write(out, lambda f: fig.savefig(f, format="png", dpi=90))
+    atomic_write(out, lambda f: fig.savefig(f, format="png", dpi=70))
     plt.close(fig)
     return out
 
