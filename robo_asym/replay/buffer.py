@@ -581,15 +581,19 @@ class EpisodeReplay:
         the small arrays and the array headers, so a mismatched file changes nothing.
         """
         path = Path(path)
-        try:
-            zf = zipfile.ZipFile(path)
-        except (OSError, zipfile.BadZipFile) as exc:
-            raise ValueError(f"replay file {path} is unreadable: {exc}") from exc
-        with zf:
+        with _open_replay(path) as zf:
             self.load_state_dict(_NpzMembers(zf, path))
 
 
 # ---------------------------------------------------------------------------- streaming .npz reads
+def _open_replay(path: Path) -> zipfile.ZipFile:
+    """The replay ``.npz`` at ``path`` opened as a zip; ValueError naming the file when it cannot be."""
+    try:
+        return zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"replay file {path} is unreadable: {exc}") from exc
+
+
 _EAGER_BYTES = 16 * 2**20  # members up to this size are read whole; larger ones are streamed
 _CHUNK_BYTES = 64 * 2**20
 
@@ -663,11 +667,7 @@ def npz_rows(path: str | Path, key: str) -> Iterator[np.ndarray]:
     time and streamed: a reader that keeps a few frames of a many-GiB image replay holds one episode in RAM,
     not the file. Each row is a fresh array. ValueError naming the problem for a missing key or bad file."""
     path = Path(path)
-    try:
-        zf = zipfile.ZipFile(path)
-    except (OSError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"replay file {path} is unreadable: {exc}") from exc
-    with zf:
+    with _open_replay(path) as zf:
         members = _NpzMembers(zf, path)
         if key not in members:
             raise ValueError(f"replay file {path} has no {key!r}; it has {sorted(members)}")
