@@ -9,7 +9,7 @@ run; one that cannot is not. Choose with the `val` split; report heldout once.
     .venv/bin/python eval/perception_probe.py --train-split train --test-splits train,val,none \
         [--frames 3000] [--updates 2500] [--augment shift|shift+conv|none] [--pad 4] \
         [--rotate-deg 0] [--zoom 0] [--tilt-deg 0] [--target block|block-gripper] \
-        [--encoder-head flatten|spatial-softmax] [--image-size 84] \
+        [--encoder-head flatten|spatial-softmax] [--readout linear|mlp|mlp+gripper] [--ablate] [--image-size 84] \
         [--camera front] [--camera-fovy DEG] [--seed 0] [--cache DIR] [--splits-file F] \
         [--json eval/results/probe_train.json] [--save-encoder runs/probe/encoder.pt]
 
@@ -31,6 +31,16 @@ extrapolate the camera as a policy trained on train must to reach heldout's, wit
 The augmentation is the learner's own (an AgentConfig with augment, aug_pad, aug_rotate_deg, aug_zoom,
 aug_tilt_deg and random_conv 0.5 for "shift+conv", through weak_augment and random_conv), so a probe result
 names a setting the train and distill commands take as flags.
+
+Read-outs (--readout): "linear" is the actor's auxiliary head, a linear map of the features; "mlp" a two-layer
+MLP on them; "mlp+gripper" the MLP on the features and the gripper's world position (which every actor has in
+its proprioception), so that the read-out can place the image in the world by the gripper it shows. With
+--save-encoder the read-out and its normalisation are saved beside the encoder: the file is then a perception
+module, and `robo-asym export PERCEPT_RUN --perception FILE` composes it with a recurrent-percept controller
+into one deployable pixel policy (robo_asym.networks.actors.ModularPixelActor).
+
+--ablate adds a test row per randomisation group of the training split with that group as in `none`: which
+randomisation makes the block hard to read.
 
 Targets: "block" is the block's world position; "block-gripper" is the block relative to the
 gripper, which the image shows directly (both are in it) and which a policy can turn into the world
@@ -75,7 +85,7 @@ from robo_asym.envs import EnvConfig
 from robo_asym.evaluation import ExpertPolicy
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.networks import init_weights_
-from robo_asym.networks.encoders import ConvEncoder, random_conv
+from robo_asym.networks.encoders import ConvEncoder, mlp, random_conv
 from robo_asym.randomisation import get_split
 from robo_asym.specs import PROPRIO_LAYOUT, block_position
 
@@ -95,12 +105,14 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
     if cache is not None:
         # the split's spec is in the key: an edited splits file never reads stale frames
         fov = "" if env.camera_fovy is None else f"-fovy{env.camera_fovy:g}"
-        spec = hashlib.sha1(json.dumps(get_split(env.randomization).to_dict(), sort_keys=True).encode()).hexdigest()
+        split = get_split(env.randomization)
+        spec = hashlib.sha1(json.dumps(split.to_dict(), sort_keys=True).encode()).hexdigest()
+        label = "".join(c if c.isalnum() or c in "-_" else "-" for c in split.name)  # "train+none:camera" too
         drive = "" if driver == "random" else f"_{driver}{EXPERT_NOISE:g}-{'-'.join(map(str, FRAME_STEPS[driver]))}"
         # peek_push's targets became the block's position (specs.block_position), not achieved_goal: a new name
         # so that frames cached before cannot be read with the old targets (on the other tasks they are the same)
         target = "_block" if env.task == "peek_push" else ""
-        name = (f"{env.task}{target}_{env.randomization}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_"
+        name = (f"{env.task}{target}_{label}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_"
                 f"{frames}_{seed}.npz")
         path = cache / name
         if path.exists():
@@ -224,24 +236,54 @@ def augmentation(args: argparse.Namespace) -> AgentConfig:
                        random_conv=0.5 if args.augment == "shift+conv" else 0.0)
 
 
-class Probe(nn.Module):
-    """ConvEncoder (the actor's) + a linear head -> normalised block position."""
+#: What the probe's read-out sees: "linear" is the actor's auxiliary head (a linear map of the image features);
+#: "mlp" a two-layer MLP on them; "mlp+gripper" the MLP on the features and the gripper's world position (which
+#: the actor has in its proprioception), so that it can place the image in the world by the gripper it shows.
+READOUTS = ("linear", "mlp", "mlp+gripper")
+READOUT_HIDDEN = (256, 256)
 
-    def __init__(self, image_size: int, head: str = "flatten", channels: int = 32, feature_dim: int = 64) -> None:
+
+class Probe(nn.Module):
+    """ConvEncoder (the actor's) + a read-out (:data:`READOUTS`) -> normalised block position."""
+
+    def __init__(self, image_size: int, head: str = "flatten", channels: int = 32, feature_dim: int = 64,
+                 readout: str = "linear") -> None:
         super().__init__()
+        if readout not in READOUTS:
+            raise ValueError(f"unknown probe read-out {readout!r}; valid: {list(READOUTS)}")
         self.encoder = ConvEncoder((image_size, image_size, 3), channels, feature_dim=feature_dim,
                                    head=head)  # type: ignore[arg-type]
-        self.head = nn.Linear(self.encoder.feature_dim, 3)
+        self.readout = readout
+        width = self.encoder.feature_dim + (3 if readout == "mlp+gripper" else 0)
+        self.head = nn.Linear(width, 3) if readout == "linear" else mlp(width, READOUT_HIDDEN, 3)
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.head(self.encoder(images))
+    def forward(self, images: torch.Tensor, gripper: torch.Tensor | None = None) -> torch.Tensor:
+        """``images`` uint8 (N, H, W, 3), ``gripper`` (N, 3) normalised (read by "mlp+gripper" only)."""
+        z = self.encoder(images)
+        if self.readout == "mlp+gripper":
+            if gripper is None:
+                raise ValueError("the mlp+gripper read-out needs the gripper's position")
+            z = torch.cat([z, gripper], dim=-1)
+        return self.head(z)
 
 
-def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespace) -> tuple[Probe, dict]:
+def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespace,
+                gripper: np.ndarray | None = None) -> tuple[Probe, dict]:
+    """The probe trained on ``images`` -> ``targets`` (N, 3); ``gripper`` (N, 3) world positions feed the
+    "mlp+gripper" read-out. Returns it and its normalisation (``mean``/``std`` of the targets, ``grip_mean``/
+    ``grip_std`` of the gripper)."""
     gen = torch.Generator().manual_seed(args.seed)
-    probe = init_weights_(Probe(images.shape[1], args.encoder_head, args.encoder_channels, args.feature_dim), gen)
+    probe = init_weights_(Probe(images.shape[1], args.encoder_head, args.encoder_channels, args.feature_dim,
+                                args.readout), gen)
     opt = torch.optim.Adam(probe.parameters(), lr=1e-3)
     mean, std = targets.mean(0), targets.std(0) + 1e-6
+    norm = {"mean": mean, "std": std}
+    grip = None
+    if probe.readout == "mlp+gripper":
+        if gripper is None:
+            raise ValueError("the mlp+gripper read-out needs the gripper's positions")
+        norm["grip_mean"], norm["grip_std"] = gripper.mean(0), gripper.std(0) + 1e-6
+        grip = torch.from_numpy((gripper - norm["grip_mean"]) / norm["grip_std"]).float()
     x = torch.from_numpy(images)
     y = torch.from_numpy((targets - mean) / std)
     for _ in range(args.updates):
@@ -249,17 +291,25 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
         batch = weak_augment(x[idx], args.aug, gen)
         if args.aug.random_conv > 0:
             batch = random_conv(batch, args.aug.random_conv, gen)
-        loss = (probe(batch) - y[idx]).pow(2).mean()
+        loss = (probe(batch, None if grip is None else grip[idx]) - y[idx]).pow(2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-    return probe.eval(), {"mean": mean, "std": std, "final_loss": float(loss.item())}
+    return probe.eval(), {**norm, "final_loss": float(loss.item())}
 
 
 @torch.no_grad()
-def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """Per-frame error vectors ``(N, 3)`` in cm: where the probe puts the target minus where it is."""
-    pred = torch.cat([probe(torch.from_numpy(images[i : i + 256])) for i in range(0, len(images), 256)])
+def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray,
+              gripper: np.ndarray | None = None) -> np.ndarray:
+    """Per-frame error vectors ``(N, 3)`` in cm: where the probe puts the target minus where it is
+    (``gripper`` (N, 3) world positions for the "mlp+gripper" read-out)."""
+    grip = None
+    if "grip_mean" in norm:
+        if gripper is None:
+            raise ValueError("the mlp+gripper read-out needs the gripper's positions")
+        grip = torch.from_numpy((gripper - norm["grip_mean"]) / norm["grip_std"]).float()
+    pred = torch.cat([probe(torch.from_numpy(images[i : i + 256]), None if grip is None else grip[i : i + 256])
+                      for i in range(0, len(images), 256)])
     pos = pred.numpy() * norm["std"] + norm["mean"]
     return (pos - targets) * 100
 
@@ -309,6 +359,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--encoder-head", default="flatten", choices=ENCODER_HEADS, help="as --encoder-head")
     p.add_argument("--encoder-channels", type=int, default=AgentConfig.encoder_channels, help="as --encoder-channels")
     p.add_argument("--feature-dim", type=int, default=AgentConfig.feature_dim, help="as --feature-dim")
+    p.add_argument("--readout", default="linear", choices=READOUTS,
+                   help="what reads the block off the encoder's features: linear (the actor's auxiliary head), an "
+                        "MLP, or an MLP that also sees the gripper's world position (the actor's proprioception)")
+    p.add_argument("--ablate", action="store_true",
+                   help="also test on the training split without each of its randomisation groups in turn (that "
+                        "group as in 'none'): which randomisation makes the block hard to read")
     p.add_argument("--driver", default="random", choices=DRIVERS,
                    help="what moves the arm while frames are taken: random actions or the noisy scripted expert")
     p.add_argument("--replay", default=None, metavar="RUN_OR_FILE",
@@ -370,7 +426,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             args.env.replace(randomization=split)
     except ValueError as exc:
         p.error(str(exc))
+    args.ablations = ablations(args.train_split) if args.ablate else {}
+    if args.ablate and not args.ablations:
+        p.error(f"--ablate: the training split {args.train_split!r} randomises no group")
     return args
+
+
+def readout_payload(probe: Probe, norm: dict, target: str) -> dict:
+    """The probe's read-out as plain tensors and lists: its kind, weights and normalisation, beside the encoder
+    in a --save-encoder file, so that encoder and read-out together are a perception module."""
+    out = {"kind": probe.readout, "target": target, "hidden": list(READOUT_HIDDEN),
+           "state_dict": {k: v.detach().to("cpu", torch.float32).clone() for k, v in probe.head.state_dict().items()}}
+    out.update({k: [float(x) for x in norm[k]] for k in ("mean", "std", "grip_mean", "grip_std") if k in norm})
+    return out
+
+
+def ablations(split: str) -> dict:
+    """``{"<split> without <group>": Split}`` for each group ``split`` randomises: that group as in ``none``."""
+    from robo_asym.randomisation import swap_groups
+
+    base = get_split(split)
+    return {f"{base.name} without {g}": swap_groups(base, "none", [g]) for g in base.groups}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -392,31 +468,35 @@ def main(argv: list[str] | None = None) -> dict:
                                     driver=args.driver)
     targets = target_of(positions, args.target)
     t_collect = time.time() - t0
-    probe, norm = train_probe(images, targets, args)
+    probe, norm = train_probe(images, targets, args, gripper=positions[:, 3:])
     t_train = time.time() - t0 - t_collect
     rows = {}
-    for split, (test_images, test_positions, test_episodes) in tests.items():
+
+    def row(test_images: np.ndarray, test_positions: np.ndarray, test_episodes: np.ndarray) -> dict:
         test_targets = target_of(test_positions, args.target)
-        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets), test_episodes),
-                       "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
-    for split in args.tests:
-        test_images, test_positions = collect(args.env.replace(randomization=split), args.test_frames,
+        errors = errors_cm(probe, norm, test_images, test_targets, gripper=test_positions[:, 3:])
+        return {**error_row(errors, test_episodes),
+                "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
+
+    for split, held_out_frames in tests.items():
+        rows[split] = row(*held_out_frames)
+    for split, spec in [*((s, s) for s in args.tests), *args.ablations.items()]:
+        test_images, test_positions = collect(args.env.replace(randomization=spec), args.test_frames,
                                               seed=10_000_000 + args.seed * 1_000_003, cache=cache,
                                               driver=args.driver)
-        test_targets = target_of(test_positions, args.target)
-        rows[split] = {**error_row(errors_cm(probe, norm, test_images, test_targets),
-                                   rendered_episodes(len(test_images), args.driver)),
-                       "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
+        rows[split] = row(test_images, test_positions, rendered_episodes(len(test_images), args.driver))
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
         "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
         "aug_zoom": args.aug.aug_zoom, "aug_tilt_deg": args.aug.aug_tilt_deg, "target": args.target,
         "encoder_head": args.encoder_head, "encoder_channels": args.encoder_channels, "feature_dim": args.feature_dim,
+        "readout": args.readout,
         "image_size": args.image_size,
         "camera": args.camera, "camera_fovy": args.camera_fovy, "driver": args.driver, "frames": args.frames,
         "replay": None if args.replay is None else str(args.replay), "train_on": args.train_on,
         "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
+        "ablations": {name: spec.to_dict() for name, spec in args.ablations.items()},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
         "final_loss": norm["final_loss"], "collect_s": t_collect, "train_s": t_train, "results": rows,
         "revision": git_revision(), "machine": machine_info(),
@@ -424,6 +504,7 @@ def main(argv: list[str] | None = None) -> dict:
     tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"
     tag += f"_tilt{args.aug.aug_tilt_deg:g}" if args.aug.aug_tilt_deg else ""
     tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
+    tag += "" if args.readout == "linear" else f"_{args.readout.replace('+', '-')}"
     tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
     tag += "" if args.camera == "front" else f"_{args.camera}"
     tag += "" if args.driver == "random" or args.train_on == "replay" else f"_{args.driver}"
@@ -436,10 +517,11 @@ def main(argv: list[str] | None = None) -> dict:
         from robo_asym.networks.pretrained import encoder_payload
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_size", "driver", "frames",
-                                       "replay", "train_on", "updates", "augment", "target", "encoder_head", "seed",
-                                       "revision")}
+                                       "replay", "train_on", "updates", "augment", "target", "encoder_head", "readout",
+                                       "encoder_channels", "feature_dim", "collect_s", "train_s", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
         payload = encoder_payload(probe.encoder, meta)  # written whole or not at all
+        payload["readout"] = readout_payload(probe, norm, args.target)
         print(f"wrote the encoder to {atomic_write(args.save_encoder, lambda f: torch.save(payload, f))}")
     where = f"{args.replay}'s replay" if args.train_on == "replay" else args.train_split
     print(f"probe: trained on {where} ({args.frames} frames, {args.updates} updates, {tag}) "

@@ -33,7 +33,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--num-envs", type=int, default=1)
     p.add_argument("--splits", default=SPLITS)
     p.add_argument("--out-dir", default=str(POLICY_DIR), help="where the policy and its card go")
+    p.add_argument("--perception", default=None, metavar="ENCODER.pt",
+                   help="ship a composed policy: this perception module (eval/perception_probe.py --save-encoder) "
+                        "feeding RUN, a recurrent-percept run (robo-asym export --perception)")
     args = p.parse_args(argv)
+    if args.perception and not Path(args.perception).is_file():
+        p.error(f"--perception {args.perception}: no such file")
     if not (Path(args.run) / "checkpoints" / "final.pt").is_file():
         p.error(f"{args.run} has no checkpoints/final.pt: ship a finished run (or resume it to its end first)")
     if not args.name.replace("-", "").replace("_", "").isalnum():
@@ -77,6 +82,15 @@ def _wall(wall: float | None, sittings: int) -> str:
     return f"{wall / 3600:.1f} h" + (f" over {sittings} sitting(s)" if sittings else "")
 
 
+def _module_wall(module: dict[str, Any] | None) -> str:
+    if module is None:
+        return ""
+    if module.get("train_s") is None:
+        return " for the controller, plus the perception module's (not recorded in its file)"
+    return (f" for the controller, plus {(module.get('collect_s') or 0) / 60:.0f} min collecting and "
+            f"{module['train_s'] / 60:.0f} min training the perception module")
+
+
 def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], episodes: int, seed: int) -> str:
     cfg, agent = facts["config"], facts["config"]["agent"]
     wall, sittings = facts.get("train_wall_s"), len(facts.get("segments") or [])
@@ -85,7 +99,21 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     machine = facts.get("machine") or {}
     fovy = cfg["env"].get("camera_fovy")
     view = f"{cfg['env'].get('camera', 'front')} camera" + (f" ({fovy:g} degree field of view)" if fovy else "")
-    if facts.get("route") == "distillation":
+    module = facts.get("perception")
+    if module is not None:
+        err = module.get("error_cm") or {}
+        reads = ", ".join(f"{k} {v:.1f} cm" for k, v in err.items())
+        how = (f"composed from a perception module and a controller. The module is the actor's CNN "
+               f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
+               f"trained by eval/perception_probe.py to regress the block's position on {module['frames']:,} "
+               f"{module['driver']}-driven frames of {module['train_split']} ({module['updates']:,} updates, seed "
+               f"{module['seed']}, revision {module['revision']}; mean error {reads}). The controller is a "
+               f"recurrent-percept actor trained with the asymmetric learner ({agent['critic']} critic, "
+               f"{agent['algo']}) on the simulator's block position with a per-episode offset of "
+               f"{cfg['env'].get('percept_bias_cm', 0):g} cm and per-step noise of "
+               f"{cfg['env'].get('percept_noise_cm', 0):g} cm; at run time it reads the "
+               "module's estimate instead")
+    elif facts.get("route") == "distillation":
         ramp = facts.get("strength_ramp") or 0
         ramp = f"; randomisation strength ramped from 0 to full over the first {ramp} iterations" if ramp else ""
         how = (f"distilled with DAgger from the {facts['teacher']} teacher ({facts['iterations']} iterations, "
@@ -94,7 +122,8 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
         how = f"trained with the asymmetric learner ({agent['critic']} critic, {agent['algo']})"
     lines = [
         f"# {name}: model card", "",
-        f"An exported {agent['actor']} actor for the {cfg['env']['task']} task, {how}, acting from the {view}, "
+        f"An exported {'modular' if module is not None else agent['actor']} actor for the {cfg['env']['task']} "
+        f"task, {how}, acting from the {view}, "
         "proprioception and the goal. It runs through `robo_asym.Policy` (torch, numpy and OpenCV only).", "",
         "| | |", "|---|---|",
         f"| preset | {facts.get('preset') or 'not recorded (trained without eval/learning_benchmark.py)'} |",
@@ -103,7 +132,7 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
         f"| actor's start | {_start(cfg)} |",
         f"| seed | {facts['seed']} |",
         f"| env steps / updates | {facts['env_steps']:,} / {facts['updates']:,} |",
-        f"| wall time | {_wall(wall, sittings)} |",
+        f"| wall time | {_wall(wall, sittings)}{_module_wall(module)} |",
         f"| revision at start | {facts.get('revision')} |",
         f"| machine | {machine.get('cpu_model', 'unknown')}, {machine.get('cpu_count', '?')} cores |",
         "",
@@ -114,8 +143,9 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     for split, r in results.items():
         lines.append(f"| {split} | {r['success_rate']:.2f} | [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] | "
                      f"{r['mean_final_distance']:.3f} |")
+    also = "" if module is None else " --perception ENCODER.pt"
     lines += ["", "Reproduce: `.venv/bin/python eval/ship_policy.py RUN_DIR --name "
-              f"{name} --episodes {episodes} --seed {seed}`."]
+              f"{name} --episodes {episodes} --seed {seed}{also}`."]
     return "\n".join(lines) + "\n"
 
 
@@ -129,7 +159,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     run, out_dir = Path(args.run), Path(args.out_dir)
     ckpt = load_checkpoint(run / "checkpoints" / "final.pt")
     out_dir.mkdir(parents=True, exist_ok=True)
-    policy = export_policy(run / "checkpoints" / "final.pt", out_dir / f"{args.name}.pt")
+    if args.perception:
+        from robo_asym.deploy.export import compose_policy
+        from robo_asym.networks.pretrained import read_encoder
+
+        policy = compose_policy(args.perception, run / "checkpoints" / "final.pt", out_dir / f"{args.name}.pt")
+    else:
+        policy = export_policy(run / "checkpoints" / "final.pt", out_dir / f"{args.name}.pt")
     eval_dir = run / f"ship_eval_{args.name}"
     code = eval_main([str(policy), "--splits", args.splits, "--episodes", str(args.episodes), "--seed",
                       str(args.seed), "--num-envs", str(args.num_envs), "--out", str(eval_dir)])
@@ -137,6 +173,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         raise SystemExit(f"evaluation of {policy} failed (exit {code})")
     results = json.loads((eval_dir / "eval.json").read_text())["splits"]
     facts = _training_facts(run, ckpt)
+    if args.perception:
+        facts["perception"] = {"file": str(args.perception), **read_encoder(args.perception)["meta"]}
     card = {"name": args.name, "policy": policy.name, "episodes": args.episodes, "eval_seed": args.seed,
             "results": results, **{k: v for k, v in facts.items() if k != "config"}, "config": facts["config"]}
     atomic_write_json(out_dir / f"{args.name}.json", card)

@@ -40,7 +40,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from robo_asym.deploy.export import export_policy
+    from robo_asym.deploy.export import compose_policy, export_policy
 
     try:
         crop = None
@@ -49,7 +49,11 @@ def _export(args: argparse.Namespace) -> int:
                 crop = [int(v) for v in args.crop.split(",")]
             except ValueError as exc:
                 raise ValueError(f"--crop must be X,Y,W,H in whole pixels, got {args.crop!r}") from exc
-        path = export_policy(args.target, args.out, fmt=args.format, weights=args.weights, crop=crop)
+        if args.perception:
+            path = compose_policy(args.perception, args.target, args.out, fmt=args.format, weights=args.weights,
+                                  crop=crop)
+        else:
+            path = export_policy(args.target, args.out, fmt=args.format, weights=args.weights, crop=crop)
     except ValueError as exc:
         print(f"robo-asym export: error: {exc}", file=sys.stderr)
         return 2
@@ -128,6 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--format", default="torchscript", choices=["torchscript", "onnx"])
     x.add_argument("--weights", default=None, choices=["online", "target"],
                    help="actor weights: the trained ones or their Polyak average (default: the run's eval_weights)")
+    x.add_argument("--perception", default=None, metavar="ENCODER.pt",
+                   help="compose a pixel policy: this perception module (encoder and read-out, from "
+                        "eval/perception_probe.py --save-encoder) feeds the block's estimated position to the "
+                        "target, a recurrent-percept run, in place of the simulator's")
     x.set_defaults(func=_export)
 
     v = sub.add_parser("view", help="open a rerun recording")

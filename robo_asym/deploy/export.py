@@ -54,8 +54,17 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
     agent, cfg, ckpt = load_agent(run_or_checkpoint)
     weights = weights or cfg.eval_weights
     module = agent.actor_for_export(weights)  # raises for the privileged state actor
+    return _write_policy(module, agent, cfg, str(ckpt["path"]), cfg.agent.actor, weights, out, fmt, crop,
+                         agent.obs_spec.image_shape[0])
+
+
+def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, actor: str, weights: str,
+                  out: str | Path, fmt: str, crop: Sequence[int] | None, s: int) -> Path:
+    """Trace ``module`` (an ExportedPixelActor of ``agent``'s spec, reading ``s`` x ``s`` images) and write it
+    with its metadata."""
+    import robo_asym
+
     spec = agent.obs_spec
-    s = spec.image_shape[0]
     hidden = agent.initial_hidden(1).actor
     example = (
         torch.zeros(1, s, s, 3, dtype=torch.uint8),
@@ -65,14 +74,15 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
         tuple(h.cpu() for h in hidden),
         torch.ones(1, dtype=torch.bool),
     )
-    import robo_asym
-
+    env = cfg.env.replace(randomization=cfg.env.split)
+    if env.obs_mode == "percept":  # a composed policy: it sees pixels, and its percept errors are its own
+        env = env.replace(obs_mode="pixels", percept_bias_cm=0.0, percept_noise_cm=0.0)
     meta = PolicyMetadata(
-        format=FORMAT, task=cfg.task, actor=cfg.agent.actor, image_size=s, proprio_dim=spec.proprio_dim,
+        format=FORMAT, task=cfg.task, actor=actor, image_size=s, proprio_dim=spec.proprio_dim,
         goal_dim=spec.goal_dim, action_dim=spec.action_dim,
         hidden=[[list(h.shape[1:]), str(h.dtype).replace("torch.", "")] for h in hidden],
-        version=robo_asym.__version__, source_checkpoint=str(ckpt["path"]), weights=weights,
-        env=cfg.env.replace(randomization=cfg.env.split).to_dict(), crop=None if crop is None else list(crop),
+        version=robo_asym.__version__, source_checkpoint=source, weights=weights,
+        env=env.to_dict(), crop=None if crop is None else list(crop),
     )
     out = Path(out)
     if fmt == "onnx":
@@ -91,3 +101,78 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
     buf = io.BytesIO()
     torch.jit.save(traced, buf, _extra_files={METADATA_FILE: meta.to_json()})
     return atomic_write(out, lambda f: f.write(buf.getvalue()))
+
+
+#: The actor name a composed policy's metadata records.
+MODULAR_ACTOR = "modular"
+
+
+def compose_policy(perception: str | Path, controller: str | Path, out: str | Path, fmt: str = "torchscript",
+                   weights: str | None = None, crop: Sequence[int] | None = None) -> Path:
+    """Write one deployable pixel policy from a perception module and a percept controller
+    (:class:`robo_asym.networks.actors.ModularPixelActor`).
+
+    ``perception`` is an encoder file with its read-out (eval/perception_probe.py --save-encoder, target
+    "block"); ``controller`` a ``recurrent-percept`` run (or checkpoint) of the same task and image size,
+    ideally trained under percept errors like the module's (--percept-bias-cm/--percept-noise-cm). The policy
+    is written as ``robo-asym export`` writes one, so ``robo-asym eval`` and ``robo_asym.Policy`` run it.
+    Every mismatch is refused (ValueError naming it) before anything is written."""
+    import copy
+
+    from robo_asym.algorithms.config import check_actor_weights
+    from robo_asym.deploy.policy import check_crop
+    from robo_asym.networks.actors import ExportedPixelActor, ModularPixelActor
+    from robo_asym.networks.encoders import ConvEncoder, mlp
+    from robo_asym.networks.pretrained import load_encoder_weights, read_encoder
+
+    crop = check_crop(crop)
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}; valid: {list(EXPORT_FORMATS)}")
+    if weights is not None:
+        check_actor_weights(weights)
+    saved = read_encoder(perception)
+    ro = saved.get("readout")
+    if not isinstance(ro, dict):
+        raise ValueError(f"{perception}: an encoder without its read-out; write it again with "
+                         "eval/perception_probe.py --save-encoder (this version saves the read-out too)")
+    if ro.get("target") != "block":
+        raise ValueError(f"{perception}: its read-out regresses {ro.get('target')!r}; a controller needs the "
+                         "block's world position (train the probe with --target block)")
+    agent, cfg, ckpt = load_agent(controller)
+    if cfg.agent.actor != "recurrent-percept":
+        raise ValueError(f"{controller}: a controller must be a 'recurrent-percept' run (its actor reads the block's "
+                         f"position), not {cfg.agent.actor!r}")
+    task = saved["meta"].get("task")
+    if task != cfg.task:
+        raise ValueError(f"{perception} reads {task!r} frames but the controller {controller} is for {cfg.task!r}")
+    arch = saved["arch"]
+    size = cfg.env.image_size  # a percept run renders nothing, but its world records the camera's image size
+    if tuple(arch["image_shape"]) != (size, size, 3):
+        raise ValueError(f"{perception} reads {tuple(arch['image_shape'])} images, the controller's world "
+                         f"{(size, size, 3)}: train the probe with --image-size {size}")
+    weights = weights or cfg.eval_weights
+    with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisation
+        encoder = ConvEncoder(tuple(arch["image_shape"]), arch["channels"], arch["strides"], arch["feature_dim"],
+                              arch["head"])
+        uses_gripper = ro["kind"] == "mlp+gripper"
+        width = encoder.feature_dim + (3 if uses_gripper else 0)
+        readout = torch.nn.Linear(width, 3) if ro["kind"] == "linear" else mlp(width, ro["hidden"], 3)
+    load_encoder_weights(encoder, saved)
+    try:
+        readout.load_state_dict(ro["state_dict"])
+    except RuntimeError as exc:
+        raise ValueError(f"{perception}: a damaged read-out ({' '.join(str(exc).split())[:200]})") from None
+    policy = agent.policy
+    source = policy.actor_weights(weights)
+    grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
+    actor = ModularPixelActor(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])),
+                              grip, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.percept_norm),
+                              agent.obs_spec.goal_dim, agent.obs_spec.action_dim, core=cfg.agent.core,
+                              rnn_hidden_dim=cfg.agent.rnn_hidden_dim, mlp_hidden=cfg.agent.mlp_hidden)
+    actor.core.load_state_dict(source.core.state_dict())
+    actor.head.load_state_dict(source.head.state_dict())
+    module = ExportedPixelActor(actor, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.goal_norm))
+    module.requires_grad_(False)
+    module = module.cpu().eval()
+    what = f"{perception} + {ckpt['path']}"
+    return _write_policy(module, agent, cfg, what, MODULAR_ACTOR, weights, out, fmt, crop, size)

@@ -424,6 +424,77 @@ class RecurrentPerceptActor(_RecurrentMemory, ViewActor):
         return self._act(percept, proprio, desired_goal, prev_action, hidden, first, None)
 
 
+class ModularPixelActor(_RecurrentMemory, PixelActor):
+    """A perception module and a percept controller in one deployable pixel actor::
+
+        z_t   = CNN(image_t)
+        b_t   = R([z_t, gripper_t]) * sigma_b + mu_b          (the block's world position, estimated)
+        a_t   = the recurrent percept actor on [norm_p(b_t), proprio_t, g_t, a_{t-1}]
+
+    The encoder and the read-out ``R`` come from a perception probe (eval/perception_probe.py --save-encoder,
+    read-out "linear", "mlp" or "mlp+gripper"; the gripper's world position is recovered from the normalised
+    proprio), the memory and head from a trained ``recurrent-percept`` run, whose percept normaliser
+    ``norm_p`` comes with them. It reads only the actor view (image, proprio, goal, previous action): the
+    estimate replaces the perfect percept, so what the controller was trained to tolerate (percept errors)
+    is what it meets. Built by :func:`robo_asym.deploy.export.compose_policy`.
+    """
+
+    def __init__(
+        self,
+        encoder: ConvEncoder,
+        readout: nn.Module,
+        readout_uses_gripper: bool,
+        estimate_stats: tuple[Tensor, Tensor],
+        gripper_stats: tuple[Tensor, Tensor] | None,
+        proprio_norm: RunningNormalizer,
+        percept_norm: RunningNormalizer,
+        goal_dim: int,
+        action_dim: int,
+        core: CoreKind = "gru",
+        rnn_hidden_dim: int = 128,
+        mlp_hidden: Sequence[int] = (256, 256),
+    ) -> None:
+        super().__init__()
+        if readout_uses_gripper and gripper_stats is None:
+            raise ValueError("a read-out that uses the gripper needs the gripper's statistics")
+        self.proprio_dim, self.goal_dim, self.action_dim = proprio_norm.dim, goal_dim, action_dim
+        self.encoder, self.readout, self.readout_uses_gripper = encoder, readout, bool(readout_uses_gripper)
+        self.register_buffer("est_mean", estimate_stats[0].float().clone())
+        self.register_buffer("est_std", estimate_stats[1].float().clone())
+        grip = gripper_stats or (torch.zeros(3), torch.ones(3))
+        self.register_buffer("grip_mean", grip[0].float().clone())
+        self.register_buffer("grip_std", grip[1].float().clone())
+        # the proprio's normalisation, to read the gripper's world position back (the first 3 values)
+        self.register_buffer("proprio_mean", proprio_norm.mean_f32.clone())
+        self.register_buffer("proprio_std", proprio_norm.std_f32.clone())
+        self.percept_norm = percept_norm
+        self._build_memory(percept_norm.dim, core, rnn_hidden_dim, mlp_hidden)
+
+    def estimate(self, z: Tensor, proprio: Tensor) -> Tensor:
+        """The block's estimated world position ``(B, T, 3)`` from features ``z`` and normalised ``proprio``."""
+        x = z
+        if self.readout_uses_gripper:
+            gripper = proprio[..., :3] * self.proprio_std[:3] + self.proprio_mean[:3]
+            x = torch.cat([z, (gripper - self.grip_mean) / self.grip_std], dim=-1)
+        return self.readout(x) * self.est_std + self.est_mean
+
+    def forward(
+        self,
+        image: Tensor,
+        proprio: Tensor,
+        desired_goal: Tensor,
+        prev_action: Tensor,
+        hidden: ActorHidden,
+        first: Tensor,
+    ) -> ActorOutput:
+        """Same inputs as :meth:`RecurrentPixelActor.forward`."""
+        self._check_common(first, proprio, desired_goal, prev_action)
+        _check_seq("image", image, tuple(first.shape), None)
+        z = self.encoder(image)
+        sense = self.percept_norm(self.estimate(z, proprio))
+        return self._act(sense, proprio, desired_goal, prev_action, hidden, first, z)
+
+
 class StateActor(SequenceActor):
     """Oracle actor ``tanh(MLP([s_t, g_t]))`` on the privileged state (no memory)."""
 

@@ -1,0 +1,141 @@
+"""A pixel policy composed from a perception module and a percept controller: robo-asym export RUN --perception
+ENCODER.pt (robo_asym.deploy.export.compose_policy, robo_asym.networks.actors.ModularPixelActor)."""
+
+import dataclasses
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from robo_asym.config import TrainConfig, load_preset
+from robo_asym.deploy import Policy
+from robo_asym.deploy.export import compose_policy, load_agent
+from robo_asym.train.loop import Trainer
+
+SIZE = 32
+
+
+def _probe_module():
+    spec = importlib.util.spec_from_file_location("perception_probe",
+                                                  Path(__file__).parents[2] / "eval" / "perception_probe.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def parts(tmp_path_factory):
+    """A few-update probe with the gripper read-out (push, 32 px) and a short percept push run."""
+    out = tmp_path_factory.mktemp("compose")
+    _probe_module().main(["--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6",
+                          "--updates", "3", "--batch", "4", "--test-splits", "train", "--torch-threads", "1",
+                          "--encoder-channels", "8", "--feature-dim", "16", "--readout", "mlp+gripper",
+                          "--json", str(out / "probe.json"), "--save-encoder", str(out / "encoder.pt")])
+    cfg = load_preset("debug")
+    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, actor="recurrent-percept"),
+                              env=cfg.env.replace(task="push", obs_mode="percept", image_size=SIZE,
+                                                  percept_bias_cm=1.0, percept_noise_cm=1.0),
+                              total_steps=120, warmup_steps=60, eval_every=0, torch_threads=1)
+    assert isinstance(cfg, TrainConfig)
+    Trainer(cfg, out / "controller", progress=False).run()
+    return out / "encoder.pt", out / "controller"
+
+
+def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(parts, tmp_path):
+    encoder_file, controller = parts
+    path = compose_policy(encoder_file, controller, tmp_path / "policy.pt")
+    policy = Policy.load(path)
+    assert policy.meta.actor == "modular" and policy.meta.image_size == SIZE
+    env = policy.meta.env
+    assert env["obs_mode"] == "pixels" and env.get("percept_bias_cm", 0) == 0 and env.get("percept_noise_cm", 0) == 0
+    saved = torch.load(encoder_file, weights_only=True)
+    ro = saved["readout"]
+    agent, cfg, _ = load_agent(controller)
+    pol = agent.policy
+    # the module's estimate, computed here from the file alone, with the gripper's world position as it is
+    from robo_asym.networks.encoders import ConvEncoder, mlp
+
+    arch = saved["arch"]
+    encoder = ConvEncoder(tuple(arch["image_shape"]), arch["channels"], arch["strides"], arch["feature_dim"],
+                          arch["head"])
+    encoder.load_state_dict(saved["state_dict"])
+    readout = mlp(encoder.feature_dim + 3, ro["hidden"], 3)
+    readout.load_state_dict(ro["state_dict"])
+    rng = np.random.default_rng(0)
+    module = torch.jit.load(str(path))
+    actor = pol.actor_weights(cfg.eval_weights)
+    hidden_a = tuple(torch.zeros(1, *shape) for shape, _ in policy.meta.hidden)
+    hidden_b = actor.initial_hidden(1)
+    prev = torch.zeros(1, 4)
+    for step in range(3):
+        image = torch.from_numpy(rng.integers(0, 256, (1, SIZE, SIZE, 3), dtype=np.uint8))
+        proprio = torch.from_numpy(rng.normal(0, 0.1, (1, 10)).astype(np.float32))
+        proprio[0, :3] += torch.tensor([1.3, 0.75, 0.45])
+        goal = torch.tensor([[1.3, 0.8, 0.42]])
+        first = torch.tensor([step == 0])
+        with torch.no_grad():
+            z = encoder(image.unsqueeze(1))
+            grip = (proprio[:, :3] - torch.tensor(ro["grip_mean"])) / torch.tensor(ro["grip_std"])
+            estimate = readout(torch.cat([z, grip.unsqueeze(1)], -1)) * torch.tensor(ro["std"]) + torch.tensor(ro["mean"])
+            want = actor(pol.percept_norm(estimate), pol.proprio_norm(proprio).unsqueeze(1),
+                         pol.goal_norm(goal).unsqueeze(1), prev.unsqueeze(1), hidden_b, first.unsqueeze(1))
+            got, hidden_a = module(image, proprio, goal, prev, hidden_a, first)
+        torch.testing.assert_close(got, want.action.squeeze(1), rtol=0, atol=1e-5)
+        hidden_b, prev = want.hidden, got
+    action = policy.act(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), np.zeros(10, np.float32),
+                        np.zeros(3, np.float32))
+    assert action.shape == (4,) and np.isfinite(action).all()
+
+
+def test_the_composed_policy_evaluates_like_an_exported_one(parts, tmp_path):
+    from robo_asym.evaluation.cli import eval_main
+
+    path = compose_policy(*parts, tmp_path / "policy.pt")
+    out = tmp_path / "eval"
+    assert eval_main([str(path), "--splits", "train", "--episodes", "2", "--out", str(out)]) == 0
+    rows = json.loads((out / "eval.json").read_text())
+    assert "policy.pt" in json.dumps(rows) and (out / "eval.md").exists()
+
+
+def test_what_cannot_be_composed_is_refused_before_anything_is_written(parts, tmp_path):
+    encoder_file, controller = parts
+    saved = torch.load(encoder_file, weights_only=True)
+    out = tmp_path / "policy.pt"
+
+    def variant(name, change):
+        d = {**saved, "readout": dict(saved["readout"]), "meta": dict(saved["meta"])}
+        change(d)
+        torch.save(d, tmp_path / name)
+        return tmp_path / name
+
+    with pytest.raises(ValueError, match="without its read-out"):
+        compose_policy(variant("bare.pt", lambda d: d.pop("readout")), controller, out)
+    with pytest.raises(ValueError, match="regresses 'block-gripper'.*--target block"):
+        compose_policy(variant("rel.pt", lambda d: d["readout"].update(target="block-gripper")), controller, out)
+    with pytest.raises(ValueError, match="reads 'pick_and_place' frames.*'push'"):
+        compose_policy(variant("pick.pt", lambda d: d["meta"].update(task="pick_and_place")), controller, out)
+    with pytest.raises(ValueError, match="must be a 'recurrent-percept' run"):
+        reach = tmp_path / "reach"
+        Trainer(dataclasses.replace(load_preset("debug"), total_steps=60, warmup_steps=30, eval_every=0,
+                                    torch_threads=1), reach, progress=False).run()
+        compose_policy(encoder_file, reach, out)
+    assert not out.exists()
+
+
+def test_a_composed_policy_ships_with_a_card_that_names_both_parts(parts, tmp_path):
+    encoder_file, controller = parts
+    spec = importlib.util.spec_from_file_location("ship_policy", Path(__file__).parents[2] / "eval" / "ship_policy.py")
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    card = ship.main([str(controller), "--name", "composed", "--episodes", "2", "--splits", "train",
+                      "--out-dir", str(tmp_path), "--perception", str(encoder_file)])
+    assert Policy.load(tmp_path / "composed.pt").meta.actor == "modular"
+    assert card["perception"]["readout"] == "mlp+gripper" and card["perception"]["file"] == str(encoder_file)
+    text = (tmp_path / "composed.md").read_text()
+    assert "modular actor" in text and "mlp+gripper read-out" in text and "offset of 1 cm" in text
+    assert "--perception ENCODER.pt" in text and "min training the perception module" in text
+    with pytest.raises(SystemExit):
+        ship.main([str(controller), "--name", "x", "--out-dir", str(tmp_path), "--perception", "missing.pt"])
