@@ -273,8 +273,9 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
     "mlp+gripper" read-out. Returns it and its normalisation (``mean``/``std`` of the targets, ``grip_mean``/
     ``grip_std`` of the gripper)."""
     gen = torch.Generator().manual_seed(args.seed)
-    probe = init_weights_(Probe(images.shape[1], args.encoder_head, args.encoder_channels, args.feature_dim,
-                                args.readout), gen)
+    with torch.random.fork_rng(devices=[]):  # the default initialisation's draws; init_weights_ uses gen
+        probe = Probe(images.shape[1], args.encoder_head, args.encoder_channels, args.feature_dim, args.readout)
+    probe = init_weights_(probe, gen)
     opt = torch.optim.Adam(probe.parameters(), lr=1e-3)
     mean, std = targets.mean(0), targets.std(0) + 1e-6
     norm = {"mean": mean, "std": std}

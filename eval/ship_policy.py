@@ -87,8 +87,8 @@ def _module_wall(module: dict[str, Any] | None) -> str:
         return ""
     if module.get("train_s") is None:
         return " for the controller, plus the perception module's (not recorded in its file)"
-    return (f" for the controller, plus {(module.get('collect_s') or 0) / 60:.0f} min collecting and "
-            f"{module['train_s'] / 60:.0f} min training the perception module")
+    return (f" for the controller, plus {(module.get('collect_s') or 0) / 60:.1f} min collecting and "
+            f"{module['train_s'] / 60:.1f} min training the perception module")
 
 
 def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], episodes: int, seed: int) -> str:
@@ -97,16 +97,19 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     split = cfg["env"]["randomization"]
     split = split["name"] if isinstance(split, dict) else split
     machine = facts.get("machine") or {}
-    fovy = cfg["env"].get("camera_fovy")
-    view = f"{cfg['env'].get('camera', 'front')} camera" + (f" ({fovy:g} degree field of view)" if fovy else "")
     module = facts.get("perception")
+    seen = module if module is not None else cfg["env"]  # a composed policy sees what its module was trained on
+    fovy = seen.get("camera_fovy")
+    view = f"{seen.get('camera', 'front')} camera" + (f" ({fovy:g} degree field of view)" if fovy else "")
     if module is not None:
-        err = module.get("error_cm") or {}
+        err = {k: v for k, v in (module.get("error_cm") or {}).items() if " without " not in k}  # no ablation rows
         reads = ", ".join(f"{k} {v:.1f} cm" for k, v in err.items())
+        frames = (f"frames of {module['replay']}'s replay" if module.get("train_on") == "replay" else
+                  f"{module['driver']}-driven frames of {module['train_split']}")
         how = (f"composed from a perception module and a controller. The module is the actor's CNN "
                f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
                f"trained by eval/perception_probe.py to regress the block's position on {module['frames']:,} "
-               f"{module['driver']}-driven frames of {module['train_split']} ({module['updates']:,} updates, seed "
+               f"{frames} ({module['updates']:,} updates, seed "
                f"{module['seed']}, revision {module['revision']}; mean error {reads}). The controller is a "
                f"recurrent-percept actor trained with the asymmetric learner ({agent['critic']} critic, "
                f"{agent['algo']}) on the simulator's block position with a per-episode offset of "

@@ -3,6 +3,7 @@ image settings; no critic, replay or simulator."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import sys
 from collections.abc import Sequence
@@ -105,6 +106,8 @@ def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, ac
 
 #: The actor name a composed policy's metadata records.
 MODULAR_ACTOR = "modular"
+#: The read-outs a perception module may have (eval/perception_probe.py's READOUTS).
+READOUT_KINDS = ("linear", "mlp", "mlp+gripper")
 
 
 def compose_policy(perception: str | Path, controller: str | Path, out: str | Path, fmt: str = "torchscript",
@@ -138,6 +141,14 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
     if ro.get("target") != "block":
         raise ValueError(f"{perception}: its read-out regresses {ro.get('target')!r}; a controller needs the "
                          "block's world position (train the probe with --target block)")
+    kind = ro.get("kind")
+    if kind not in READOUT_KINDS:
+        raise ValueError(f"{perception}: unknown read-out {kind!r}; valid: {list(READOUT_KINDS)}")
+    wanted = ["state_dict", "mean", "std"] + (["grip_mean", "grip_std"] if kind == "mlp+gripper" else [])
+    wanted += [] if kind == "linear" else ["hidden"]
+    missing = [k for k in wanted if k not in ro]
+    if missing or any(len(ro[k]) != 3 for k in wanted if k not in ("state_dict", "hidden") and k in ro):
+        raise ValueError(f"{perception}: a damaged read-out (missing {missing} or statistics not of length 3)")
     agent, cfg, ckpt = load_agent(controller)
     if cfg.agent.actor != "recurrent-percept":
         raise ValueError(f"{controller}: a controller must be a 'recurrent-percept' run (its actor reads the block's "
@@ -145,34 +156,44 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
     task = saved["meta"].get("task")
     if task != cfg.task:
         raise ValueError(f"{perception} reads {task!r} frames but the controller {controller} is for {cfg.task!r}")
+    percept_dim = agent.obs_spec.percept_dim
+    if percept_dim != 3:
+        raise ValueError(f"{controller}: its percept has {percept_dim} values; a perception module estimates the "
+                         "block's position only (3), so a controller for push or pick_and_place is needed")
+    if cfg.env.flicker > 0:
+        raise ValueError(f"{controller} was trained with flicker {cfg.env.flicker:g}: its percept went blank with the "
+                         "image, which a perception module's estimate never does; compose a controller trained "
+                         "without flicker")
     arch = saved["arch"]
-    size = cfg.env.image_size  # a percept run renders nothing, but its world records the camera's image size
-    if tuple(arch["image_shape"]) != (size, size, 3):
-        raise ValueError(f"{perception} reads {tuple(arch['image_shape'])} images, the controller's world "
-                         f"{(size, size, 3)}: train the probe with --image-size {size}")
+    # The policy sees what the module was trained on: its camera, field of view and image size (a percept run
+    # renders nothing, so the controller's own image settings never mattered).
+    meta = saved["meta"]
+    view = {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
+            "image_size": int(arch["image_shape"][0])}
     weights = weights or cfg.eval_weights
-    with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisation
+    policy = agent.policy
+    source = policy.actor_weights(weights)
+    uses_gripper = kind == "mlp+gripper"
+    grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
+    with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisations
         encoder = ConvEncoder(tuple(arch["image_shape"]), arch["channels"], arch["strides"], arch["feature_dim"],
                               arch["head"])
-        uses_gripper = ro["kind"] == "mlp+gripper"
         width = encoder.feature_dim + (3 if uses_gripper else 0)
-        readout = torch.nn.Linear(width, 3) if ro["kind"] == "linear" else mlp(width, ro["hidden"], 3)
+        readout = torch.nn.Linear(width, 3) if kind == "linear" else mlp(width, ro["hidden"], 3)
+        actor = ModularPixelActor(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])),
+                                  grip, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.percept_norm),
+                                  agent.obs_spec.goal_dim, agent.obs_spec.action_dim, core=cfg.agent.core,
+                                  rnn_hidden_dim=cfg.agent.rnn_hidden_dim, mlp_hidden=cfg.agent.mlp_hidden)
     load_encoder_weights(encoder, saved)
     try:
         readout.load_state_dict(ro["state_dict"])
     except RuntimeError as exc:
         raise ValueError(f"{perception}: a damaged read-out ({' '.join(str(exc).split())[:200]})") from None
-    policy = agent.policy
-    source = policy.actor_weights(weights)
-    grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
-    actor = ModularPixelActor(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])),
-                              grip, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.percept_norm),
-                              agent.obs_spec.goal_dim, agent.obs_spec.action_dim, core=cfg.agent.core,
-                              rnn_hidden_dim=cfg.agent.rnn_hidden_dim, mlp_hidden=cfg.agent.mlp_hidden)
     actor.core.load_state_dict(source.core.state_dict())
     actor.head.load_state_dict(source.head.state_dict())
     module = ExportedPixelActor(actor, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.goal_norm))
     module.requires_grad_(False)
     module = module.cpu().eval()
     what = f"{perception} + {ckpt['path']}"
-    return _write_policy(module, agent, cfg, what, MODULAR_ACTOR, weights, out, fmt, crop, size)
+    cfg = dataclasses.replace(cfg, env=cfg.env.replace(**view))
+    return _write_policy(module, agent, cfg, what, MODULAR_ACTOR, weights, out, fmt, crop, view["image_size"])

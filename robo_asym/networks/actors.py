@@ -55,9 +55,10 @@ from robo_asym.algorithms.kinds import ActorKind, CoreKind, EncoderHead
 from robo_asym.networks.encoders import ConvEncoder, mlp
 from robo_asym.networks.normalizer import RunningNormalizer
 from robo_asym.networks.recurrent import RecurrentCore
-from robo_asym.specs import DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, STATE, actor_view
+from robo_asym.specs import DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, PROPRIO_LAYOUT, STATE, actor_view
 
 ActorHidden = tuple[Tensor, ...]
+_GRIP = slice(*PROPRIO_LAYOUT["grip_pos"])
 
 
 class SequenceInputs(NamedTuple):
@@ -474,7 +475,8 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
         """The block's estimated world position ``(B, T, 3)`` from features ``z`` and normalised ``proprio``."""
         x = z
         if self.readout_uses_gripper:
-            gripper = proprio[..., :3] * self.proprio_std[:3] + self.proprio_mean[:3]
+            # exact within the normaliser's clip (+-5 sigma of the controller's gripper positions, tens of cm)
+            gripper = proprio[..., _GRIP] * self.proprio_std[_GRIP] + self.proprio_mean[_GRIP]
             x = torch.cat([z, (gripper - self.grip_mean) / self.grip_std], dim=-1)
         return self.readout(x) * self.est_std + self.est_mean
 

@@ -79,7 +79,8 @@ def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(pa
         with torch.no_grad():
             z = encoder(image.unsqueeze(1))
             grip = (proprio[:, :3] - torch.tensor(ro["grip_mean"])) / torch.tensor(ro["grip_std"])
-            estimate = readout(torch.cat([z, grip.unsqueeze(1)], -1)) * torch.tensor(ro["std"]) + torch.tensor(ro["mean"])
+            estimate = readout(torch.cat([z, grip.unsqueeze(1)], -1)) * torch.tensor(ro["std"])
+            estimate = estimate + torch.tensor(ro["mean"])
             want = actor(pol.percept_norm(estimate), pol.proprio_norm(proprio).unsqueeze(1),
                          pol.goal_norm(goal).unsqueeze(1), prev.unsqueeze(1), hidden_b, first.unsqueeze(1))
             got, hidden_a = module(image, proprio, goal, prev, hidden_a, first)
@@ -88,6 +89,15 @@ def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(pa
     action = policy.act(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), np.zeros(10, np.float32),
                         np.zeros(3, np.float32))
     assert action.shape == (4,) and np.isfinite(action).all()
+
+
+def test_the_composed_policy_sees_through_the_camera_its_module_was_trained_on(parts, tmp_path):
+    encoder_file, controller = parts
+    saved = torch.load(encoder_file, weights_only=True)
+    saved["meta"] = {**saved["meta"], "camera": "side", "camera_fovy": 40.0}
+    torch.save(saved, tmp_path / "side.pt")
+    env = Policy.load(compose_policy(tmp_path / "side.pt", controller, tmp_path / "policy.pt")).meta.env
+    assert (env["camera"], env["camera_fovy"], env["image_size"]) == ("side", 40.0, SIZE)
 
 
 def test_the_composed_policy_evaluates_like_an_exported_one(parts, tmp_path):
@@ -115,6 +125,10 @@ def test_what_cannot_be_composed_is_refused_before_anything_is_written(parts, tm
         compose_policy(variant("bare.pt", lambda d: d.pop("readout")), controller, out)
     with pytest.raises(ValueError, match="regresses 'block-gripper'.*--target block"):
         compose_policy(variant("rel.pt", lambda d: d["readout"].update(target="block-gripper")), controller, out)
+    with pytest.raises(ValueError, match="unknown read-out 'cnn'; valid: \\['linear', 'mlp', 'mlp\\+gripper'\\]"):
+        compose_policy(variant("kind.pt", lambda d: d["readout"].update(kind="cnn")), controller, out)
+    with pytest.raises(ValueError, match="damaged read-out .*missing \\['grip_std'\\]"):
+        compose_policy(variant("nogrip.pt", lambda d: d["readout"].pop("grip_std")), controller, out)
     with pytest.raises(ValueError, match="reads 'pick_and_place' frames.*'push'"):
         compose_policy(variant("pick.pt", lambda d: d["meta"].update(task="pick_and_place")), controller, out)
     with pytest.raises(ValueError, match="must be a 'recurrent-percept' run"):
