@@ -87,8 +87,12 @@ def _module_wall(module: dict[str, Any] | None) -> str:
         return ""
     if module.get("train_s") is None:
         return " for the controller, plus the perception module's (not recorded in its file)"
-    return (f" for the controller, plus {(module.get('collect_s') or 0) / 60:.1f} min collecting and "
-            f"{module['train_s'] / 60:.1f} min training the perception module")
+    collect = module.get("collect_s") or 0.0
+    if collect < 60:  # the probe read its frames from its cache: their rendering is not in this file's clock
+        return (f" for the controller, plus {module['train_s'] / 60:.1f} min training the perception module (its "
+                "frames came from the probe's cache, so the time that rendered them is not counted)")
+    return (f" for the controller, plus {collect / 60:.1f} min collecting and {module['train_s'] / 60:.1f} min "
+            "training the perception module")
 
 
 def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], episodes: int, seed: int) -> str:
