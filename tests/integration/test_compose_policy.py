@@ -2,13 +2,12 @@
 ENCODER.pt (robo_asym.deploy.export.compose_policy, robo_asym.networks.actors.ModularPixelActor)."""
 
 import dataclasses
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from eval_scripts import load_eval_script
 
 from robo_asym.config import TrainConfig, load_preset
 from robo_asym.deploy import Policy
@@ -19,11 +18,7 @@ SIZE = 32
 
 
 def _probe_module():
-    spec = importlib.util.spec_from_file_location("perception_probe",
-                                                  Path(__file__).parents[2] / "eval" / "perception_probe.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_eval_script("perception_probe")
 
 
 @pytest.fixture(scope="module")
@@ -141,9 +136,7 @@ def test_what_cannot_be_composed_is_refused_before_anything_is_written(parts, tm
 
 def test_a_composed_policy_ships_with_a_card_that_names_both_parts(parts, tmp_path):
     encoder_file, controller = parts
-    spec = importlib.util.spec_from_file_location("ship_policy", Path(__file__).parents[2] / "eval" / "ship_policy.py")
-    ship = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ship)
+    ship = load_eval_script("ship_policy")
     card = ship.main([str(controller), "--name", "composed", "--episodes", "2", "--splits", "train",
                       "--out-dir", str(tmp_path), "--perception", str(encoder_file)])
     assert Policy.load(tmp_path / "composed.pt").meta.actor == "modular"

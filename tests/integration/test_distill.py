@@ -8,6 +8,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from eval_scripts import load_eval_script
 
 import robo_asym
 from robo_asym.algorithms.config import AgentConfig
@@ -448,13 +449,9 @@ def test_the_strength_ramp_widens_the_worlds_over_iterations(tmp_path, monkeypat
 
 
 def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, tmp_path):
-    import importlib.util
-    from pathlib import Path
 
     run_dir, summary = distilled
-    spec = importlib.util.spec_from_file_location("ship_policy", Path(__file__).parents[2] / "eval" / "ship_policy.py")
-    ship = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ship)
+    ship = load_eval_script("ship_policy")
     card = ship.main([str(run_dir), "--name", "reach-student", "--episodes", "2", "--splits", "train",
                       "--out-dir", str(tmp_path)])
     assert card["route"] == "distillation" and card["teacher"] == "expert" and card["iterations"] == ITERATIONS

@@ -2,12 +2,11 @@
 robo-asym train --init-encoder FILE; what does not fit is refused before the run directory exists."""
 
 import dataclasses
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 import torch
+from eval_scripts import load_eval_script
 
 from robo_asym.config import TrainConfig, load_preset
 from robo_asym.networks.pretrained import read_encoder
@@ -16,11 +15,7 @@ from robo_asym.train.loop import Trainer
 
 
 def _probe_module():
-    spec = importlib.util.spec_from_file_location("perception_probe",
-                                                  Path(__file__).parents[2] / "eval" / "perception_probe.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_eval_script("perception_probe")
 
 
 @pytest.fixture(scope="module")

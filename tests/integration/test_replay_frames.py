@@ -1,11 +1,10 @@
 """Frames from a saved replay: the perception probe's --replay (eval/perception_probe.py) and the streamed
 row reader under it (robo_asym.replay.buffer.npz_rows)."""
 
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
+from eval_scripts import load_eval_script
 
 from robo_asym.replay.buffer import npz_rows
 
@@ -13,11 +12,7 @@ EPISODES, STEPS, SIZE = 23, 6, 8
 
 
 def _probe():
-    spec = importlib.util.spec_from_file_location("perception_probe",
-                                                  Path(__file__).parents[2] / "eval" / "perception_probe.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_eval_script("perception_probe")
 
 
 def _write_replay(tmp_path, size=SIZE):

@@ -1,22 +1,17 @@
 """The perception probe's read-outs and its ablation rows (eval/perception_probe.py --readout, --ablate)."""
 
 import argparse
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
+from eval_scripts import load_eval_script
 
 from robo_asym.algorithms.config import AgentConfig
 from robo_asym.randomisation import get_split
 
 
 def _probe():
-    spec = importlib.util.spec_from_file_location("perception_probe",
-                                                  Path(__file__).parents[2] / "eval" / "perception_probe.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_eval_script("perception_probe")
 
 
 def _args(readout, updates=300):
