@@ -273,3 +273,34 @@ def test_unreadable_or_invalid_files_are_named(tmp_path, fresh_registry):
                                                    "valid: ['solid', 'checker'")):
         load_splits(broken)
     assert "bad" not in available_splits()
+
+
+# ---------------------------------------------------------------------- the diagnostic split files under eval/
+EVAL_DIR = splits.SPLITS_FILE.parents[2] / "eval"
+DYNAMICS = ("object_mass", "friction", "damping", "action_gain")
+
+
+@pytest.mark.parametrize("name", ["probe_splits.json", "distractor_splits.json", "dynamics_splits.json"])
+def test_the_eval_split_files_load_next_to_the_shipped_ones(name, fresh_registry):
+    added = load_splits(EVAL_DIR / name)
+    assert added and not set(added) & set(shipped_splits())
+    assert get_split("heldout").groups["camera"]["position"] == [0.06, 0.09]
+
+
+def test_dynamics_splits_change_only_dynamics_and_train_stays_short_of_heldout(fresh_registry):
+    load_splits(EVAL_DIR / "dynamics_splits.json")
+    train, val, held = (get_split(s).groups for s in ("train", "val", "heldout"))
+    for name in ("val-latency50", "val-dynedge"):  # val's looks and distractors; only the dynamics differ
+        groups = get_split(name).groups
+        assert {g: e for g, e in groups.items() if g != "dynamics"} == \
+            {g: e for g, e in val.items() if g != "dynamics"}, name
+    edge, late = get_split("val-dynedge").groups["dynamics"], get_split("val-latency50").groups["dynamics"]
+    for p in DYNAMICS:  # the upper half of train's magnitudes: train's edge, never heldout's range
+        assert train["dynamics"][p][0] < edge[p][0] <= edge[p][1] == train["dynamics"][p][1] <= held["dynamics"][p][0]
+    assert edge["latency_prob"] == val["dynamics"]["latency_prob"]
+    assert [late[p] for p in DYNAMICS] == [val["dynamics"][p] for p in DYNAMICS]
+    assert train["dynamics"]["latency_prob"][1] < late["latency_prob"][0] < held["dynamics"]["latency_prob"][0]
+    wide = get_split("train-latency80").groups  # a training variant: train, with latency more often
+    assert {g: e for g, e in wide.items() if g != "dynamics"} == {g: e for g, e in train.items() if g != "dynamics"}
+    assert [wide["dynamics"][p] for p in DYNAMICS] == [train["dynamics"][p] for p in DYNAMICS]
+    assert wide["dynamics"]["latency_prob"][1] < held["dynamics"]["latency_prob"][0]
