@@ -165,6 +165,8 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     demos += "-frozen" if agent.freeze_encoder else ""
     demos += f"-pbias{cfg.env.percept_bias_cm:g}" if cfg.env.percept_bias_cm else ""
     demos += f"-pnoise{cfg.env.percept_noise_cm:g}" if cfg.env.percept_noise_cm else ""
+    split = cfg.env.split.name
+    demos += f"-rand-{split}" if split != "train" else ""  # runs on another training split never share a file
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"
     previous = out / "benchmark.json"
     given = json.loads(previous.read_text()).get("name") if args.resume and previous.is_file() else None

@@ -50,3 +50,14 @@ def test_an_interrupted_sitting_keeps_its_segment_and_the_resume_adds_the_next(t
         (0, 100, "interrupted"), (100, 250, "total_steps")]
     assert done["train_wall_s"] == sum(s["train_wall_s"] for s in done["segments"])
     assert (tmp_path / "eval" / "results" / "bench-under-test.json").is_file()
+
+
+def test_a_run_on_another_training_split_gets_a_result_file_of_its_own(tmp_path, monkeypatch):
+    bench = _benchmark()
+    monkeypatch.chdir(tmp_path)
+    for split in ("train", "none"):
+        assert bench.main(["--preset", "debug", "--final-episodes", "1", "--out", str(tmp_path / split),
+                           "--total-steps", "60", "--warmup-steps", "30", "--torch-threads", "1",
+                           "--randomization", split]) == 0
+    names = sorted(p.name for p in (tmp_path / "eval" / "results").glob("*.json"))
+    assert names == ["debug-state-recurrent-rand-none-seed0.json", "debug-state-recurrent-seed0.json"], names
