@@ -34,11 +34,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--splits", default=SPLITS)
     p.add_argument("--out-dir", default=str(POLICY_DIR), help="where the policy and its card go")
     p.add_argument("--perception", default=None, metavar="ENCODER.pt",
-                   help="ship a composed policy: this perception module (eval/perception_probe.py --save-encoder) "
-                        "feeding RUN, a recurrent-percept run (robo-asym export --perception)")
+                   help="ship a composed policy: this perception module (eval/perception_probe.py --save-encoder, "
+                        "or a composed policy with its card beside it, whose module is reused) feeding RUN, a "
+                        "recurrent-percept run (robo-asym export --perception)")
     args = p.parse_args(argv)
     if args.perception and not Path(args.perception).is_file():
         p.error(f"--perception {args.perception}: no such file")
+    if args.perception:
+        try:
+            card = _card_of(args.perception)
+        except ValueError as exc:
+            p.error(f"--perception: {exc}")
+        if card is None:
+            p.error(f"--perception {args.perception}: a composed policy, but no model card for it beside it "
+                    f"({Path(args.perception).with_suffix('.json')}, naming {Path(args.perception).name}); the "
+                    "card says what the module is")
+        if Path(args.out_dir, f"{args.name}.pt").resolve() == Path(args.perception).resolve():
+            p.error(f"--perception {args.perception} is the file this would write; copy it and its card "
+                    "to another folder first, or ship under another --name")
     if not (Path(args.run) / "checkpoints" / "final.pt").is_file():
         p.error(f"{args.run} has no checkpoints/final.pt: ship a finished run (or resume it to its end first)")
     if not args.name.replace("-", "").replace("_", "").isalnum():
@@ -82,6 +95,38 @@ def _wall(wall: float | None, sittings: int) -> str:
     return f"{wall / 3600:.1f} h" + (f" over {sittings} sitting(s)" if sittings else "")
 
 
+def _card_of(perception: str | Path) -> dict[str, Any] | None:
+    """For a composed policy file: the "perception" facts of the model card beside it that names this file
+    (None when that card, its entry or the name is missing). For an encoder file: {} (its facts are in the
+    file). Raises ValueError for a policy file that is not a composed one."""
+    from robo_asym.deploy.policy import Policy, is_policy_file
+
+    if not is_policy_file(perception):
+        return {}
+    actor = Policy.load(perception).meta.actor
+    if actor != "modular":
+        raise ValueError(f"{perception} is a {actor!r} policy, not a composed one (actor 'modular'): it holds no "
+                         "perception module")
+    card = Path(perception).with_suffix(".json")
+    try:
+        facts = json.loads(card.read_text())
+    except (OSError, ValueError):
+        return None
+    module = facts.get("perception") if isinstance(facts, dict) else None
+    return module if isinstance(module, dict) and facts.get("policy") == Path(perception).name else None
+
+
+def module_facts(perception: str | Path) -> dict[str, Any]:
+    """What a card records about a perception module: the encoder file's metadata, or, for the module of a
+    composed policy, the facts of that policy's own card, with where it was read back from."""
+    module = _card_of(perception)
+    if module:
+        return {**module, "read_back_from": str(perception)}
+    from robo_asym.networks.pretrained import read_encoder
+
+    return {"file": str(perception), **read_encoder(perception)["meta"]}
+
+
 def _module_wall(module: dict[str, Any] | None) -> str:
     if module is None:
         return ""
@@ -110,7 +155,9 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
         reads = ", ".join(f"{k} {v:.1f} cm" for k, v in err.items())
         frames = (f"frames of {module['replay']}'s replay" if module.get("train_on") == "replay" else
                   f"{module['driver']}-driven frames of {module['train_split']}")
-        how = (f"composed from a perception module and a controller. The module is the actor's CNN "
+        back = module.get("read_back_from")
+        back = f", read back from the composed policy {back}" if back else ""
+        how = (f"composed from a perception module and a controller. The module{back} is the actor's CNN "
                f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
                f"trained by eval/perception_probe.py to regress the block's position on {module['frames']:,} "
                f"{frames} ({module['updates']:,} updates, seed "
@@ -150,7 +197,8 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     for split, r in results.items():
         lines.append(f"| {split} | {r['success_rate']:.2f} | [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] | "
                      f"{r['mean_final_distance']:.3f} |")
-    also = "" if module is None else " --perception ENCODER.pt"
+    also = "" if module is None else " --perception " + ("COMPOSED.pt" if module.get("read_back_from") else
+                                                         "ENCODER.pt")
     lines += ["", "Reproduce: `.venv/bin/python eval/ship_policy.py RUN_DIR --name "
               f"{name} --episodes {episodes} --seed {seed}{also}`."]
     return "\n".join(lines) + "\n"
@@ -166,9 +214,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     run, out_dir = Path(args.run), Path(args.out_dir)
     ckpt = load_checkpoint(run / "checkpoints" / "final.pt")
     out_dir.mkdir(parents=True, exist_ok=True)
-    if args.perception:
+    facts = _training_facts(run, ckpt)
+    if args.perception:  # read before anything is written: the new card may replace the one it reads
+        facts["perception"] = module_facts(args.perception)
         from robo_asym.deploy.export import compose_policy
-        from robo_asym.networks.pretrained import read_encoder
 
         policy = compose_policy(args.perception, run / "checkpoints" / "final.pt", out_dir / f"{args.name}.pt")
     else:
@@ -179,9 +228,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if code != 0:
         raise SystemExit(f"evaluation of {policy} failed (exit {code})")
     results = json.loads((eval_dir / "eval.json").read_text())["splits"]
-    facts = _training_facts(run, ckpt)
-    if args.perception:
-        facts["perception"] = {"file": str(args.perception), **read_encoder(args.perception)["meta"]}
     card = {"name": args.name, "policy": policy.name, "episodes": args.episodes, "eval_seed": args.seed,
             "results": results, **{k: v for k, v in facts.items() if k != "config"}, "config": facts["config"]}
     atomic_write_json(out_dir / f"{args.name}.json", card)

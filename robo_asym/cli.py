@@ -134,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="actor weights: the trained ones or their Polyak average (default: the run's eval_weights)")
     x.add_argument("--perception", default=None, metavar="ENCODER.pt",
                    help="compose a pixel policy: this perception module (encoder and read-out, from "
-                        "eval/perception_probe.py --save-encoder) feeds the block's estimated position to the "
+                        "eval/perception_probe.py --save-encoder, or the module of a composed policy file) "
+                        "feeds the block's estimated position to the "
                         "target, a recurrent-percept run, in place of the simulator's")
     x.set_defaults(func=_export)
 

@@ -110,29 +110,24 @@ MODULAR_ACTOR = "modular"
 READOUT_KINDS = ("linear", "mlp", "mlp+gripper")
 
 
-def compose_policy(perception: str | Path, controller: str | Path, out: str | Path, fmt: str = "torchscript",
-                   weights: str | None = None, crop: Sequence[int] | None = None) -> Path:
-    """Write one deployable pixel policy from a perception module and a percept controller
-    (:class:`robo_asym.networks.actors.ModularPixelActor`).
+@dataclasses.dataclass
+class _Perception:
+    """A perception module's parts, loaded: what :class:`ModularPixelActor` takes from it."""
 
-    ``perception`` is an encoder file with its read-out (eval/perception_probe.py --save-encoder, target
-    "block"); ``controller`` a ``recurrent-percept`` run (or checkpoint) of the same task and image size,
-    ideally trained under percept errors like the module's (--percept-bias-cm/--percept-noise-cm). The policy
-    is written as ``robo-asym export`` writes one, so ``robo-asym eval`` and ``robo_asym.Policy`` run it.
-    Every mismatch is refused (ValueError naming it) before anything is written."""
-    import copy
+    encoder: torch.nn.Module
+    readout: torch.nn.Module
+    uses_gripper: bool
+    estimate_stats: tuple[torch.Tensor, torch.Tensor]
+    gripper_stats: tuple[torch.Tensor, torch.Tensor] | None
+    task: str
+    view: dict[str, Any]  # camera, camera_fovy, image_size: the world the module reads
 
-    from robo_asym.algorithms.config import check_actor_weights
-    from robo_asym.deploy.policy import check_crop
-    from robo_asym.networks.actors import ExportedPixelActor, ModularPixelActor
+
+def _perception_from_encoder_file(perception: str | Path) -> _Perception:
+    """The module in an encoder file with its read-out (eval/perception_probe.py --save-encoder)."""
     from robo_asym.networks.encoders import ConvEncoder, mlp
     from robo_asym.networks.pretrained import load_encoder_weights, read_encoder
 
-    crop = check_crop(crop)
-    if fmt not in EXPORT_FORMATS:
-        raise ValueError(f"unknown export format {fmt!r}; valid: {list(EXPORT_FORMATS)}")
-    if weights is not None:
-        check_actor_weights(weights)
     saved = read_encoder(perception)
     ro = saved.get("readout")
     if not isinstance(ro, dict):
@@ -149,13 +144,146 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
     missing = [k for k in wanted if k not in ro]
     if missing or any(len(ro[k]) != 3 for k in wanted if k not in ("state_dict", "hidden") and k in ro):
         raise ValueError(f"{perception}: a damaged read-out (missing {missing} or statistics not of length 3)")
+    arch, meta = saved["arch"], saved["meta"]
+    uses_gripper = kind == "mlp+gripper"
+    with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisations
+        encoder = ConvEncoder(tuple(arch["image_shape"]), arch["channels"], arch["strides"], arch["feature_dim"],
+                              arch["head"])
+        width = encoder.feature_dim + (3 if uses_gripper else 0)
+        readout = torch.nn.Linear(width, 3) if kind == "linear" else mlp(width, ro["hidden"], 3)
+    load_encoder_weights(encoder, saved)
+    try:
+        readout.load_state_dict(ro["state_dict"])
+    except RuntimeError as exc:
+        raise ValueError(f"{perception}: a damaged read-out ({' '.join(str(exc).split())[:200]})") from None
+    # The policy sees what the module was trained on: its camera, field of view and image size (a percept run
+    # renders nothing, so the controller's own image settings never mattered).
+    view = {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
+            "image_size": int(arch["image_shape"][0])}
+    grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
+    return _Perception(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])), grip,
+                       meta.get("task"), view)
+
+
+def _layers(sd: dict[str, torch.Tensor], prefix: str) -> list[torch.Tensor]:
+    """The weights of the mlp (or the one Linear) under ``prefix`` in a state dict, in order."""
+    w = {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix) and k.endswith("weight")}
+    if "weight" in w:
+        return [w["weight"]]
+    return [w[k] for k in sorted(w, key=lambda k: int(k.split(".")[0]))]
+
+
+def perception_from_policy(path: str | Path) -> _Perception:
+    """The perception module of a composed policy file (``robo-asym export --perception``), to reuse with
+    another controller. Its encoder and read-out are rebuilt from the file's weights: the architecture is read
+    off their shapes, the conv strides by trying each that fits them. They are kept only if they give the
+    file's own features and estimates on seeded random images; otherwise ValueError."""
+    import itertools
+
+    from robo_asym.deploy.policy import Policy
+    from robo_asym.networks.encoders import ConvEncoder, conv_output_hw, mlp
+
+    policy = Policy.load(path)  # refuses what is not an exported policy
+    meta = policy.meta
+    if meta.actor != MODULAR_ACTOR:
+        raise ValueError(f"{path}: a {meta.actor!r} policy; only a composed policy (actor {MODULAR_ACTOR!r}, "
+                         "written by robo-asym export --perception) holds a perception module")
+    sd = dict(policy.module.state_dict())
+    enc = {k[len("actor.encoder."):]: v for k, v in sd.items() if k.startswith("actor.encoder.")}
+    try:
+        convs, readout_w = _layers(sd, "actor.encoder.convs."), _layers(sd, "actor.readout.")
+        channels, (feature_dim, conv_out) = int(convs[0].shape[0]), enc["trunk.0.weight"].shape
+        stats = [sd[f"actor.{k}"].clone() for k in ("est_mean", "est_std", "grip_mean", "grip_std")]
+    except (KeyError, IndexError) as exc:
+        raise ValueError(f"{path}: a composed policy without the perception weights this version reads "
+                         f"(no {exc})") from None
+    head = "spatial-softmax" if "keypoints.log_temperature" in enc else "flatten"
+    width, s = int(readout_w[0].shape[1]), int(meta.image_size)
+    uses_gripper = width == feature_dim + 3
+    g = torch.Generator().manual_seed(0)
+    images = torch.randint(0, 256, (3, 1, s, s, 3), generator=g, dtype=torch.uint8)
+    gripper = torch.randn(3, 1, 3, generator=g)
+
+    def read(encoder: Any, readout: Any) -> tuple[torch.Tensor, torch.Tensor]:
+        with torch.no_grad():
+            z = encoder(images)
+            return z, readout(torch.cat([z, gripper], -1) if uses_gripper else z)
+
+    want_z, _ = read(policy.module.actor.encoder, lambda x: x)
+    with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisations
+        readout = torch.nn.Linear(width, 3) if len(readout_w) == 1 else \
+            mlp(width, [int(w.shape[0]) for w in readout_w[:-1]], 3)
+    try:
+        readout.load_state_dict({k[len("actor.readout."):]: v for k, v in sd.items()
+                                 if k.startswith("actor.readout.")})
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: a read-out this version cannot rebuild ({' '.join(str(exc).split())[:200]})") \
+            from None
+    with torch.no_grad():
+        want_b = policy.module.actor.readout(torch.cat([want_z, gripper], -1) if uses_gripper else want_z)
+    closest = None
+    for strides in itertools.product((2, 1), repeat=len(convs)):
+        try:
+            h, w = conv_output_hw((s, s), strides)
+        except ValueError:
+            continue
+        if head == "flatten" and channels * h * w != conv_out:
+            continue
+        with torch.random.fork_rng(devices=[]):
+            encoder = ConvEncoder((s, s, 3), channels, strides, int(feature_dim), head)
+        mine = encoder.state_dict()  # a spatial-softmax grid is not saved; the file's copy is left out
+        try:
+            encoder.load_state_dict({k: v for k, v in enc.items() if k in mine})
+        except RuntimeError:
+            continue
+        z, b = read(encoder, readout)
+        diff = max(float((z - want_z).abs().max()), float((b - want_b).abs().max()))
+        if diff <= 1e-5:
+            encoder.requires_grad_(False)
+            readout.requires_grad_(False)
+            env = meta.env or {}
+            view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"), "image_size": s}
+            return _Perception(encoder.eval(), readout.eval(), uses_gripper, (stats[0], stats[1]),
+                               (stats[2], stats[3]) if uses_gripper else None, meta.task, view)
+        closest = diff if closest is None else min(closest, diff)
+    said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
+    raise ValueError(f"{path}: its perception weights could not be rebuilt into a module that reads images as the "
+                     f"file does ({said}); compose from the encoder file instead")
+
+
+def compose_policy(perception: str | Path, controller: str | Path, out: str | Path, fmt: str = "torchscript",
+                   weights: str | None = None, crop: Sequence[int] | None = None) -> Path:
+    """Write one deployable pixel policy from a perception module and a percept controller
+    (:class:`robo_asym.networks.actors.ModularPixelActor`).
+
+    ``perception`` is an encoder file with its read-out (eval/perception_probe.py --save-encoder, target
+    "block"), or a composed policy file, whose module is reused with another controller (read back by
+    :func:`perception_from_policy`); ``controller`` a ``recurrent-percept`` run (or checkpoint) of the same
+    task and image size, ideally trained under percept errors like the module's (--percept-bias-cm,
+    --percept-noise-cm). The policy is written as ``robo-asym export`` writes one, so ``robo-asym eval`` and
+    ``robo_asym.Policy`` run it. Every mismatch is refused (ValueError naming it) before anything is written."""
+    import copy
+
+    from robo_asym.algorithms.config import check_actor_weights
+    from robo_asym.deploy.policy import check_crop, is_policy_file
+    from robo_asym.networks.actors import ExportedPixelActor, ModularPixelActor
+
+    crop = check_crop(crop)
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}; valid: {list(EXPORT_FORMATS)}")
+    if weights is not None:
+        check_actor_weights(weights)
+    if Path(perception).is_file() and is_policy_file(perception):
+        parts = perception_from_policy(perception)
+    else:
+        parts = _perception_from_encoder_file(perception)
     agent, cfg, ckpt = load_agent(controller)
     if cfg.agent.actor != "recurrent-percept":
         raise ValueError(f"{controller}: a controller must be a 'recurrent-percept' run (its actor reads the block's "
                          f"position), not {cfg.agent.actor!r}")
-    task = saved["meta"].get("task")
-    if task != cfg.task:
-        raise ValueError(f"{perception} reads {task!r} frames but the controller {controller} is for {cfg.task!r}")
+    if parts.task != cfg.task:
+        raise ValueError(f"{perception} reads {parts.task!r} frames but the controller {controller} is for "
+                         f"{cfg.task!r}")
     percept_dim = agent.obs_spec.percept_dim
     if percept_dim != 3:
         raise ValueError(f"{controller}: its percept has {percept_dim} values; a perception module estimates the "
@@ -164,36 +292,20 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
         raise ValueError(f"{controller} was trained with flicker {cfg.env.flicker:g}: its percept went blank with the "
                          "image, which a perception module's estimate never does; compose a controller trained "
                          "without flicker")
-    arch = saved["arch"]
-    # The policy sees what the module was trained on: its camera, field of view and image size (a percept run
-    # renders nothing, so the controller's own image settings never mattered).
-    meta = saved["meta"]
-    view = {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
-            "image_size": int(arch["image_shape"][0])}
     weights = weights or cfg.eval_weights
     policy = agent.policy
     source = policy.actor_weights(weights)
-    uses_gripper = kind == "mlp+gripper"
-    grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
     with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisations
-        encoder = ConvEncoder(tuple(arch["image_shape"]), arch["channels"], arch["strides"], arch["feature_dim"],
-                              arch["head"])
-        width = encoder.feature_dim + (3 if uses_gripper else 0)
-        readout = torch.nn.Linear(width, 3) if kind == "linear" else mlp(width, ro["hidden"], 3)
-        actor = ModularPixelActor(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])),
-                                  grip, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.percept_norm),
-                                  agent.obs_spec.goal_dim, agent.obs_spec.action_dim, core=cfg.agent.core,
+        actor = ModularPixelActor(parts.encoder, parts.readout, parts.uses_gripper, parts.estimate_stats,
+                                  parts.gripper_stats, copy.deepcopy(policy.proprio_norm),
+                                  copy.deepcopy(policy.percept_norm), agent.obs_spec.goal_dim,
+                                  agent.obs_spec.action_dim, core=cfg.agent.core,
                                   rnn_hidden_dim=cfg.agent.rnn_hidden_dim, mlp_hidden=cfg.agent.mlp_hidden)
-    load_encoder_weights(encoder, saved)
-    try:
-        readout.load_state_dict(ro["state_dict"])
-    except RuntimeError as exc:
-        raise ValueError(f"{perception}: a damaged read-out ({' '.join(str(exc).split())[:200]})") from None
     actor.core.load_state_dict(source.core.state_dict())
     actor.head.load_state_dict(source.head.state_dict())
     module = ExportedPixelActor(actor, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.goal_norm))
     module.requires_grad_(False)
     module = module.cpu().eval()
     what = f"{perception} + {ckpt['path']}"
-    cfg = dataclasses.replace(cfg, env=cfg.env.replace(**view))
-    return _write_policy(module, agent, cfg, what, MODULAR_ACTOR, weights, out, fmt, crop, view["image_size"])
+    cfg = dataclasses.replace(cfg, env=cfg.env.replace(**parts.view))
+    return _write_policy(module, agent, cfg, what, MODULAR_ACTOR, weights, out, fmt, crop, parts.view["image_size"])

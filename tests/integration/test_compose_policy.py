@@ -9,9 +9,9 @@ import pytest
 import torch
 from eval_scripts import load_eval_script
 
-from robo_asym.config import TrainConfig, load_preset
+from robo_asym.config import load_preset
 from robo_asym.deploy import Policy
-from robo_asym.deploy.export import compose_policy, load_agent
+from robo_asym.deploy.export import compose_policy, export_policy, load_agent, perception_from_policy
 from robo_asym.train.loop import Trainer
 
 SIZE = 32
@@ -29,14 +29,7 @@ def parts(tmp_path_factory):
                           "--updates", "3", "--batch", "4", "--test-splits", "train", "--torch-threads", "1",
                           "--encoder-channels", "8", "--feature-dim", "16", "--readout", "mlp+gripper",
                           "--json", str(out / "probe.json"), "--save-encoder", str(out / "encoder.pt")])
-    cfg = load_preset("debug")
-    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, actor="recurrent-percept"),
-                              env=cfg.env.replace(task="push", obs_mode="percept", image_size=SIZE,
-                                                  percept_bias_cm=1.0, percept_noise_cm=1.0),
-                              total_steps=120, warmup_steps=60, eval_every=0, torch_threads=1)
-    assert isinstance(cfg, TrainConfig)
-    Trainer(cfg, out / "controller", progress=False).run()
-    return out / "encoder.pt", out / "controller"
+    return out / "encoder.pt", _percept_run(out / "controller", seed=0)
 
 
 def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(parts, tmp_path):
@@ -131,7 +124,75 @@ def test_what_cannot_be_composed_is_refused_before_anything_is_written(parts, tm
         Trainer(dataclasses.replace(load_preset("debug"), total_steps=60, warmup_steps=30, eval_every=0,
                                     torch_threads=1), reach, progress=False).run()
         compose_policy(encoder_file, reach, out)
+    exported = export_policy(reach, tmp_path / "reach.pt")  # a policy file, but not a composed one
+    with pytest.raises(ValueError, match="a 'recurrent' policy; only a composed policy .*holds a perception module"):
+        compose_policy(exported, controller, out)
     assert not out.exists()
+
+
+def _percept_run(out, seed):
+    """A short percept push run (the controller of a composed policy)."""
+    cfg = load_preset("debug")
+    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, actor="recurrent-percept"),
+                              env=cfg.env.replace(task="push", obs_mode="percept", image_size=SIZE,
+                                                  percept_bias_cm=1.0, percept_noise_cm=1.0),
+                              total_steps=120, warmup_steps=60, eval_every=0, torch_threads=1, seed=seed)
+    Trainer(cfg, out, progress=False).run()
+    return out
+
+
+def _act(path, steps=3, seed=1):
+    """A policy file's actions over a few steps of seeded random inputs."""
+    module, meta = torch.jit.load(str(path)), Policy.load(path).meta
+    g = torch.Generator().manual_seed(seed)
+    hidden, prev, out = tuple(torch.zeros(2, *shape) for shape, _ in meta.hidden), torch.zeros(2, 4), []
+    for t in range(steps):
+        image = torch.randint(0, 256, (2, SIZE, SIZE, 3), generator=g, dtype=torch.uint8)
+        proprio = torch.tensor([1.3, 0.75, 0.45] + [0.0] * 7) + 0.1 * torch.randn(2, 10, generator=g)
+        goal = torch.tensor([1.3, 0.8, 0.42]) + 0.05 * torch.randn(2, 3, generator=g)
+        with torch.no_grad():
+            prev, hidden = module(image, proprio, goal, prev, hidden, torch.full((2,), t == 0))
+        out.append(prev)
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("head", ["flatten", "spatial-softmax"])
+def test_a_composed_policys_module_is_reused_with_another_controller(parts, head, tmp_path):
+    encoder_file, controller = parts
+    if head != "flatten":  # a module of the other encoder head, from its own few-update probe
+        encoder_file = tmp_path / "keypoints.pt"
+        _probe_module().main(["--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6",
+                              "--updates", "3", "--batch", "4", "--test-splits", "train", "--torch-threads", "1",
+                              "--encoder-channels", "8", "--feature-dim", "16", "--readout", "mlp+gripper",
+                              "--encoder-head", "spatial-softmax", "--json", str(tmp_path / "probe.json"),
+                              "--save-encoder", str(encoder_file)])
+    saved = torch.load(encoder_file, weights_only=True)
+    saved["meta"] = {**saved["meta"], "camera": "side", "camera_fovy": 40.0}
+    torch.save(saved, tmp_path / "side.pt")
+    first = compose_policy(tmp_path / "side.pt", controller, tmp_path / "first.pt")
+    other = _percept_run(tmp_path / "other", seed=7)
+    reused = compose_policy(first, other, tmp_path / "reused.pt")
+    # the module read back from the policy file is the encoder file's: the same policy as composing from it
+    direct = compose_policy(tmp_path / "side.pt", other, tmp_path / "direct.pt")
+    torch.testing.assert_close(_act(reused), _act(direct), rtol=0, atol=1e-6)
+    assert not torch.allclose(_act(reused), _act(first), atol=1e-3)  # and the other controller acts
+    env = Policy.load(reused).meta.env
+    assert (env["camera"], env["camera_fovy"], env["image_size"]) == ("side", 40.0, SIZE)
+    parts_ = perception_from_policy(first)
+    assert parts_.uses_gripper and parts_.encoder.head == head and parts_.task == "push"
+
+
+def test_a_module_that_cannot_be_read_back_is_refused(parts, tmp_path, monkeypatch):
+    from robo_asym.networks.encoders import ConvEncoder
+
+    encoder_file, controller = parts
+    first = compose_policy(encoder_file, controller, tmp_path / "first.pt")
+    real = ConvEncoder.forward
+    monkeypatch.setattr(ConvEncoder, "forward", lambda self, image: real(self, image) * 0.5)  # reads otherwise
+    with pytest.raises(ValueError, match="could not be rebuilt into a module that reads images as the file does "
+                                         "\\(largest difference"):
+        compose_policy(first, controller, tmp_path / "never.pt")
+    assert not (tmp_path / "never.pt").exists()
 
 
 def test_a_composed_policy_ships_with_a_card_that_names_both_parts(parts, tmp_path):
@@ -146,3 +207,14 @@ def test_a_composed_policy_ships_with_a_card_that_names_both_parts(parts, tmp_pa
     assert "--perception ENCODER.pt" in text and "min training the perception module" in text
     with pytest.raises(SystemExit):
         ship.main([str(controller), "--name", "x", "--out-dir", str(tmp_path), "--perception", "missing.pt"])
+    # the module of the shipped policy, reused: the new card carries the old card's module facts
+    again = ship.main([str(controller), "--name", "again", "--episodes", "2", "--splits", "train",
+                       "--out-dir", str(tmp_path), "--perception", str(tmp_path / "composed.pt")])
+    assert again["perception"]["file"] == str(encoder_file)
+    assert again["perception"]["read_back_from"] == str(tmp_path / "composed.pt")
+    assert "read back from the composed policy" in (tmp_path / "again.md").read_text()
+    (tmp_path / "again.json").unlink()  # a composed policy without its card: refused, nothing written
+    with pytest.raises(SystemExit):
+        ship.main([str(controller), "--name", "x", "--out-dir", str(tmp_path), "--perception",
+                   str(tmp_path / "again.pt")])
+    assert not (tmp_path / "x.pt").exists()
