@@ -531,6 +531,8 @@ def test_every_shipped_preset_is_a_valid_config():
         assert TrainConfig.from_dict(cfg.to_dict()).to_dict() == cfg.to_dict(), name  # what a run stores
     assert load_preset("pick-state").obs_mode == "state" and load_preset("pick-pixels").obs_mode == "pixels"
     assert load_preset("peek-push-percept").obs_mode == "percept"
+    pick = load_preset("pick-percept")  # the controller of a composed pick policy
+    assert (pick.task, pick.obs_mode, pick.agent.actor) == ("pick_and_place", "percept", "recurrent-percept")
 
 
 def test_a_percept_run_renders_nothing_resumes_exactly_and_evaluates_on_percept(tmp_path):
