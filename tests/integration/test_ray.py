@@ -39,16 +39,24 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def head():
-    """``ray start --head`` on 127.0.0.1 with 2 CPUs; stopped at the end of the module."""
+    """``ray start --head`` on 127.0.0.1 with 2 CPUs; stopped at the end of the module. The test cluster runs
+    without Ray's token authentication. On a fresh machine whose ~/.ray folder exists but holds no token
+    (the suite's earlier Ray use leaves it so), Ray 2.61's ``ray start --head`` otherwise fails: "token
+    authentication is enabled but no authentication token was found". Drivers and workers inherit the
+    setting from this process."""
+    env = pytest.MonkeyPatch()
+    env.setenv("RAY_AUTH_MODE", "disabled")
     port = _free_port()
-    started = subprocess.run([RAY, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
-                              "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats"],
-                             capture_output=True, text=True, timeout=120)
-    assert started.returncode == 0, f"ray start --head failed:\n{started.stdout[-2000:]}\n{started.stderr[-2000:]}"
     try:
+        started = subprocess.run([RAY, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
+                                  "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats"],
+                                 capture_output=True, text=True, timeout=120)
+        assert started.returncode == 0, \
+            f"ray start --head failed:\n{started.stdout[-2000:]}\n{started.stderr[-2000:]}"
         yield f"127.0.0.1:{port}"
     finally:
         subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120)
+        env.undo()
 
 
 @pytest.fixture(scope="module")
