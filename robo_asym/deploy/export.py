@@ -189,7 +189,11 @@ def perception_from_policy(path: str | Path) -> _Perception:
         raise ValueError(f"{path}: a {meta.actor!r} policy; only a composed policy (actor {MODULAR_ACTOR!r}, "
                          "written by robo-asym export --perception) holds a perception module")
     sd = dict(policy.module.state_dict())
-    enc = {k[len("actor.encoder."):]: v for k, v in sd.items() if k.startswith("actor.encoder.")}
+
+    def under(prefix: str) -> dict[str, torch.Tensor]:
+        return {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}
+
+    enc = under("actor.encoder.")
     try:
         convs, readout_w = _layers(sd, "actor.encoder.convs."), _layers(sd, "actor.readout.")
         channels, (feature_dim, conv_out) = int(convs[0].shape[0]), enc["trunk.0.weight"].shape
@@ -209,18 +213,15 @@ def perception_from_policy(path: str | Path) -> _Perception:
             z = encoder(images)
             return z, readout(torch.cat([z, gripper], -1) if uses_gripper else z)
 
-    want_z, _ = read(policy.module.actor.encoder, lambda x: x)
+    want_z, want_b = read(policy.module.actor.encoder, policy.module.actor.readout)
     with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisations
         readout = torch.nn.Linear(width, 3) if len(readout_w) == 1 else \
             mlp(width, [int(w.shape[0]) for w in readout_w[:-1]], 3)
     try:
-        readout.load_state_dict({k[len("actor.readout."):]: v for k, v in sd.items()
-                                 if k.startswith("actor.readout.")})
+        readout.load_state_dict(under("actor.readout."))
     except RuntimeError as exc:
         raise ValueError(f"{path}: a read-out this version cannot rebuild ({' '.join(str(exc).split())[:200]})") \
             from None
-    with torch.no_grad():
-        want_b = policy.module.actor.readout(torch.cat([want_z, gripper], -1) if uses_gripper else want_z)
     closest = None
     for strides in itertools.product((2, 1), repeat=len(convs)):
         try:
