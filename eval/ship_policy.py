@@ -99,14 +99,15 @@ def _card_of(perception: str | Path) -> dict[str, Any] | None:
     """For a composed policy file: the "perception" facts of the model card beside it that names this file
     (None when that card, its entry or the name is missing). For an encoder file: {} (its facts are in the
     file). Raises ValueError for a policy file that is not a composed one."""
+    from robo_asym.deploy.export import MODULAR_ACTOR
     from robo_asym.deploy.policy import Policy, is_policy_file
 
     if not is_policy_file(perception):
         return {}
     actor = Policy.load(perception).meta.actor
-    if actor != "modular":
-        raise ValueError(f"{perception} is a {actor!r} policy, not a composed one (actor 'modular'): it holds no "
-                         "perception module")
+    if actor != MODULAR_ACTOR:
+        raise ValueError(f"{perception} is a {actor!r} policy, not a composed one (actor {MODULAR_ACTOR!r}): it "
+                         "holds no perception module")
     card = Path(perception).with_suffix(".json")
     try:
         facts = json.loads(card.read_text())
