@@ -26,12 +26,12 @@ from pathlib import Path
 
 import robo_asym  # noqa: F401
 from robo_asym.config import TrainConfig, load_preset
-from robo_asym.evaluation import AgentPolicy, evaluate
+from robo_asym.evaluation import evaluate
 from robo_asym.evaluation.report import curve_chart, run_label, task_label
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.train.checkpoint import load_checkpoint
 from robo_asym.train.cli import parse as parse_train_args
-from robo_asym.train.loop import Trainer, TrainingStopped, read_metrics
+from robo_asym.train.loop import Trainer, TrainingStopped, eval_setup, read_metrics
 
 
 def curve_lines(rows: list[dict], config: dict) -> list[dict]:
@@ -150,7 +150,7 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     cfg, agent = trainer.cfg, trainer.cfg.agent
     # Both actor weights on the same episodes, on the run's own eval_splits (choose recipes on val: heldout
     # splits are for the final report only); "final_eval" is the run's own eval_weights.
-    by_weights = {w: {split: evaluate(AgentPolicy(trainer.agent, w), cfg.eval_env(split),
+    by_weights = {w: {split: evaluate(*eval_setup(trainer.agent, cfg, split, w, trainer.perception),
                                       episodes=args.final_episodes, seed=50_000_000 + cfg.seed)
                       for split in cfg.eval_splits}
                   for w in ("online", "target")}
@@ -165,6 +165,7 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     demos += "-frozen" if agent.freeze_encoder else ""
     demos += f"-pbias{cfg.env.percept_bias_cm:g}" if cfg.env.percept_bias_cm else ""
     demos += f"-pnoise{cfg.env.percept_noise_cm:g}" if cfg.env.percept_noise_cm else ""
+    demos += f"-module-{Path(cfg.percept_module).stem}" if cfg.percept_module else ""
     split = cfg.env.split.name
     demos += f"-rand-{split}" if split != "train" else ""  # runs on another training split never share a file
     name = f"{args.preset}-{agent.critic}-{agent.actor}{demos}-seed{cfg.seed}"

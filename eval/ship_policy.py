@@ -164,10 +164,15 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
                f"{frames} ({module['updates']:,} updates, seed "
                f"{module['seed']}, revision {module['revision']}; mean error {reads}). The controller is a "
                f"recurrent-percept actor trained with the asymmetric learner ({agent['critic']} critic, "
-               f"{agent['algo']}) on the simulator's block position with a per-episode offset of "
-               f"{cfg['env'].get('percept_bias_cm', 0):g} cm and per-step noise of "
-               f"{cfg['env'].get('percept_noise_cm', 0):g} cm; at run time it reads the "
-               "module's estimate instead")
+               f"{agent['algo']}) ")
+        if cfg.get("percept_module"):
+            how += ("on this module's own estimates, read off the rendered camera image during training "
+                    "(--percept-module), as at run time")
+        else:
+            how += (f"on the simulator's block position with a per-episode offset of "
+                    f"{cfg['env'].get('percept_bias_cm', 0):g} cm and per-step noise of "
+                    f"{cfg['env'].get('percept_noise_cm', 0):g} cm; at run time it reads the module's estimate "
+                    "instead")
     elif facts.get("route") == "distillation":
         ramp = facts.get("strength_ramp") or 0
         ramp = f"; randomisation strength ramped from 0 to full over the first {ramp} iterations" if ramp else ""
@@ -198,8 +203,8 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     for split, r in results.items():
         lines.append(f"| {split} | {r['success_rate']:.2f} | [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] | "
                      f"{r['mean_final_distance']:.3f} |")
-    also = "" if module is None else " --perception " + ("COMPOSED.pt" if module.get("read_back_from") else
-                                                         "ENCODER.pt")
+    also = "" if module is None or cfg.get("percept_module") else \
+        " --perception " + ("COMPOSED.pt" if module.get("read_back_from") else "ENCODER.pt")
     lines += ["", "Reproduce: `.venv/bin/python eval/ship_policy.py RUN_DIR --name "
               f"{name} --episodes {episodes} --seed {seed}{also}`."]
     return "\n".join(lines) + "\n"
@@ -216,6 +221,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ckpt = load_checkpoint(run / "checkpoints" / "final.pt")
     out_dir.mkdir(parents=True, exist_ok=True)
     facts = _training_facts(run, ckpt)
+    trained_on = facts["config"].get("percept_module")
+    if trained_on and args.perception:
+        raise SystemExit(f"{run} trained on the estimates of {trained_on} (--percept-module) and ships with that "
+                         "module; drop --perception")
+    if trained_on:  # export_policy composes it with the module it trained on
+        if (out_dir / f"{args.name}.pt").resolve() == Path(trained_on).resolve():
+            raise SystemExit(f"{run} trained on the module in {trained_on}, the file this would write; ship under "
+                             "another --name")
+        facts["perception"] = module_facts(trained_on)
     if args.perception:  # read before anything is written: the new card may replace the one it reads
         facts["perception"] = module_facts(args.perception)
         from robo_asym.deploy.export import compose_policy

@@ -114,6 +114,17 @@ class TrainConfig:
     agent.critic_share_actor_encoder reads the actor's, so the loaded, encoder). Its architecture must equal the
     actor's (refused, naming what differs, before any env starts). An image actor only, and not with
     init_actor (whose actor brings its own encoder). Read once, at the start. Empty: a random encoder."""
+    percept_module: str = ""
+    """A frozen perception module (an encoder file from ``eval/perception_probe.py --save-encoder``, or a
+    composed policy such as assets/policies/push-pixels.pt) whose estimate of the block's position is the
+    ``recurrent-percept`` actor's percept, in place of the simulator's: the envs render the camera image,
+    the module reads it with the gripper's position, and the actor (and a history critic) sees only that
+    estimate, so the controller learns with the module's own errors in the loop. The replay stores the
+    estimates, not the images. In-run evaluation, ``robo-asym eval RUN`` and ``robo-asym export RUN`` use
+    the module the same way (export writes the composed pixel policy). The module's task, camera, field of
+    view and image size must be the run's; its file is hashed, and a resume or export refuses a changed
+    file. Not with percept_bias_cm / percept_noise_cm (the module brings its own errors), flicker or the ray
+    collector. Empty: the simulator's percept."""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """Agent hyper-parameters and kinds (actor, critic, algo)."""
 
@@ -140,11 +151,33 @@ class TrainConfig:
         if self.env.obs_mode != self.obs_mode:
             object.__setattr__(self, "env", self.env.replace(obs_mode=self.obs_mode))
         self.env.check_percept_error(f"actor {self.agent.actor!r}")
+        if self.percept_module:
+            self._check_percept_module()
         self._check_counts()
         self._check_choices()
         self._check_rates()
         self.agent.check_view_camera(self.env.camera, self.env.camera_fovy)
         object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
+
+    def _check_percept_module(self) -> None:
+        """What a run on a perception module's estimates cannot have (the file itself is read by the trainer)."""
+        from robo_asym.envs.tasks import get_task
+
+        if self.agent.actor != "recurrent-percept":
+            raise ValueError(f"percept_module replaces a 'recurrent-percept' actor's percept, and actor "
+                             f"{self.agent.actor!r} reads none; use actor recurrent-percept")
+        percept_dim = get_task(self.env.task).obs_spec_for_mode("percept", self.env.image_size).percept_dim
+        if percept_dim != 3:
+            raise ValueError(f"percept_module estimates the block's position (3 values), and task {self.env.task!r} "
+                             f"has a percept of {percept_dim}; valid tasks: push, pick_and_place")
+        errors = {k: getattr(self.env, k) for k in ("percept_bias_cm", "percept_noise_cm") if getattr(self.env, k)}
+        if errors:
+            raise ValueError(f"percept_module brings the module's own errors; drop the synthetic ones ({errors})")
+        if self.env.flicker > 0:
+            raise ValueError("percept_module: a module's estimate never goes blank; set flicker 0")
+        if self.collector != "local":
+            raise ValueError("percept_module runs its module beside the learner; use collector local, not "
+                             f"{self.collector!r}")
 
     def _check_counts(self) -> None:
         def whole(name: str, minimum: int) -> None:

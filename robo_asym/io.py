@@ -50,6 +50,17 @@ def _jsonable(x: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
+def file_sha256(path: str | Path) -> str:
+    """The hex SHA-256 of a file's bytes."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def git_revision(cwd: str | Path | None = None) -> str:
     """The checkout's commit (with ``-dirty`` if modified), or ``"unknown"``."""
     cwd = Path(cwd) if cwd else Path(__file__).resolve().parents[1]

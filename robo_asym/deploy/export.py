@@ -42,7 +42,9 @@ def load_agent(run_or_checkpoint: str | Path, device: str = "cpu") -> tuple[Any,
 def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "torchscript",
                   weights: str | None = None, crop: Sequence[int] | None = None) -> Path:
     """Write the run's actor; ``weights`` (online or target) defaults to the run's ``eval_weights``;
-    ``crop`` (x, y, width, height) is the camera-frame box ``Policy`` takes (default: the centre square)."""
+    ``crop`` (x, y, width, height) is the camera-frame box ``Policy`` takes (default: the centre square).
+    A run trained on a perception module's estimates (``percept_module``) is written composed with that
+    module (:func:`compose_policy`): the pixel policy it was evaluated as."""
     from robo_asym.algorithms.config import check_actor_weights
     from robo_asym.deploy.policy import check_crop
 
@@ -53,6 +55,9 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
     if weights is not None:
         check_actor_weights(weights)
     agent, cfg, ckpt = load_agent(run_or_checkpoint)
+    if cfg.percept_module:  # a controller trained on a module's estimates ships composed with that module
+        run_perception(cfg, ckpt.get("percept_module_sha256"))
+        return compose_policy(cfg.percept_module, run_or_checkpoint, out, fmt, weights, crop)
     weights = weights or cfg.eval_weights
     module = agent.actor_for_export(weights)  # raises for the privileged state actor
     return _write_policy(module, agent, cfg, str(ckpt["path"]), cfg.agent.actor, weights, out, fmt, crop,
@@ -111,8 +116,9 @@ READOUT_KINDS = ("linear", "mlp", "mlp+gripper")
 
 
 @dataclasses.dataclass
-class _Perception:
-    """A perception module's parts, loaded: what :class:`ModularPixelActor` takes from it."""
+class PerceptionModule:
+    """A perception module's parts, loaded (:func:`load_perception`): what :class:`ModularPixelActor` takes
+    from it, and what a controller trained on its estimates (``robo-asym train --percept-module``) reads."""
 
     encoder: torch.nn.Module
     readout: torch.nn.Module
@@ -122,8 +128,30 @@ class _Perception:
     task: str
     view: dict[str, Any]  # camera, camera_fovy, image_size: the world the module reads
 
+    def estimate(self, images: Any, gripper: Any) -> Any:
+        """The block's estimated world position, float32 ``(K, 3)``, from uint8 frames ``(K, H, W, 3)`` and
+        the gripper's world positions ``(K, 3)``: the computation of :meth:`ModularPixelActor.estimate`."""
+        import numpy as np
 
-def _perception_from_encoder_file(perception: str | Path) -> _Perception:
+        with torch.inference_mode():
+            x = self.encoder(torch.as_tensor(np.ascontiguousarray(images)))
+            if self.uses_gripper:
+                mean, std = self.gripper_stats
+                g = torch.as_tensor(np.asarray(gripper, dtype=np.float32))
+                x = torch.cat([x, (g - mean.float()) / std.float()], dim=-1)
+            out = self.readout(x) * self.estimate_stats[1].float() + self.estimate_stats[0].float()
+        return out.numpy().astype(np.float32)
+
+    def with_percept(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """A batch of pixel observations (key -> ``(K, ...)``) with ``percept`` set to this module's estimate
+        of the block, read off ``image`` and the gripper's position in ``proprio``; the other keys unchanged."""
+        from robo_asym.specs import IMAGE, PERCEPT, PROPRIO, PROPRIO_LAYOUT
+
+        lo, hi = PROPRIO_LAYOUT["grip_pos"]
+        return {**obs, PERCEPT: self.estimate(obs[IMAGE], obs[PROPRIO][:, lo:hi])}
+
+
+def _perception_from_encoder_file(perception: str | Path) -> PerceptionModule:
     """The module in an encoder file with its read-out (eval/perception_probe.py --save-encoder)."""
     from robo_asym.networks.encoders import ConvEncoder, mlp
     from robo_asym.networks.pretrained import load_encoder_weights, read_encoder
@@ -161,7 +189,7 @@ def _perception_from_encoder_file(perception: str | Path) -> _Perception:
     view = {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
             "image_size": int(arch["image_shape"][0])}
     grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
-    return _Perception(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])), grip,
+    return PerceptionModule(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])), grip,
                        meta.get("task"), view)
 
 
@@ -173,7 +201,7 @@ def _layers(sd: dict[str, torch.Tensor], prefix: str) -> list[torch.Tensor]:
     return [w[k] for k in sorted(w, key=lambda k: int(k.split(".")[0]))]
 
 
-def perception_from_policy(path: str | Path) -> _Perception:
+def perception_from_policy(path: str | Path) -> PerceptionModule:
     """The perception module of a composed policy file (``robo-asym export --perception``), to reuse with
     another controller. Its encoder and read-out are rebuilt from the file's weights: the architecture is read
     off their shapes, the conv strides by trying each that fits them. They are kept only if they give the
@@ -244,12 +272,48 @@ def perception_from_policy(path: str | Path) -> _Perception:
             readout.requires_grad_(False)
             env = meta.env or {}
             view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"), "image_size": s}
-            return _Perception(encoder.eval(), readout.eval(), uses_gripper, (stats[0], stats[1]),
+            return PerceptionModule(encoder.eval(), readout.eval(), uses_gripper, (stats[0], stats[1]),
                                (stats[2], stats[3]) if uses_gripper else None, meta.task, view)
         closest = diff if closest is None else min(closest, diff)
     said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
     raise ValueError(f"{path}: its perception weights could not be rebuilt into a module that reads images as the "
                      f"file does ({said}); compose from the encoder file instead")
+
+
+def load_perception(path: str | Path) -> PerceptionModule:
+    """A perception module from an encoder file with its read-out (eval/perception_probe.py --save-encoder,
+    target "block") or from a composed policy file (:func:`perception_from_policy`), frozen, in eval mode;
+    ValueError naming the problem otherwise."""
+    from robo_asym.deploy.policy import is_policy_file
+
+    if not Path(path).is_file():
+        raise ValueError(f"perception module {path}: no such file (an encoder file from eval/perception_probe.py "
+                         "--save-encoder, or a composed policy from robo-asym export --perception)")
+    parts = perception_from_policy(path) if is_policy_file(path) else _perception_from_encoder_file(path)
+    parts.encoder.requires_grad_(False).eval()
+    parts.readout.requires_grad_(False).eval()
+    return parts
+
+
+def run_perception(cfg: Any, trained_sha256: str | None = None) -> PerceptionModule:
+    """A run's ``percept_module`` (TrainConfig) loaded and checked: its task and view (camera, field of view,
+    image size) must be the run's, and, given ``trained_sha256`` (the hash the run recorded when it trained),
+    its file must be the one the run trained with. ValueError naming the difference otherwise."""
+    from robo_asym.io import file_sha256
+
+    path = cfg.percept_module
+    parts = load_perception(path)
+    if trained_sha256 is not None and file_sha256(path) != trained_sha256:
+        raise ValueError(f"percept_module {path} is not the file this run trained with (its SHA-256 changed); "
+                         "put the original back at that path")
+    if parts.task != cfg.task:
+        raise ValueError(f"percept_module {path} reads {parts.task!r} frames, and this run is {cfg.task!r}")
+    mine = {"camera": cfg.env.camera, "camera_fovy": cfg.env.camera_fovy, "image_size": cfg.env.image_size}
+    differ = [f"{k} {mine[k]!r} vs {parts.view[k]!r}" for k in mine if mine[k] != parts.view[k]]
+    if differ:
+        raise ValueError(f"percept_module {path} reads another view than this run's env (run vs module): "
+                         f"{'; '.join(differ)}; set the run's --camera / --camera-fovy / --image-size")
+    return parts
 
 
 def compose_policy(perception: str | Path, controller: str | Path, out: str | Path, fmt: str = "torchscript",
@@ -266,7 +330,7 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
     import copy
 
     from robo_asym.algorithms.config import check_actor_weights
-    from robo_asym.deploy.policy import check_crop, is_policy_file
+    from robo_asym.deploy.policy import check_crop
     from robo_asym.networks.actors import ExportedPixelActor, ModularPixelActor
 
     crop = check_crop(crop)
@@ -274,10 +338,7 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
         raise ValueError(f"unknown export format {fmt!r}; valid: {list(EXPORT_FORMATS)}")
     if weights is not None:
         check_actor_weights(weights)
-    if Path(perception).is_file() and is_policy_file(perception):
-        parts = perception_from_policy(perception)
-    else:
-        parts = _perception_from_encoder_file(perception)
+    parts = load_perception(perception)
     agent, cfg, ckpt = load_agent(controller)
     if cfg.agent.actor != "recurrent-percept":
         raise ValueError(f"{controller}: a controller must be a 'recurrent-percept' run (its actor reads the block's "

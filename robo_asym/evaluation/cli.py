@@ -71,6 +71,9 @@ class _Entry(NamedTuple):
     exported policies."""
     env_steps: int | None = None
     """How many env steps the run had trained for at its checkpoint (None: the expert, exported files)."""
+    perception: Any = None
+    """A run trained on a perception module's estimates (TrainConfig.percept_module): that module, loaded; its
+    actor then acts on the module's reading of each camera frame, as in training."""
 
 
 class EvalPlan(NamedTuple):
@@ -271,15 +274,35 @@ def _load_runs(targets: Sequence[str], weights: list[str] | None, overrides: dic
             continue
         # missing / corrupt / foreign / incompatible checkpoints fail here, before any episode
         agent, cfg, ckpt = load_agent(t)
-        # a recording shows the camera image, except for a percept actor (a pixel env has no percept)
-        mode = cfg.obs_mode if cfg.obs_mode != "state" else "pixels" if record else "state"
+        perception = _run_perception(cfg, ckpt)
+        # a recording shows the camera image, except for a percept actor (a pixel env has no percept); on a
+        # perception module's estimates the env renders the image the module reads
+        mode = "pixels" if perception is not None else \
+            cfg.obs_mode if cfg.obs_mode != "state" else "pixels" if record else "state"
         env = cfg.env.replace(obs_mode=mode, **overrides)
         run_weights = weights or [cfg.eval_weights]
         for w in run_weights:
             name = (Path(t).name or t) + (f":{w}" if len(run_weights) > 1 else "")
             entries.append(_Entry(name, _Target(str(ckpt["path"]), w), None, ckpt["config"], env, agent,
-                                  ckpt.get("env_steps")))
+                                  ckpt.get("env_steps"), perception))
     return entries
+
+
+def _run_perception(cfg: Any, ckpt: dict[str, Any]) -> Any:
+    """The run's perception module (TrainConfig.percept_module), checked against the file it trained with;
+    None for a run on the simulator's percept or images."""
+    if not cfg.percept_module:
+        return None
+    from robo_asym.deploy.export import run_perception
+
+    return run_perception(cfg, ckpt.get("percept_module_sha256"))
+
+
+def _agent_policy(agent: Any, weights: str, perception: Any):
+    from robo_asym.evaluation.core import AgentPolicy, ModulePerceptPolicy
+
+    policy = AgentPolicy(agent, weights)
+    return policy if perception is None else ModulePerceptPolicy(policy, perception)
 
 
 def _exported_entry(path: str, overrides: dict[str, float]) -> _Entry:
@@ -343,16 +366,18 @@ class _DeployedPolicy:
 
 
 def _policy(entry: _Entry):
-    from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy
+    from robo_asym.evaluation.core import ExpertPolicy
 
     if entry.target is not None and entry.target.exported:
         return _DeployedPolicy(entry.target.path)
-    return ExpertPolicy(entry.expert) if entry.agent is None else AgentPolicy(entry.agent, entry.target.weights)
+    if entry.agent is None:
+        return ExpertPolicy(entry.expert)
+    return _agent_policy(entry.agent, entry.target.weights, entry.perception)
 
 
 def _policy_for(target: _Target | None, expert: str | None):
     """A worker process's own policy (it loads the checkpoint itself)."""
-    from robo_asym.evaluation.core import AgentPolicy, ExpertPolicy
+    from robo_asym.evaluation.core import ExpertPolicy
 
     if target is None:
         return ExpertPolicy(expert)
@@ -360,8 +385,8 @@ def _policy_for(target: _Target | None, expert: str | None):
         return _DeployedPolicy(target.path)
     from robo_asym.deploy.export import load_agent
 
-    agent, _, _ = load_agent(target.path)
-    return AgentPolicy(agent, target.weights)
+    agent, cfg, ckpt = load_agent(target.path)
+    return _agent_policy(agent, target.weights, _run_perception(cfg, ckpt))
 
 
 def _worker(target: _Target | None, expert: str | None, env: EnvConfig, seed: int, start: int,
@@ -392,6 +417,8 @@ def _run_one(entry: _Entry, env: EnvConfig, plan: EvalPlan, recorder=None, recor
     from robo_asym.evaluation.core import evaluate, summarise
 
     q_fn = entry.agent.critic_value if entry.agent is not None else None
+    if entry.perception is not None and entry.agent.cfg.critic != "state":
+        q_fn = None  # the env's steps hold the image, not the module's estimate a history critic reads
     if ray_eval is not None:
         rows = ray_eval.episodes(entry.name, entry.target, entry.expert, env, plan.episodes, plan.seed)
     elif plan.num_envs <= 1:

@@ -73,6 +73,21 @@ class AgentPolicy:
         return action
 
 
+class ModulePerceptPolicy:
+    """A percept policy acting on pixel observations: before ``policy`` acts, ``module``
+    (:class:`robo_asym.deploy.export.PerceptionModule`) sets each batch's ``percept`` to its estimate of the
+    block, read off the camera image, as in a run trained with ``percept_module`` (TrainConfig)."""
+
+    def __init__(self, policy: RolloutPolicy, module: Any) -> None:
+        self.policy, self.module = policy, module
+
+    def reset(self, batch_size: int) -> None:
+        self.policy.reset(batch_size)
+
+    def act(self, obs: Mapping[str, np.ndarray], first: np.ndarray) -> np.ndarray:
+        return self.policy.act(self.module.with_percept(obs), first)
+
+
 class ExpertPolicy:
     """Scripted experts (one per parallel episode) behind the same interface."""
 

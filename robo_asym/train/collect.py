@@ -112,6 +112,26 @@ class EnvPool:
             self._env.close()
 
 
+class ModulePerceptPool(EnvPool):
+    """An :class:`EnvPool` whose envs render the camera image and whose observations carry ``module``'s
+    (:class:`robo_asym.deploy.export.PerceptionModule`) estimate of the block as ``percept``
+    (TrainConfig.percept_module). Its ``obs_spec`` is the percept actor's, so an :class:`EpisodeBuffer`
+    keeps the estimate and drops the image. ``config`` is the run's (percept) world."""
+
+    def __init__(self, config: EnvConfig, num_envs: int, seed: int, module: Any) -> None:
+        super().__init__(config.replace(obs_mode="pixels"), num_envs, seed)
+        self.module = module
+        self.obs_spec = get_task(config.task).obs_spec_for_mode("percept", config.image_size)
+
+    def reset(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        obs, info = super().reset()
+        return self.module.with_percept(obs), info
+
+    def step(self, actions: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, dict[str, Any]]:
+        obs, reward, done, info = super().step(actions)
+        return self.module.with_percept(obs), reward, done, info
+
+
 def _batch_info(infos: list[Mapping[str, Any]]) -> dict[str, Any]:
     return {
         "is_success": np.array([i["is_success"] for i in infos], dtype=np.float32),

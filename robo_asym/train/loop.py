@@ -56,15 +56,15 @@ from robo_asym.algorithms.td3 import AsymmetricAgent, NonFiniteLossError
 from robo_asym.config import TrainConfig
 from robo_asym.envs.tasks import get_task
 from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
-from robo_asym.evaluation.core import RATE_EVENTS
-from robo_asym.io import atomic_write_json, atomic_write_text, git_revision, machine_info
+from robo_asym.evaluation.core import RATE_EVENTS, ModulePerceptPolicy
+from robo_asym.io import atomic_write_json, atomic_write_text, file_sha256, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
 from robo_asym.malloc import keep_freed_memory
 from robo_asym.networks import native_bfloat16
 from robo_asym.replay import EpisodeReplay, relabel
 from robo_asym.rewards import sparse_goal_reward
 from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint, save_checkpoint
-from robo_asym.train.collect import EnvPool, EpisodeBuffer
+from robo_asym.train.collect import EnvPool, EpisodeBuffer, ModulePerceptPool
 
 
 class InexactResumeWarning(UserWarning):
@@ -255,15 +255,27 @@ def check_replay_memory(cfg: TrainConfig, obs_spec: Any, max_steps: int) -> int:
     return need
 
 
-def evaluate_splits(agent: Any, cfg: TrainConfig) -> dict[str, float]:
+def eval_setup(agent: Any, cfg: TrainConfig, split: Any, weights: str | None = None,
+               perception: Any | None = None) -> tuple[Any, Any]:
+    """(policy, EnvConfig) of an evaluation on ``split``: ``agent``'s ``weights`` actor (default
+    ``cfg.eval_weights``) in the training world with that split. With ``perception`` (the loaded
+    ``cfg.percept_module``) the world renders the camera and the module's estimate is the actor's percept,
+    as in training."""
+    policy, env = AgentPolicy(agent, weights or cfg.eval_weights), cfg.eval_env(split)
+    if perception is None:
+        return policy, env
+    return ModulePerceptPolicy(policy, perception), env.replace(obs_mode="pixels")
+
+
+def evaluate_splits(agent: Any, cfg: TrainConfig, perception: Any | None = None) -> dict[str, float]:
     """The in-run evaluation: ``cfg.eval_episodes`` episodes of ``agent``'s ``cfg.eval_weights`` actor on
-    each of ``cfg.eval_splits`` (the training world with that split), seeds from 10,000,000 + the run seed.
-    Returns ``eval/<split>/success_rate`` and ``eval/<split>/mean_final_distance`` (peek_push: also
-    ``eval/<split>/peeked_rate`` and ``eval/<split>/decoy_rate``)."""
+    each of ``cfg.eval_splits`` (the training world with that split; :func:`eval_setup`), seeds from
+    10,000,000 + the run seed. Returns ``eval/<split>/success_rate`` and ``eval/<split>/mean_final_distance``
+    (peek_push: also ``eval/<split>/peeked_rate`` and ``eval/<split>/decoy_rate``)."""
     out: dict[str, float] = {}
     for split in cfg.eval_splits:
-        res = evaluate(AgentPolicy(agent, cfg.eval_weights), cfg.eval_env(split), episodes=cfg.eval_episodes,
-                       seed=10_000_000 + cfg.seed)
+        policy, env = eval_setup(agent, cfg, split, perception=perception)
+        res = evaluate(policy, env, episodes=cfg.eval_episodes, seed=10_000_000 + cfg.seed)
         for key in ("success_rate", "mean_final_distance", *(f"{e}_rate" for e in RATE_EVENTS)):
             if key in res:
                 out[f"eval/{split}/{key}"] = res[key]
@@ -350,6 +362,12 @@ class Trainer:
         self.cfg = cfg
         self.task = get_task(cfg.task)
         obs_spec = self.task.obs_spec_for_mode(cfg.obs_mode, cfg.env.image_size)
+        self.perception, self.perception_sha256 = None, None
+        if cfg.percept_module:  # read and checked before anything is written; a resume needs the same file
+            from robo_asym.deploy.export import run_perception
+
+            self.perception = run_perception(cfg, ckpt.get("percept_module_sha256") if ckpt is not None else None)
+            self.perception_sha256 = file_sha256(cfg.percept_module)
         self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
         warm = read_init_actor(cfg, obs_spec) if ckpt is None and cfg.init_actor else None
         encoder = read_init_encoder(cfg, obs_spec) if ckpt is None and cfg.init_encoder else None
@@ -386,6 +404,7 @@ class Trainer:
                 "config": cfg.to_dict(), "seed": cfg.seed, "version": robo_asym.__version__,
                 "schema": SCHEMA_VERSION, "revision": git_revision(), "machine": machine_info(),
                 "device": str(self.device), "obs_spec": obs_spec.to_dict(),
+                **({"percept_module_sha256": self.perception_sha256} if self.perception is not None else {}),
             })
         self.logger = make_logger(self.run_dir)
         self.progress = ProgressLine(cfg.total_steps, every_steps=cfg.log_every) if progress else None
@@ -396,6 +415,8 @@ class Trainer:
         if cfg.collector == "local":
             if ray_address is not None:
                 raise ValueError("--ray-address needs --collector ray")
+            if self.perception is not None:
+                return ModulePerceptPool(cfg.env, cfg.num_envs, self.seeds["envs"], self.perception)
             return EnvPool(cfg.env, cfg.num_envs, self.seeds["envs"])
         from robo_asym.distributed.collector import RayCollector
 
@@ -424,6 +445,7 @@ class Trainer:
             "has_replay": self.cfg.save_replay,
             "replay_file": self._replay_file,
             "evals": self.evals,
+            **({"percept_module_sha256": self.perception_sha256} if self.perception is not None else {}),
         }
 
     def save(self, name: str = "latest.pt", *, with_replay: bool = True) -> Path:
@@ -488,7 +510,7 @@ class Trainer:
 
     def evaluate(self) -> dict[str, Any]:
         """Success and final distance on each of ``eval_splits``, in the training world otherwise."""
-        out = evaluate_splits(self.agent, self.cfg)
+        out = evaluate_splits(self.agent, self.cfg, self.perception)
         self.evals.append({"env_steps": self.env_steps, **out})
         return out
 
@@ -501,11 +523,14 @@ class Trainer:
         with RolloutRecorder(path, application_id="robo_asym_train") as rec:
             rec.set_source(run=self.run_dir.name, weights=self.cfg.eval_weights, split=self.cfg.env.split_name,
                            env_steps=str(self.env_steps))
-            # the camera image too, unless the actor reads percept (which a pixel env does not give)
-            mode = "percept" if self.cfg.obs_mode == "percept" else "pixels"
-            evaluate(AgentPolicy(self.agent, self.cfg.eval_weights), self.cfg.env.replace(obs_mode=mode),
-                     episodes=1, seed=20_000_000 + self.episodes, recorder=rec, record_episodes=1,
-                     q_fn=self.agent.critic_value)
+            # the camera image too, unless the actor reads the simulator's percept (which a pixel env does not
+            # give); on a perception module's estimates it is the image the module read
+            policy, env = eval_setup(self.agent, self.cfg, self.cfg.env.randomization, perception=self.perception)
+            mode = "percept" if self.cfg.obs_mode == "percept" and self.perception is None else "pixels"
+            # the recorded steps hold no percept, so a critic that reads it is not replayed over them
+            q_fn = self.agent.critic_value if self.perception is None or self.cfg.agent.critic == "state" else None
+            evaluate(policy, env.replace(obs_mode=mode), episodes=1, seed=20_000_000 + self.episodes,
+                     recorder=rec, record_episodes=1, q_fn=q_fn)
         return path
 
     def _log(self, t_start: float, steps_start: int, extra: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -1,0 +1,155 @@
+"""A controller trained on a frozen perception module's estimates (TrainConfig.percept_module): the envs render
+the camera, the module reads it, and the percept actor learns, is evaluated and is exported with that reading."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from eval_scripts import load_eval_script
+
+import robo_asym
+from robo_asym import specs
+from robo_asym.config import load_preset
+from robo_asym.deploy import Policy
+from robo_asym.deploy.export import export_policy, load_agent, load_perception
+from robo_asym.evaluation import AgentPolicy
+from robo_asym.evaluation.cli import eval_main
+from robo_asym.io import file_sha256
+from robo_asym.train.collect import EnvPool, ModulePerceptPool
+from robo_asym.train.loop import Trainer
+
+SIZE = 32
+
+
+@pytest.fixture(scope="module")
+def module_file(tmp_path_factory):
+    """A few-update probe with the gripper read-out (push, 32 px): a poor reader, far from the true block."""
+    out = tmp_path_factory.mktemp("module")
+    load_eval_script("perception_probe").main([
+        "--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6", "--updates", "3",
+        "--batch", "4", "--test-splits", "train", "--torch-threads", "1", "--encoder-channels", "8",
+        "--feature-dim", "16", "--readout", "mlp+gripper", "--json", str(out / "probe.json"),
+        "--save-encoder", str(out / "encoder.pt")])
+    return out / "encoder.pt"
+
+
+def _config(module_file, env=None, **change):
+    """A seconds-long percept push run on ``module_file``'s estimates (``env``: EnvConfig fields to change)."""
+    cfg = load_preset("debug")
+    world = {"task": "push", "obs_mode": "percept", "image_size": SIZE, **(env or {})}
+    run = {"total_steps": 100, "warmup_steps": 50, "eval_every": 100, "eval_episodes": 1, "torch_threads": 1, **change}
+    return dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, actor="recurrent-percept"),
+                               env=cfg.env.replace(**world), percept_module=str(module_file), **run)
+
+
+@pytest.fixture(scope="module")
+def run(module_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "run"
+    Trainer(_config(module_file), out, progress=False).run()
+    return out
+
+
+def test_the_actors_percept_is_the_modules_reading_of_the_rendered_image(module_file):
+    module = load_perception(module_file)
+    cfg = _config(module_file)
+    pool, pixels, truth = (ModulePerceptPool(cfg.env, 1, 3, module), EnvPool(cfg.env.replace(obs_mode="pixels"), 1, 3),
+                           EnvPool(cfg.env, 1, 3))
+    try:
+        assert specs.IMAGE not in pool.obs_spec.shapes() and specs.PERCEPT in pool.obs_spec.shapes()
+        obs, seen, true = pool.reset()[0], pixels.reset()[0], truth.reset()[0]
+        action = np.full((1, 4), 0.5, np.float32)
+        for _ in range(2):
+            grip = seen[specs.PROPRIO][:, slice(*specs.PROPRIO_LAYOUT["grip_pos"])]
+            np.testing.assert_array_equal(obs[specs.PERCEPT], module.estimate(seen[specs.IMAGE], grip))
+            # the simulator's percept (the block where it is) is not what the actor gets
+            assert np.abs(obs[specs.PERCEPT] - true[specs.PERCEPT]).max() > 1e-3
+            np.testing.assert_array_equal(obs[specs.STATE], true[specs.STATE])  # the critic's state stays true
+            obs, seen, true = pool.step(action)[0], pixels.step(action)[0], truth.step(action)[0]
+    finally:
+        for p in (pool, pixels, truth):
+            p.close()
+
+
+def test_a_module_run_is_evaluated_and_exported_as_the_composed_pixel_policy(run, module_file, tmp_path):
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["config"]["percept_module"] == str(module_file)
+    assert saved["percept_module_sha256"] == file_sha256(module_file)
+    assert saved["obs_spec"]["image_shape"] is None and saved["obs_spec"]["percept_dim"] == 3  # no image replayed
+    exported = export_policy(run, tmp_path / "policy.pt")
+    meta = Policy.load(exported).meta
+    assert meta.actor == "modular" and meta.env["obs_mode"] == "pixels"
+    # robo-asym eval of the run acts as the exported pixel policy does: on the module's reading of each frame
+    assert eval_main([str(run), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "eval")]) == 0
+    from robo_asym.evaluation.cli import _policy, build_parser, validate
+
+    args = build_parser().parse_args([str(run), "--splits", "train", "--out", str(tmp_path / "x")])
+    (entry,) = validate(args).entries
+    agent, cfg, _ = load_agent(run)
+    deployed, evaluated, perfect = Policy.load(exported), _policy(entry), AgentPolicy(agent, cfg.eval_weights)
+    pixels, truth = robo_asym.make(entry.env), robo_asym.make(cfg.env)
+    try:
+        (obs, _), (true, _) = pixels.reset(seed=5), truth.reset(seed=5)
+        evaluated.reset(1)
+        perfect.reset(1)
+        first = np.ones(1, bool)
+        for _ in range(4):
+            a = evaluated.act({k: v[None] for k, v in obs.items()}, first)[0]
+            b = deployed.act(obs[specs.IMAGE], obs[specs.PROPRIO], obs[specs.DESIRED_GOAL], color="rgb")
+            c = perfect.act({k: v[None] for k, v in true.items()}, first)[0]
+            np.testing.assert_allclose(a, b, atol=1e-5)
+            assert np.abs(a - c).max() > 1e-4  # not the same controller on the simulator's percept
+            first[:] = False
+            obs, true = pixels.step(a)[0], truth.step(a)[0]
+    finally:
+        pixels.close()
+        truth.close()
+
+
+def test_what_a_module_run_cannot_be_is_refused_before_anything_is_written(module_file, tmp_path):
+    for change, match in (({"env": {"percept_bias_cm": 2.0}}, "drop the synthetic ones"),
+                          ({"env": {"flicker": 0.5}}, "set flicker 0"),
+                          ({"collector": "ray"}, "use collector local"),
+                          ({"env": {"task": "peek_push"}}, "task 'peek_push' has a percept of 6")):
+        with pytest.raises(ValueError, match=match):
+            _config(module_file, **change)
+    with pytest.raises(ValueError, match="actor 'recurrent' reads none; use actor recurrent-percept"):
+        dataclasses.replace(load_preset("debug"), percept_module=str(module_file))
+    with pytest.raises(ValueError, match="image_size 48 vs 32"):
+        Trainer(_config(module_file, env={"image_size": 48}), tmp_path / "wide", progress=False)
+    with pytest.raises(ValueError, match="no such file"):
+        Trainer(_config(tmp_path / "nowhere.pt"), tmp_path / "nowhere", progress=False)
+    assert not (tmp_path / "wide").exists() and not (tmp_path / "nowhere").exists()
+
+
+def test_a_changed_module_file_is_refused_by_resume_eval_and_export(module_file, tmp_path):
+    import shutil
+
+    import torch
+
+    mine = tmp_path / "module.pt"
+    shutil.copy(module_file, mine)
+    out = tmp_path / "run"
+    Trainer(_config(mine, eval_every=0), out, progress=False).run()
+    saved = torch.load(mine, weights_only=True)
+    saved["readout"]["mean"] = [m + 0.01 for m in saved["readout"]["mean"]]
+    torch.save(saved, mine)
+    with pytest.raises(ValueError, match="not the file this run trained with"):
+        export_policy(out, tmp_path / "policy.pt")
+    with pytest.raises(ValueError, match="not the file this run trained with"):
+        Trainer(None, out, resume=True, total_steps=200, progress=False)
+    assert eval_main([str(out), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "ev")]) != 0
+    assert not (tmp_path / "policy.pt").exists() and not (tmp_path / "ev").exists()
+
+
+def test_a_module_run_ships_composed_with_its_module_and_a_card_that_says_how_it_trained(run, module_file, tmp_path):
+    ship = load_eval_script("ship_policy")
+    card = ship.main([str(run), "--name", "looped", "--episodes", "1", "--splits", "train", "--out-dir",
+                      str(tmp_path)])
+    assert Policy.load(tmp_path / "looped.pt").meta.actor == "modular"
+    assert card["perception"]["file"] == str(module_file) and card["config"]["percept_module"] == str(module_file)
+    text = (tmp_path / "looped.md").read_text()
+    assert "on this module's own estimates" in text and "offset of" not in text and "--perception" not in text
+    with pytest.raises(SystemExit, match="drop --perception"):
+        ship.main([str(run), "--name", "other", "--out-dir", str(tmp_path), "--perception", str(module_file)])
+    assert not (tmp_path / "other.pt").exists()
