@@ -80,9 +80,11 @@ def main(argv: list[str] | None = None) -> dict:
     weights = args.weights or cfg.eval_weights
     trained = {k: getattr(cfg.env, k) for k in ("percept_bias_cm", "percept_noise_cm")}
     rows = []
+    how = (f"trained on the estimates of the perception module {cfg.percept_module} (these rows replace them "
+           "with the simulator's block plus synthetic errors)" if cfg.percept_module else
+           f"trained with bias {trained['percept_bias_cm']:g} cm, noise {trained['percept_noise_cm']:g} cm")
     print(f"{args.run}: {args.episodes} episodes per row, split {args.split}, env seeds {args.seed}-"
-          f"{args.seed + args.episodes - 1}, {weights} actor; trained with bias "
-          f"{trained['percept_bias_cm']:g} cm, noise {trained['percept_noise_cm']:g} cm")
+          f"{args.seed + args.episodes - 1}, {weights} actor; {how}")
     print(f"{'bias (cm)':>9}  {'noise (cm)':>10}  {'success [95% CI]':<22}  final distance (m)")
     for bias, noise in rows_spec:
         env = cfg.env.replace(randomization=args.split, percept_bias_cm=bias, percept_noise_cm=noise)

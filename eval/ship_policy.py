@@ -219,7 +219,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     run, out_dir = Path(args.run), Path(args.out_dir)
     ckpt = load_checkpoint(run / "checkpoints" / "final.pt")
-    out_dir.mkdir(parents=True, exist_ok=True)
     facts = _training_facts(run, ckpt)
     trained_on = facts["config"].get("percept_module")
     if trained_on and args.perception:
@@ -232,6 +231,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         facts["perception"] = module_facts(trained_on)
     if args.perception:  # read before anything is written: the new card may replace the one it reads
         facts["perception"] = module_facts(args.perception)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if args.perception:
         from robo_asym.deploy.export import compose_policy
 
         policy = compose_policy(args.perception, run / "checkpoints" / "final.pt", out_dir / f"{args.name}.pt")

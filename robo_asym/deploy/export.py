@@ -56,7 +56,6 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
         check_actor_weights(weights)
     agent, cfg, ckpt = load_agent(run_or_checkpoint)
     if cfg.percept_module:  # a controller trained on a module's estimates ships composed with that module
-        run_perception(cfg, ckpt.get("percept_module_sha256"))
         return compose_policy(cfg.percept_module, run_or_checkpoint, out, fmt, weights, crop)
     weights = weights or cfg.eval_weights
     module = agent.actor_for_export(weights)  # raises for the privileged state actor
@@ -130,7 +129,9 @@ class PerceptionModule:
 
     def estimate(self, images: Any, gripper: Any) -> Any:
         """The block's estimated world position, float32 ``(K, 3)``, from uint8 frames ``(K, H, W, 3)`` and
-        the gripper's world positions ``(K, 3)``: the computation of :meth:`ModularPixelActor.estimate`."""
+        the gripper's world positions ``(K, 3)``: the computation of :meth:`ModularPixelActor.estimate`, which
+        reads the gripper's position back from the normalised proprio (the same to rounding within the
+        normaliser's clip of +-5 sigma, tens of cm around the gripper's positions in training)."""
         import numpy as np
 
         with torch.inference_mode():
@@ -303,6 +304,9 @@ def run_perception(cfg: Any, trained_sha256: str | None = None) -> PerceptionMod
 
     path = cfg.percept_module
     parts = load_perception(path)
+    if trained_sha256 == "":
+        raise ValueError(f"this run names percept_module {path} but records no hash of the file it trained with; "
+                         "its checkpoint is damaged or was edited")
     if trained_sha256 is not None and file_sha256(path) != trained_sha256:
         raise ValueError(f"percept_module {path} is not the file this run trained with (its SHA-256 changed); "
                          "put the original back at that path")
@@ -346,6 +350,11 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
     if parts.task != cfg.task:
         raise ValueError(f"{perception} reads {parts.task!r} frames but the controller {controller} is for "
                          f"{cfg.task!r}")
+    if cfg.percept_module:  # a controller trained on one module's estimates goes with that module only
+        if Path(perception).resolve() != Path(cfg.percept_module).resolve():
+            raise ValueError(f"{controller} trained on the estimates of {cfg.percept_module} (--percept-module), "
+                             f"not {perception}; export it without --perception to compose it with its module")
+        run_perception(cfg, ckpt.get("percept_module_sha256", ""))
     percept_dim = agent.obs_spec.percept_dim
     if percept_dim != 3:
         raise ValueError(f"{controller}: its percept has {percept_dim} values; a perception module estimates the "

@@ -295,7 +295,7 @@ def _run_perception(cfg: Any, ckpt: dict[str, Any]) -> Any:
         return None
     from robo_asym.deploy.export import run_perception
 
-    return run_perception(cfg, ckpt.get("percept_module_sha256"))
+    return run_perception(cfg, ckpt.get("percept_module_sha256", ""))
 
 
 def _agent_policy(agent: Any, weights: str, perception: Any):
@@ -417,8 +417,10 @@ def _run_one(entry: _Entry, env: EnvConfig, plan: EvalPlan, recorder=None, recor
     from robo_asym.evaluation.core import evaluate, summarise
 
     q_fn = entry.agent.critic_value if entry.agent is not None else None
-    if entry.perception is not None and entry.agent.cfg.critic != "state":
-        q_fn = None  # the env's steps hold the image, not the module's estimate a history critic reads
+    if entry.perception is not None:  # the recorded steps hold the image: the module reads them again
+        from robo_asym.evaluation.core import module_q_fn
+
+        q_fn = module_q_fn(q_fn, entry.perception)
     if ray_eval is not None:
         rows = ray_eval.episodes(entry.name, entry.target, entry.expert, env, plan.episodes, plan.seed)
     elif plan.num_envs <= 1:

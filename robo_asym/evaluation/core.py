@@ -88,6 +88,18 @@ class ModulePerceptPolicy:
         return self.policy.act(self.module.with_percept(obs), first)
 
 
+def module_q_fn(critic_value: Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray],
+                module: Any) -> Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray]:
+    """``critic_value`` (an :func:`evaluate` ``q_fn``) over a recorded episode of pixel observations
+    (key -> ``(1, T+1, ...)``), with ``module``'s estimate at every step as the ``percept`` its actor read."""
+
+    def q_fn(obs_seq: Mapping[str, np.ndarray], actions: np.ndarray) -> np.ndarray:
+        seq = module.with_percept({k: v[0] for k, v in obs_seq.items()})
+        return critic_value({k: v[None] for k, v in seq.items()}, actions)
+
+    return q_fn
+
+
 class ExpertPolicy:
     """Scripted experts (one per parallel episode) behind the same interface."""
 

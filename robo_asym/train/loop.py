@@ -56,7 +56,7 @@ from robo_asym.algorithms.td3 import AsymmetricAgent, NonFiniteLossError
 from robo_asym.config import TrainConfig
 from robo_asym.envs.tasks import get_task
 from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
-from robo_asym.evaluation.core import RATE_EVENTS, ModulePerceptPolicy
+from robo_asym.evaluation.core import RATE_EVENTS, ModulePerceptPolicy, module_q_fn
 from robo_asym.io import atomic_write_json, atomic_write_text, file_sha256, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
 from robo_asym.malloc import keep_freed_memory
@@ -366,7 +366,11 @@ class Trainer:
         if cfg.percept_module:  # read and checked before anything is written; a resume needs the same file
             from robo_asym.deploy.export import run_perception
 
-            self.perception = run_perception(cfg, ckpt.get("percept_module_sha256") if ckpt is not None else None)
+            if ckpt is None:  # the run keeps the absolute path, so it resumes and evaluates from any folder
+                cfg = dataclasses.replace(cfg, percept_module=str(Path(cfg.percept_module).resolve()))
+                self.cfg = cfg
+            self.perception = run_perception(cfg, ckpt.get("percept_module_sha256", "") if ckpt is not None
+                                             else None)
             self.perception_sha256 = file_sha256(cfg.percept_module)
         self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
         warm = read_init_actor(cfg, obs_spec) if ckpt is None and cfg.init_actor else None
@@ -527,8 +531,9 @@ class Trainer:
             # give); on a perception module's estimates it is the image the module read
             policy, env = eval_setup(self.agent, self.cfg, self.cfg.env.randomization, perception=self.perception)
             mode = "percept" if self.cfg.obs_mode == "percept" and self.perception is None else "pixels"
-            # the recorded steps hold no percept, so a critic that reads it is not replayed over them
-            q_fn = self.agent.critic_value if self.perception is None or self.cfg.agent.critic == "state" else None
+            q_fn = self.agent.critic_value
+            if self.perception is not None:  # the recorded steps hold the image: the module reads them again
+                q_fn = module_q_fn(q_fn, self.perception)
             evaluate(policy, env.replace(obs_mode=mode), episodes=1, seed=20_000_000 + self.episodes,
                      recorder=rec, record_episodes=1, q_fn=q_fn)
         return path

@@ -12,7 +12,7 @@ import robo_asym
 from robo_asym import specs
 from robo_asym.config import load_preset
 from robo_asym.deploy import Policy
-from robo_asym.deploy.export import export_policy, load_agent, load_perception
+from robo_asym.deploy.export import compose_policy, export_policy, load_agent, load_perception
 from robo_asym.evaluation import AgentPolicy
 from robo_asym.evaluation.cli import eval_main
 from robo_asym.io import file_sha256
@@ -44,10 +44,17 @@ def _config(module_file, env=None, **change):
 
 
 @pytest.fixture(scope="module")
-def run(module_file, tmp_path_factory):
+def trained(module_file, tmp_path_factory):
+    """A run on the module's estimates, recording an episode to rerun each training episode: (run dir, trainer)."""
     out = tmp_path_factory.mktemp("run") / "run"
-    Trainer(_config(module_file), out, progress=False).run()
-    return out
+    trainer = Trainer(_config(module_file, rerun_every=1), out, progress=False)
+    trainer.run()
+    return out, trainer
+
+
+@pytest.fixture(scope="module")
+def run(trained):
+    return trained[0]
 
 
 def test_the_actors_percept_is_the_modules_reading_of_the_rendered_image(module_file):
@@ -71,6 +78,23 @@ def test_the_actors_percept_is_the_modules_reading_of_the_rendered_image(module_
             p.close()
 
 
+def test_a_module_run_learns_evaluates_and_records_on_the_modules_estimates(trained, module_file):
+    from robo_asym.evaluation.core import ModulePerceptPolicy
+    from robo_asym.train.loop import eval_setup
+
+    out, trainer = trained
+    replay = trainer.replay.state_dict()
+    percept, block = replay[f"obs.{specs.PERCEPT}"], replay[f"obs.{specs.ACHIEVED_GOAL}"]  # push: the block
+    assert len(percept) == 2 and f"obs.{specs.IMAGE}" not in replay
+    # what the actor learnt from is the module's (poor) reading, not the block where it was
+    assert np.linalg.norm(percept - block, axis=-1).mean() > 0.02
+    policy, env = eval_setup(trainer.agent, trainer.cfg, "val", perception=trainer.perception)
+    assert isinstance(policy, ModulePerceptPolicy) and env.obs_mode == "pixels" and env.split_name == "val"
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert any("eval/train/success_rate" in r for r in rows)
+    assert len(list((out / "recordings").glob("*.rrd"))) == 2  # with the critic's values over the module's reading
+
+
 def test_a_module_run_is_evaluated_and_exported_as_the_composed_pixel_policy(run, module_file, tmp_path):
     saved = json.loads((run / "config.json").read_text())
     assert saved["config"]["percept_module"] == str(module_file)
@@ -80,7 +104,9 @@ def test_a_module_run_is_evaluated_and_exported_as_the_composed_pixel_policy(run
     meta = Policy.load(exported).meta
     assert meta.actor == "modular" and meta.env["obs_mode"] == "pixels"
     # robo-asym eval of the run acts as the exported pixel policy does: on the module's reading of each frame
-    assert eval_main([str(run), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "eval")]) == 0
+    assert eval_main([str(run), "--splits", "train", "--episodes", "2", "--num-envs", "2", "--rerun",
+                      str(tmp_path / "eval.rrd"), "--out", str(tmp_path / "eval")]) == 0
+    assert (tmp_path / "eval.rrd").stat().st_size > 0
     from robo_asym.evaluation.cli import _policy, build_parser, validate
 
     args = build_parser().parse_args([str(run), "--splits", "train", "--out", str(tmp_path / "x")])
@@ -122,7 +148,7 @@ def test_what_a_module_run_cannot_be_is_refused_before_anything_is_written(modul
     assert not (tmp_path / "wide").exists() and not (tmp_path / "nowhere").exists()
 
 
-def test_a_changed_module_file_is_refused_by_resume_eval_and_export(module_file, tmp_path):
+def test_a_changed_module_file_is_refused_by_resume_eval_and_export(module_file, tmp_path, capsys):
     import shutil
 
     import torch
@@ -138,7 +164,10 @@ def test_a_changed_module_file_is_refused_by_resume_eval_and_export(module_file,
         export_policy(out, tmp_path / "policy.pt")
     with pytest.raises(ValueError, match="not the file this run trained with"):
         Trainer(None, out, resume=True, total_steps=200, progress=False)
-    assert eval_main([str(out), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "ev")]) != 0
+    assert eval_main([str(out), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "ev")]) == 2
+    assert "not the file this run trained with" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="trained on the estimates of .* export it without --perception"):
+        compose_policy(module_file, out, tmp_path / "policy.pt")  # another module than the one it trained on
     assert not (tmp_path / "policy.pt").exists() and not (tmp_path / "ev").exists()
 
 
