@@ -126,6 +126,7 @@ class PerceptionModule:
     gripper_stats: tuple[torch.Tensor, torch.Tensor] | None
     task: str
     view: dict[str, Any]  # camera, camera_fovy, image_size: the world the module reads
+    sha256: str | None = None  # of the file it was loaded from (load_perception)
 
     def estimate(self, images: Any, gripper: Any) -> Any:
         """The block's estimated world position, float32 ``(K, 3)``, from uint8 frames ``(K, H, W, 3)`` and
@@ -290,24 +291,27 @@ def load_perception(path: str | Path) -> PerceptionModule:
     if not Path(path).is_file():
         raise ValueError(f"perception module {path}: no such file (an encoder file from eval/perception_probe.py "
                          "--save-encoder, or a composed policy from robo-asym export --perception)")
+    from robo_asym.io import file_sha256
+
     parts = perception_from_policy(path) if is_policy_file(path) else _perception_from_encoder_file(path)
     parts.encoder.requires_grad_(False).eval()
     parts.readout.requires_grad_(False).eval()
+    parts.sha256 = file_sha256(path)
     return parts
 
 
-def run_perception(cfg: Any, trained_sha256: str | None = None) -> PerceptionModule:
-    """A run's ``percept_module`` (TrainConfig) loaded and checked: its task and view (camera, field of view,
-    image size) must be the run's, and, given ``trained_sha256`` (the hash the run recorded when it trained),
-    its file must be the one the run trained with. ValueError naming the difference otherwise."""
-    from robo_asym.io import file_sha256
-
+def run_perception(cfg: Any, trained_sha256: str | None = None,
+                   parts: PerceptionModule | None = None) -> PerceptionModule:
+    """A run's ``percept_module`` (TrainConfig) loaded (or ``parts``, already loaded from that file) and
+    checked: its task and view (camera, field of view, image size) must be the run's, and, given
+    ``trained_sha256`` (the hash the run recorded when it trained), its file must be the one the run trained
+    with. ValueError naming the difference otherwise."""
     path = cfg.percept_module
-    parts = load_perception(path)
+    parts = parts or load_perception(path)
     if trained_sha256 == "":
         raise ValueError(f"this run names percept_module {path} but records no hash of the file it trained with; "
                          "its checkpoint is damaged or was edited")
-    if trained_sha256 is not None and file_sha256(path) != trained_sha256:
+    if trained_sha256 is not None and parts.sha256 != trained_sha256:
         raise ValueError(f"percept_module {path} is not the file this run trained with (its SHA-256 changed); "
                          "put the original back at that path")
     if parts.task != cfg.task:
@@ -354,7 +358,7 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
         if Path(perception).resolve() != Path(cfg.percept_module).resolve():
             raise ValueError(f"{controller} trained on the estimates of {cfg.percept_module} (--percept-module), "
                              f"not {perception}; export it without --perception to compose it with its module")
-        run_perception(cfg, ckpt.get("percept_module_sha256", ""))
+        run_perception(cfg, ckpt.get("percept_module_sha256", ""), parts)
     percept_dim = agent.obs_spec.percept_dim
     if percept_dim != 3:
         raise ValueError(f"{controller}: its percept has {percept_dim} values; a perception module estimates the "

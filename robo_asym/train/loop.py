@@ -57,7 +57,7 @@ from robo_asym.config import TrainConfig
 from robo_asym.envs.tasks import get_task
 from robo_asym.evaluation import AgentPolicy, ExpertPolicy, evaluate
 from robo_asym.evaluation.core import RATE_EVENTS, ModulePerceptPolicy, module_q_fn
-from robo_asym.io import atomic_write_json, atomic_write_text, file_sha256, git_revision, machine_info
+from robo_asym.io import atomic_write_json, atomic_write_text, git_revision, machine_info
 from robo_asym.logging import ProgressLine, make_logger
 from robo_asym.malloc import keep_freed_memory
 from robo_asym.networks import native_bfloat16
@@ -362,7 +362,7 @@ class Trainer:
         self.cfg = cfg
         self.task = get_task(cfg.task)
         obs_spec = self.task.obs_spec_for_mode(cfg.obs_mode, cfg.env.image_size)
-        self.perception, self.perception_sha256 = None, None
+        self.perception = None
         if cfg.percept_module:  # read and checked before anything is written; a resume needs the same file
             from robo_asym.deploy.export import run_perception
 
@@ -371,7 +371,6 @@ class Trainer:
                 self.cfg = cfg
             self.perception = run_perception(cfg, ckpt.get("percept_module_sha256", "") if ckpt is not None
                                              else None)
-            self.perception_sha256 = file_sha256(cfg.percept_module)
         self.replay_bytes = check_replay_memory(cfg, obs_spec, self.task.max_episode_steps)
         warm = read_init_actor(cfg, obs_spec) if ckpt is None and cfg.init_actor else None
         encoder = read_init_encoder(cfg, obs_spec) if ckpt is None and cfg.init_encoder else None
@@ -408,7 +407,7 @@ class Trainer:
                 "config": cfg.to_dict(), "seed": cfg.seed, "version": robo_asym.__version__,
                 "schema": SCHEMA_VERSION, "revision": git_revision(), "machine": machine_info(),
                 "device": str(self.device), "obs_spec": obs_spec.to_dict(),
-                **({"percept_module_sha256": self.perception_sha256} if self.perception is not None else {}),
+                **({"percept_module_sha256": self.perception.sha256} if self.perception is not None else {}),
             })
         self.logger = make_logger(self.run_dir)
         self.progress = ProgressLine(cfg.total_steps, every_steps=cfg.log_every) if progress else None
@@ -449,7 +448,7 @@ class Trainer:
             "has_replay": self.cfg.save_replay,
             "replay_file": self._replay_file,
             "evals": self.evals,
-            **({"percept_module_sha256": self.perception_sha256} if self.perception is not None else {}),
+            **({"percept_module_sha256": self.perception.sha256} if self.perception is not None else {}),
         }
 
     def save(self, name: str = "latest.pt", *, with_replay: bool = True) -> Path:
