@@ -12,8 +12,10 @@
 ``--serial`` runs the trials in this process, seed by seed (the first seed of every configuration, then
 the second, ...), so that a sweep cut short still compares every configuration. Ctrl-C there is a
 trial's own: it finishes the episode in flight and checkpoints (exactly resumable with ``--save-replay``),
-and the sweep exits 130; ``--resume DIR --serial`` continues it. Under Ray a Ctrl-C stops the trials
-where they are, and they resume from their last scheduled checkpoint.
+and the sweep exits 130; ``--resume DIR --serial`` continues it. Under Ray the same holds: a Ctrl-C
+writes ``OUT/stop-requested``, every running trial (its own process, on any node that shares ``--out``)
+finishes its episode and checkpoints, trials not yet started wait, and the sweep exits 130; a second
+Ctrl-C stops at once, and the trials then resume from their last scheduled checkpoint.
 
 Layout of ``--out``: ``sweep_spec.json`` (the spec), ``runs/<trial>/`` (train run directories),
 ``tune/`` (Ray Tune's experiment state), ``sweep.md`` / ``sweep.json`` report and ``sweep.png``.
@@ -26,7 +28,9 @@ import itertools
 import json
 import os
 import re
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -37,6 +41,7 @@ from robo_asym.io import atomic_write, atomic_write_json, atomic_write_text, git
 
 SPEC_FILE = "sweep_spec.json"
 TUNE_NAME = "tune"
+STOP_FILE = "stop-requested"
 
 @dataclass(frozen=True)
 class Trial:
@@ -147,17 +152,22 @@ def validate(spec: SweepSpec) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- trials
-def run_trial(argv: list[str], run_dir: str) -> dict[str, Any]:
-    """One trial: a finished run is kept, an interrupted one resumed from its checkpoint, else started."""
+def run_trial(argv: list[str], run_dir: str, stop_file: str | None = None) -> dict[str, Any]:
+    """One trial: a finished run is kept, an interrupted one resumed from its checkpoint, else started.
+    Once ``stop_file`` exists (the sweep's Ctrl-C) an unfinished trial does not start, and a running one
+    stops at its next episode boundary with a checkpoint (``train --stop-file``)."""
     from robo_asym.train.cli import train_main
 
     d = Path(run_dir)
     summary = _summary(d)
     if summary is None or summary["final"].get("stopped_by") != "total_steps":
+        if stop_file is not None and Path(stop_file).exists():
+            raise TrialUnfinished(f"the sweep was interrupted before {d} started", interrupted=True)
+        stop = ["--stop-file", stop_file] if stop_file is not None else []
         if (d / "checkpoints" / "latest.pt").is_file():
-            code = train_main(["--resume", str(d), "--no-progress"])
+            code = train_main(["--resume", str(d), "--no-progress", *stop])
         else:
-            code = train_main([*argv, "--out", str(d), "--overwrite", "--no-progress"])
+            code = train_main([*argv, "--out", str(d), "--overwrite", "--no-progress", *stop])
         if code == 130:
             raise TrialUnfinished(f"train was interrupted in {d}", interrupted=True)
         if code != 0:
@@ -190,7 +200,9 @@ def _trainable(config: dict[str, Any]) -> None:
     from ray import tune
 
     trial = config["trial"]
-    tune.report(run_trial(trial["argv"], trial["run_dir"]))
+    # the stop file is found from the run directory (OUT/runs/<trial>), so that trials restored from a
+    # sweep started before it existed watch it too (Tuner.restore keeps the saved trial configs)
+    tune.report(run_trial(trial["argv"], trial["run_dir"], str(Path(trial["run_dir"]).parents[1] / STOP_FILE)))
 
 
 def _summary(run_dir: Path) -> dict[str, Any] | None:
@@ -211,7 +223,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
     # trials keep their worker's working directory (Tune would move them into its own); the spec's paths
     # are absolute (absolute_paths) and this variable reaches a joined cluster's workers (WORKER_ENV_KEYS)
     os.environ["RAY_CHDIR_TO_TRIAL_DIR"] = "0"
-    with ray_session(address):
+    with ray_session(address), _SweepStop(out / STOP_FILE):
         wrapped = tune.with_resources(_trainable, {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial})
         path = out / TUNE_NAME
         if resume and tune.Tuner.can_restore(str(path)):
@@ -228,6 +240,45 @@ def run_sweep(spec: SweepSpec, out: Path, *, address: str | None = None, resume:
         raise RuntimeError(f"{len(errors)} trial(s) failed (resume with robo-asym sweep --resume {out}): "
                            + "; ".join(errors))
     return _finished_or_interrupted(report, f"robo-asym sweep --resume {out}")
+
+
+class _SweepStop:
+    """A Ctrl-C on a Ray sweep's driver: the first writes the stop file that every trial watches
+    (:func:`run_trial`) and restores the previous handler, so that a second raises ``KeyboardInterrupt``
+    at once. Tune's own Ctrl-C handling (off while this is entered) would instead stop the trial actors
+    after a grace period of 10 s wherever their runs are, or let short ones finish. A stop file left by an
+    earlier sitting is removed on entry, and this one on exit."""
+
+    _TUNE_SIGINT = "TUNE_DISABLE_SIGINT_HANDLER"
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._previous: Any = None
+        self._tune_setting: str | None = None
+
+    def __enter__(self) -> _SweepStop:
+        self.path.unlink(missing_ok=True)
+        self._tune_setting = os.environ.get(self._TUNE_SIGINT)
+        os.environ[self._TUNE_SIGINT] = "1"
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.path.touch()
+        signal.signal(signal.SIGINT, self._previous if self._previous is not None else signal.default_int_handler)
+        # os.write, not print: a handler that prints while stderr is being written raises "reentrant call"
+        os.write(2, b"\nCtrl-C: every running trial stops at its next episode boundary with a checkpoint; "
+                    b"trials not started wait for --resume (Ctrl-C again to stop at once)\n")
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        if self._tune_setting is None:
+            os.environ.pop(self._TUNE_SIGINT, None)
+        else:
+            os.environ[self._TUNE_SIGINT] = self._tune_setting
+        self.path.unlink(missing_ok=True)
 
 
 def serial_order(spec: SweepSpec) -> list[Trial]:
@@ -430,6 +481,7 @@ def sweep_main(argv: Sequence[str]) -> int:
     argv = list(argv)
     train_args = argv[argv.index("--") + 1:] if "--" in argv else []
     own = argv[:argv.index("--")] if "--" in argv else argv
+    out: Path | None = None
     try:
         args = build_parser().parse_args(own)
         if args.report:
@@ -466,6 +518,10 @@ def sweep_main(argv: Sequence[str]) -> int:
             run_sweep(spec, out, address=args.ray_address, resume=resume)
     except SweepInterrupted as exc:
         print(f"robo-asym sweep: {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:  # a second Ctrl-C (Ray sweep) or one before the trials: the last checkpoints stay
+        print("robo-asym sweep: stopped at once" + (f"; resume with robo-asym sweep --resume {out}" if out else ""),
+              file=sys.stderr)
         return 130
     except (ValueError, ImportError, RuntimeError, ConnectionError) as exc:
         print(f"robo-asym sweep: error: {exc}", file=sys.stderr)

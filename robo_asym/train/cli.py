@@ -41,6 +41,7 @@ def _split_run_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--splits-file", default=None)
     p.add_argument("--ray-address", default=None)
+    p.add_argument("--stop-file", default=None)
     p.add_argument("-h", "--help", action="store_true")
     return p.parse_known_args(list(argv))
 
@@ -59,6 +60,8 @@ HEADER = (
     "                    stores their specs, so eval and --resume need no file\n"
     "  --ray-address A   with --collector ray: join this Ray cluster (auto or HOST:PORT); default: a\n"
     "                    local Ray for the run (--collector ray --num-envs K: K Ray actors collect)\n"
+    "  --stop-file PATH  stop at the first episode boundary after PATH exists, with a checkpoint, as\n"
+    "                    after a Ctrl-C (exit 130; also with --resume): a stop request from outside\n"
 )
 
 
@@ -276,7 +279,8 @@ def train_main(argv: Sequence[str]) -> int:
         if run.resume:
             trainer = Trainer(None, Path(run.resume), resume=True, total_steps=run.total_steps,
                               time_limit_minutes=run.time_limit_minutes, device=run.device,
-                              progress=not run.no_progress, ray_address=run.ray_address)
+                              progress=not run.no_progress, ray_address=run.ray_address,
+                              stop_file=run.stop_file)
         else:
             if not run.preset:
                 print(f"robo-asym train: no --preset given: the TrainConfig defaults (task {cfg.task}, "
@@ -287,7 +291,7 @@ def train_main(argv: Sequence[str]) -> int:
 
                 require_ray()
             trainer = Trainer(cfg, Path(run.out), overwrite=run.overwrite, progress=not run.no_progress,
-                              ray_address=run.ray_address)
+                              ray_address=run.ray_address, stop_file=run.stop_file)
     except (ValueError, ImportError) as exc:  # ImportError: an optional extra (ray) is missing
         print(f"robo-asym train: error: {exc}", file=sys.stderr)
         return 2

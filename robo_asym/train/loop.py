@@ -349,8 +349,9 @@ class Trainer:
     def __init__(self, cfg: TrainConfig | None, run_dir: str | Path, *, resume: bool = False,
                  overwrite: bool = False, progress: bool = True, total_steps: int | None = None,
                  time_limit_minutes: float | None = None, device: str | None = None,
-                 ray_address: str | None = None) -> None:
+                 ray_address: str | None = None, stop_file: str | Path | None = None) -> None:
         self.run_dir = Path(run_dir)
+        self.stop_file = Path(stop_file) if stop_file is not None else None
         self.latest_path = self.run_dir / "checkpoints" / "latest.pt"
         ckpt = load_checkpoint(self.latest_path) if resume else None
         if ckpt is not None:
@@ -561,7 +562,7 @@ class Trainer:
         clock = _Clock(self.env_steps, self.agent.num_updates, cfg.time_limit_minutes)
         schedule = _Schedule(self.env_steps, cfg)
         stopped_by = "total_steps"
-        stop = _StopRequest()
+        stop = _StopRequest(self.stop_file)
         try:
             while self.env_steps < cfg.total_steps:
                 if clock.expired():
@@ -777,20 +778,33 @@ class _StopRequest:
     """Ctrl-C during :meth:`Trainer.run`: the first SIGINT asks the loop to finish the episode in
     flight and write a checkpoint there (a consistent state, which resumes like any other); the
     second raises ``KeyboardInterrupt`` at once. Installed only in the main thread (the only one
-    that receives signals); the env workers ignore SIGINT (``collect.py``)."""
+    that receives signals); the env workers ignore SIGINT (``collect.py``).
 
-    def __init__(self) -> None:
-        self.requested = False
+    ``stop_file``: the same request from outside the process, for a run in a thread or on another
+    machine (a sweep's trials on Ray): once that path exists, the loop stops at the next episode
+    boundary as after a first Ctrl-C. Checked once per episode."""
+
+    def __init__(self, stop_file: Path | None = None) -> None:
+        self._signalled = False
+        self._stop_file = stop_file
         self._previous: Any = None
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._handle)
 
+    @property
+    def requested(self) -> bool:
+        if not self._signalled and self._stop_file is not None and self._stop_file.exists():
+            self._signalled = True
+            print(f"\n{self._stop_file} exists: stopping at this episode boundary with a checkpoint",
+                  file=sys.stderr, flush=True)
+        return self._signalled
+
     def _handle(self, signum: int, frame: Any) -> None:
-        if self.requested:
+        if self._signalled:
             raise KeyboardInterrupt
-        self.requested = True
-        print("\nCtrl-C: finishing this episode, then writing a checkpoint (Ctrl-C again to stop at once)",
-              file=sys.stderr, flush=True)
+        self._signalled = True
+        # os.write, not print: a handler that prints while stderr is being written raises "reentrant call"
+        os.write(2, b"\nCtrl-C: finishing this episode, then writing a checkpoint (Ctrl-C again to stop at once)\n")
 
     def restore(self) -> None:
         if self._previous is not None:

@@ -97,9 +97,14 @@ def test_a_sweep_resumes_after_ctrl_c_and_reports_across_seeds(head, tmp_path):
         time.sleep(0.2)
     assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C at the terminal: the whole process group
-    assert proc.wait(timeout=120) == 130  # interrupted, not a success
+    assert proc.wait(timeout=120) == 130, proc.stderr.read().decode()[-2000:]  # interrupted, not a success
+    assert "every running trial stops at its next episode boundary" in proc.stderr.read().decode()
+    # the trial actors are the cluster's processes, not the terminal's: the stop file reached them, and each
+    # checkpointed at its next episode boundary instead of running on to the end (Tune's own Ctrl-C lets
+    # them run for a grace period of 10 s, which finished both of these short trials on a fast machine)
     summaries = [out / "runs" / f"seed-{s}" / "summary.json" for s in (0, 1)]
-    assert not all(p.is_file() for p in summaries), "the sweep finished before it was interrupted"
+    assert not any(p.is_file() for p in summaries), "a trial finished after the Ctrl-C"
+    assert not (out / "stop-requested").exists()
 
     assert sweep_main(["--resume", str(out), "--ray-address", head]) == 0
     for s in summaries:
@@ -230,3 +235,12 @@ def test_import_robo_asym_does_not_import_ray():
             "print('ray' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.strip() == "False", out.stderr[-2000:]
+
+
+def test_a_trial_does_not_start_once_the_sweep_was_interrupted(tmp_path):
+    stop = tmp_path / "stop-requested"
+    stop.touch()
+    argv = ["--preset", "debug", "--total-steps", "2000", "--torch-threads", "1"]
+    with pytest.raises(TrialUnfinished, match="interrupted before") as err:
+        run_trial(argv, str(tmp_path / "trial"), str(stop))
+    assert err.value.interrupted and not (tmp_path / "trial").exists()

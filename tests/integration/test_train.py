@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from robo_asym.config import TrainConfig, load_preset
-from robo_asym.envs import EnvConfig
+from robo_asym.envs import EnvConfig, get_task
 from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint
 from robo_asym.train.cli import train_main
 from robo_asym.train.loop import Trainer, TrainingStopped, read_metrics
@@ -134,6 +134,29 @@ def test_second_ctrl_c_stops_at_once_and_keeps_the_last_checkpoint(tmp_path, mon
         tr.run()
     assert err.value.exit_code == 130 and "stopped at once" in str(err.value) and "is kept" in str(err.value)
     assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["env_steps"] == 200
+
+
+def test_a_stop_file_stops_a_run_in_a_thread_at_the_episode_boundary(tmp_path):
+    """``--stop-file``: the stop request of a run that receives no signals (a Ray Tune trial runs in a
+    thread of its actor): it checkpoints at the first episode boundary after the file appears."""
+    import threading
+
+    stop = tmp_path / "stop-requested"
+    stop.touch()
+    codes: list[int] = []
+    args = ["--preset", "debug", "--out", str(tmp_path / "run"), "--total-steps", "300", "--no-progress",
+            "--stop-file", str(stop)]
+    t = threading.Thread(target=lambda: codes.append(train_main(args)))
+    t.start()
+    t.join(timeout=300)
+    assert codes == [130]
+    cfg = load_preset("debug")
+    task_steps = cfg.num_envs * get_task(cfg.task).max_episode_steps  # one episode of every env
+    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["env_steps"] == task_steps
+    assert not (tmp_path / "run" / "summary.json").exists()
+    stop.unlink()  # the file gone, the resumed run (watching it again) finishes
+    assert train_main(["--resume", str(tmp_path / "run"), "--no-progress", "--stop-file", str(stop)]) == 0
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["final"]["stopped_by"] == "total_steps"
 
 
 @pytest.mark.slow
