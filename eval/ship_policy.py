@@ -158,9 +158,11 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
                   f"{module['driver']}-driven frames of {module['train_split']}")
         back = module.get("read_back_from")
         back = f", read back from the composed policy {back}" if back else ""
+        rel = (" relative to the gripper (whose known position is added back)"
+               if module.get("target") == "block-gripper" else "")
         how = (f"composed from a perception module and a controller. The module{back} is the actor's CNN "
                f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
-               f"trained by eval/perception_probe.py to regress the block's position on {module['frames']:,} "
+               f"trained by eval/perception_probe.py to regress the block's position{rel} on {module['frames']:,} "
                f"{frames} ({module['updates']:,} updates, seed "
                f"{module['seed']}, revision {module['revision']}; mean error {reads}). The controller is a "
                f"recurrent-percept actor trained with the asymmetric learner ({agent['critic']} critic, "

@@ -112,6 +112,9 @@ def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, ac
 MODULAR_ACTOR = "modular"
 #: The read-outs a perception module may have (eval/perception_probe.py's READOUTS).
 READOUT_KINDS = ("linear", "mlp", "mlp+gripper")
+#: What a module's read-out may regress (eval/perception_probe.py's TARGETS): the block's world position, or its
+#: offset from the gripper, to which the gripper's known position is added back.
+READOUT_TARGETS = ("block", "block-gripper")
 
 
 @dataclasses.dataclass
@@ -127,6 +130,7 @@ class PerceptionModule:
     task: str
     view: dict[str, Any]  # camera, camera_fovy, image_size: the world the module reads
     sha256: str | None = None  # of the file it was loaded from (load_perception)
+    relative: bool = False  # the read-out regresses the block's offset from the gripper (target "block-gripper")
 
     def estimate(self, images: Any, gripper: Any) -> Any:
         """The block's estimated world position, float32 ``(K, 3)``, from uint8 frames ``(K, H, W, 3)`` and
@@ -142,6 +146,8 @@ class PerceptionModule:
                 g = torch.as_tensor(np.asarray(gripper, dtype=np.float32))
                 x = torch.cat([x, (g - mean.float()) / std.float()], dim=-1)
             out = self.readout(x) * self.estimate_stats[1].float() + self.estimate_stats[0].float()
+            if self.relative:
+                out = out + torch.as_tensor(np.asarray(gripper, dtype=np.float32))
         return out.numpy().astype(np.float32)
 
     def with_percept(self, obs: dict[str, Any]) -> dict[str, Any]:
@@ -163,9 +169,9 @@ def _perception_from_encoder_file(perception: str | Path) -> PerceptionModule:
     if not isinstance(ro, dict):
         raise ValueError(f"{perception}: an encoder without its read-out; write it again with "
                          "eval/perception_probe.py --save-encoder (this version saves the read-out too)")
-    if ro.get("target") != "block":
-        raise ValueError(f"{perception}: its read-out regresses {ro.get('target')!r}; a controller needs the "
-                         "block's world position (train the probe with --target block)")
+    if ro.get("target") not in READOUT_TARGETS:
+        raise ValueError(f"{perception}: its read-out regresses {ro.get('target')!r}; valid: {list(READOUT_TARGETS)} "
+                         "(eval/perception_probe.py --target)")
     kind = ro.get("kind")
     if kind not in READOUT_KINDS:
         raise ValueError(f"{perception}: unknown read-out {kind!r}; valid: {list(READOUT_KINDS)}")
@@ -192,7 +198,7 @@ def _perception_from_encoder_file(perception: str | Path) -> PerceptionModule:
             "image_size": int(arch["image_shape"][0])}
     grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
     return PerceptionModule(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])), grip,
-                       meta.get("task"), view)
+                            meta.get("task"), view, relative=ro["target"] == "block-gripper")
 
 
 def _layers(sd: dict[str, torch.Tensor], prefix: str) -> list[torch.Tensor]:
@@ -274,8 +280,10 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
             readout.requires_grad_(False)
             env = meta.env or {}
             view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"), "image_size": s}
+            relative = bool(sd.get("actor.est_relative", torch.tensor(0.0)).item())  # absent before it existed
             return PerceptionModule(encoder.eval(), readout.eval(), uses_gripper, (stats[0], stats[1]),
-                               (stats[2], stats[3]) if uses_gripper else None, meta.task, view)
+                                    (stats[2], stats[3]) if uses_gripper else None, meta.task, view,
+                                    relative=relative)
         closest = diff if closest is None else min(closest, diff)
     said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
     raise ValueError(f"{path}: its perception weights could not be rebuilt into a module that reads images as the "
@@ -284,8 +292,8 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
 
 def load_perception(path: str | Path) -> PerceptionModule:
     """A perception module from an encoder file with its read-out (eval/perception_probe.py --save-encoder,
-    target "block") or from a composed policy file (:func:`perception_from_policy`), frozen, in eval mode;
-    ValueError naming the problem otherwise."""
+    target "block" or "block-gripper") or from a composed policy file (:func:`perception_from_policy`), frozen,
+    in eval mode; ValueError naming the problem otherwise."""
     from robo_asym.deploy.policy import is_policy_file
 
     if not Path(path).is_file():
@@ -330,8 +338,8 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
     (:class:`robo_asym.networks.actors.ModularPixelActor`).
 
     ``perception`` is an encoder file with its read-out (eval/perception_probe.py --save-encoder, target
-    "block"), or a composed policy file, whose module is reused with another controller (read back by
-    :func:`perception_from_policy`); ``controller`` a ``recurrent-percept`` run (or checkpoint) of the same
+    "block" or "block-gripper"), or a composed policy file, whose module is reused with another controller (read
+    back by :func:`perception_from_policy`); ``controller`` a ``recurrent-percept`` run (or checkpoint) of the same
     task and image size, ideally trained under percept errors like the module's (--percept-bias-cm,
     --percept-noise-cm). The policy is written as ``robo-asym export`` writes one, so ``robo-asym eval`` and
     ``robo_asym.Policy`` run it. Every mismatch is refused (ValueError naming it) before anything is written."""
@@ -375,7 +383,8 @@ def compose_policy(perception: str | Path, controller: str | Path, out: str | Pa
                                   parts.gripper_stats, copy.deepcopy(policy.proprio_norm),
                                   copy.deepcopy(policy.percept_norm), agent.obs_spec.goal_dim,
                                   agent.obs_spec.action_dim, core=cfg.agent.core,
-                                  rnn_hidden_dim=cfg.agent.rnn_hidden_dim, mlp_hidden=cfg.agent.mlp_hidden)
+                                  rnn_hidden_dim=cfg.agent.rnn_hidden_dim, mlp_hidden=cfg.agent.mlp_hidden,
+                                  estimate_relative=parts.relative)
     actor.core.load_state_dict(source.core.state_dict())
     actor.head.load_state_dict(source.head.state_dict())
     module = ExportedPixelActor(actor, copy.deepcopy(policy.proprio_norm), copy.deepcopy(policy.goal_norm))

@@ -430,14 +430,17 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
 
         z_t   = CNN(image_t)
         b_t   = R([z_t, gripper_t]) * sigma_b + mu_b          (the block's world position, estimated)
+                [+ gripper_t, for a module that regresses the block relative to the gripper]
         a_t   = the recurrent percept actor on [norm_p(b_t), proprio_t, g_t, a_{t-1}]
 
     The encoder and the read-out ``R`` come from a perception probe (eval/perception_probe.py --save-encoder,
     read-out "linear", "mlp" or "mlp+gripper"; the gripper's world position is recovered from the normalised
     proprio), the memory and head from a trained ``recurrent-percept`` run, whose percept normaliser
-    ``norm_p`` comes with them. It reads only the actor view (image, proprio, goal, previous action): the
-    estimate replaces the perfect percept, so what the controller was trained to tolerate (percept errors)
-    is what it meets. Built by :func:`robo_asym.deploy.export.compose_policy`.
+    ``norm_p`` comes with them. A module trained with ``--target block-gripper`` (``estimate_relative``)
+    reads the block's offset from the gripper, and the gripper's known position is added back. It reads only
+    the actor view (image, proprio, goal, previous action): the estimate replaces the perfect percept, so what
+    the controller was trained to tolerate (percept errors) is what it meets. Built by
+    :func:`robo_asym.deploy.export.compose_policy`.
     """
 
     def __init__(
@@ -454,6 +457,7 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
         core: CoreKind = "gru",
         rnn_hidden_dim: int = 128,
         mlp_hidden: Sequence[int] = (256, 256),
+        estimate_relative: bool = False,
     ) -> None:
         super().__init__()
         if readout_uses_gripper and gripper_stats is None:
@@ -465,6 +469,9 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
         grip = gripper_stats or (torch.zeros(3), torch.ones(3))
         self.register_buffer("grip_mean", grip[0].float().clone())
         self.register_buffer("grip_std", grip[1].float().clone())
+        self.estimate_relative = bool(estimate_relative)
+        # saved with the weights, so that a composed file's module is read back as it reads (perception_from_policy)
+        self.register_buffer("est_relative", torch.tensor(float(self.estimate_relative)))
         # the proprio's normalisation, to read the gripper's world position back (the first 3 values)
         self.register_buffer("proprio_mean", proprio_norm.mean_f32.clone())
         self.register_buffer("proprio_std", proprio_norm.std_f32.clone())
@@ -473,12 +480,13 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
 
     def estimate(self, z: Tensor, proprio: Tensor) -> Tensor:
         """The block's estimated world position ``(B, T, 3)`` from features ``z`` and normalised ``proprio``."""
-        x = z
-        if self.readout_uses_gripper:
-            # exact within the normaliser's clip (+-5 sigma of the controller's gripper positions, tens of cm)
-            gripper = proprio[..., _GRIP] * self.proprio_std[_GRIP] + self.proprio_mean[_GRIP]
-            x = torch.cat([z, (gripper - self.grip_mean) / self.grip_std], dim=-1)
-        return self.readout(x) * self.est_std + self.est_mean
+        if not (self.readout_uses_gripper or self.estimate_relative):
+            return self.readout(z) * self.est_std + self.est_mean
+        # exact within the normaliser's clip (+-5 sigma of the controller's gripper positions, tens of cm)
+        gripper = proprio[..., _GRIP] * self.proprio_std[_GRIP] + self.proprio_mean[_GRIP]
+        x = torch.cat([z, (gripper - self.grip_mean) / self.grip_std], dim=-1) if self.readout_uses_gripper else z
+        out = self.readout(x) * self.est_std + self.est_mean
+        return out + gripper if self.estimate_relative else out
 
     def forward(
         self,

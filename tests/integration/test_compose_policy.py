@@ -21,19 +21,28 @@ def _probe_module():
     return load_eval_script("perception_probe")
 
 
+def _probe(out, *extra):
+    """A few-update probe with the gripper read-out (push, 32 px), saved as ``out``/encoder.pt."""
+    _probe_module().main(["--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6",
+                          "--updates", "3", "--batch", "4", "--test-splits", "train", "--torch-threads", "1",
+                          "--encoder-channels", "8", "--feature-dim", "16", "--readout", "mlp+gripper",
+                          "--json", str(out / "probe.json"), "--save-encoder", str(out / "encoder.pt"), *extra])
+    return out / "encoder.pt"
+
+
 @pytest.fixture(scope="module")
 def parts(tmp_path_factory):
     """A few-update probe with the gripper read-out (push, 32 px) and a short percept push run."""
     out = tmp_path_factory.mktemp("compose")
-    _probe_module().main(["--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6",
-                          "--updates", "3", "--batch", "4", "--test-splits", "train", "--torch-threads", "1",
-                          "--encoder-channels", "8", "--feature-dim", "16", "--readout", "mlp+gripper",
-                          "--json", str(out / "probe.json"), "--save-encoder", str(out / "encoder.pt")])
-    return out / "encoder.pt", _percept_run(out / "controller", seed=0)
+    return _probe(out), _percept_run(out / "controller", seed=0)
 
 
-def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(parts, tmp_path):
+@pytest.mark.parametrize("target", ["block", "block-gripper"])
+def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(parts, target, tmp_path):
     encoder_file, controller = parts
+    relative = target == "block-gripper"  # the module reads the block's offset from the gripper
+    if relative:
+        encoder_file = _probe(tmp_path, "--target", target)
     path = compose_policy(encoder_file, controller, tmp_path / "policy.pt")
     policy = Policy.load(path)
     assert policy.meta.actor == "modular" and policy.meta.image_size == SIZE
@@ -68,7 +77,7 @@ def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(pa
             z = encoder(image.unsqueeze(1))
             grip = (proprio[:, :3] - torch.tensor(ro["grip_mean"])) / torch.tensor(ro["grip_std"])
             estimate = readout(torch.cat([z, grip.unsqueeze(1)], -1)) * torch.tensor(ro["std"])
-            estimate = estimate + torch.tensor(ro["mean"])
+            estimate = estimate + torch.tensor(ro["mean"]) + (proprio[:, :3].unsqueeze(1) if relative else 0)
             want = actor(pol.percept_norm(estimate), pol.proprio_norm(proprio).unsqueeze(1),
                          pol.goal_norm(goal).unsqueeze(1), prev.unsqueeze(1), hidden_b, first.unsqueeze(1))
             got, hidden_a = module(image, proprio, goal, prev, hidden_a, first)
@@ -77,6 +86,10 @@ def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(pa
     action = policy.act(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), np.zeros(10, np.float32),
                         np.zeros(3, np.float32))
     assert action.shape == (4,) and np.isfinite(action).all()
+    # read back from the policy file, the module still adds the gripper back (or does not)
+    assert perception_from_policy(path).relative is relative
+    torch.testing.assert_close(_act(compose_policy(path, controller, tmp_path / "again.pt")), _act(path),
+                               rtol=0, atol=1e-6)
 
 
 def test_the_composed_policy_sees_through_the_camera_its_module_was_trained_on(parts, tmp_path):
@@ -111,8 +124,8 @@ def test_what_cannot_be_composed_is_refused_before_anything_is_written(parts, tm
 
     with pytest.raises(ValueError, match="without its read-out"):
         compose_policy(variant("bare.pt", lambda d: d.pop("readout")), controller, out)
-    with pytest.raises(ValueError, match="regresses 'block-gripper'.*--target block"):
-        compose_policy(variant("rel.pt", lambda d: d["readout"].update(target="block-gripper")), controller, out)
+    with pytest.raises(ValueError, match="regresses 'gripper'; valid: \\['block', 'block-gripper'\\]"):
+        compose_policy(variant("rel.pt", lambda d: d["readout"].update(target="gripper")), controller, out)
     with pytest.raises(ValueError, match="unknown read-out 'cnn'; valid: \\['linear', 'mlp', 'mlp\\+gripper'\\]"):
         compose_policy(variant("kind.pt", lambda d: d["readout"].update(kind="cnn")), controller, out)
     with pytest.raises(ValueError, match="damaged read-out .*missing \\['grip_std'\\]"):
