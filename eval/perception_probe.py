@@ -46,7 +46,8 @@ Targets: "block" is the block's world position; "block-gripper" is the block rel
 gripper, which the image shows directly (both are in it) and which a policy can turn into the world
 position with its proprioception. A camera that moves changes where the block appears but not
 much how far it is from the gripper, so the two targets separate "cannot find the block" from
-"cannot place the image in the world".
+"cannot place the image in the world". Either target's module composes into a policy: for "block-gripper"
+the policy adds the gripper's known position back to the read-out's offset.
 
 Frames: each episode is reset (a new domain sample and block/goal layout), then driven by random
 actions; frames are taken at steps 0, 5 and 10, so the gripper is in several places and sometimes
