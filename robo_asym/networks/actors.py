@@ -482,7 +482,8 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
         """The block's estimated world position ``(B, T, 3)`` from features ``z`` and normalised ``proprio``."""
         if not (self.readout_uses_gripper or self.estimate_relative):
             return self.readout(z) * self.est_std + self.est_mean
-        # exact within the normaliser's clip (+-5 sigma of the controller's gripper positions, tens of cm)
+        # exact within the normaliser's clip (+-5 sigma of the controller's gripper positions, tens of cm); a
+        # relative module's estimate takes any clipping error one for one
         gripper = proprio[..., _GRIP] * self.proprio_std[_GRIP] + self.proprio_mean[_GRIP]
         x = torch.cat([z, (gripper - self.grip_mean) / self.grip_std], dim=-1) if self.readout_uses_gripper else z
         out = self.readout(x) * self.est_std + self.est_mean

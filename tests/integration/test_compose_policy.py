@@ -86,6 +86,16 @@ def test_the_composed_policy_is_the_controller_acting_on_the_modules_estimate(pa
     action = policy.act(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), np.zeros(10, np.float32),
                         np.zeros(3, np.float32))
     assert action.shape == (4,) and np.isfinite(action).all()
+    # the module as a controller trained on its estimates sees it (--percept-module): the same addition
+    from robo_asym.deploy.export import load_perception
+
+    module_parts = load_perception(encoder_file)
+    frames = rng.integers(0, 256, (5, SIZE, SIZE, 3), dtype=np.uint8)
+    grip = np.array([1.3, 0.75, 0.45], np.float32) + rng.normal(0, 0.1, (5, 3)).astype(np.float32)
+    offset = module_parts.estimate(frames, grip) - dataclasses.replace(module_parts, relative=False).estimate(
+        frames, grip)
+    assert module_parts.relative is relative
+    np.testing.assert_allclose(offset, grip if relative else 0 * grip, rtol=0, atol=1e-5)
     # read back from the policy file, the module still adds the gripper back (or does not)
     assert perception_from_policy(path).relative is relative
     torch.testing.assert_close(_act(compose_policy(path, controller, tmp_path / "again.pt")), _act(path),
