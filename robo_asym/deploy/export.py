@@ -141,13 +141,13 @@ class PerceptionModule:
 
         with torch.inference_mode():
             x = self.encoder(torch.as_tensor(np.ascontiguousarray(images)))
+            g = torch.as_tensor(np.asarray(gripper, dtype=np.float32))
             if self.uses_gripper:
                 mean, std = self.gripper_stats
-                g = torch.as_tensor(np.asarray(gripper, dtype=np.float32))
                 x = torch.cat([x, (g - mean.float()) / std.float()], dim=-1)
             out = self.readout(x) * self.estimate_stats[1].float() + self.estimate_stats[0].float()
             if self.relative:
-                out = out + torch.as_tensor(np.asarray(gripper, dtype=np.float32))
+                out = out + g
         return out.numpy().astype(np.float32)
 
     def with_percept(self, obs: dict[str, Any]) -> dict[str, Any]:
