@@ -88,7 +88,7 @@ from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_
 from robo_asym.networks import init_weights_
 from robo_asym.networks.encoders import ConvEncoder, mlp, random_conv
 from robo_asym.randomisation import get_split
-from robo_asym.specs import PROPRIO_LAYOUT, block_position
+from robo_asym.specs import IMAGE_KINDS, PROPRIO_LAYOUT, block_position
 
 AUGMENTS = ("shift", "shift+conv", "none")
 TARGETS = ("block", "block-gripper")
@@ -106,6 +106,7 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
     if cache is not None:
         # the split's spec is in the key: an edited splits file never reads stale frames
         fov = "" if env.camera_fovy is None else f"-fovy{env.camera_fovy:g}"
+        fov += "" if env.image_kind == "rgb" else f"-{env.image_kind}"
         split = get_split(env.randomization)
         spec = hashlib.sha1(json.dumps(split.to_dict(), sort_keys=True).encode()).hexdigest()
         label = "".join(c if c.isalnum() or c in "-_" else "-" for c in split.name)  # "train+none:camera" too
@@ -379,6 +380,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="add the splits of a JSON file (e.g. eval/probe_splits.json: train-inner, train-outer-camera)")
     p.add_argument("--image-size", type=int, default=84)
     p.add_argument("--camera", default="front")
+    p.add_argument("--image-kind", default="rgb", choices=IMAGE_KINDS,
+                   help="what the camera measures: rgb, or depth (as train's --image-kind)")
     p.add_argument("--camera-fovy", type=float, default=None,
                    help="the camera's field of view in degrees, as train's --camera-fovy (default: the scene's)")
     p.add_argument("--seed", type=int, default=0)
@@ -423,7 +426,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.tests = [s.strip() for s in args.test_splits.split(",") if s.strip()]
     try:
         args.env = EnvConfig(task=args.task, randomization=args.train_split, image_size=args.image_size,
-                             camera=args.camera, camera_fovy=args.camera_fovy)
+                             camera=args.camera, camera_fovy=args.camera_fovy, image_kind=args.image_kind)
         for split in args.tests:
             args.env.replace(randomization=split)
     except ValueError as exc:
@@ -494,7 +497,8 @@ def main(argv: list[str] | None = None) -> dict:
         "encoder_head": args.encoder_head, "encoder_channels": args.encoder_channels, "feature_dim": args.feature_dim,
         "readout": args.readout,
         "image_size": args.image_size,
-        "camera": args.camera, "camera_fovy": args.camera_fovy, "driver": args.driver, "frames": args.frames,
+        "camera": args.camera, "camera_fovy": args.camera_fovy, "image_kind": args.image_kind, "driver": args.driver,
+        "frames": args.frames,
         "replay": None if args.replay is None else str(args.replay), "train_on": args.train_on,
         "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
@@ -509,6 +513,7 @@ def main(argv: list[str] | None = None) -> dict:
     tag += "" if args.readout == "linear" else f"_{args.readout.replace('+', '-')}"
     tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
     tag += "" if args.camera == "front" else f"_{args.camera}"
+    tag += "" if args.image_kind == "rgb" else f"_{args.image_kind}"
     tag += "" if args.driver == "random" or args.train_on == "replay" else f"_{args.driver}"
     tag += f"_replay-{Path(args.replay).stem}" if args.replay else ""
     tag += "_trained-on-replay" if args.train_on == "replay" else ""
@@ -518,7 +523,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.save_encoder:
         from robo_asym.networks.pretrained import encoder_payload
 
-        meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_size", "driver", "frames",
+        meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_kind", "image_size",
+                                       "driver", "frames",
                                        "replay", "train_on", "updates", "augment", "target", "encoder_head", "readout",
                                        "encoder_channels", "feature_dim", "collect_s", "train_s", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}

@@ -151,6 +151,8 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
     seen = module if module is not None else cfg["env"]  # a composed policy sees what its module was trained on
     fovy = seen.get("camera_fovy")
     view = f"{seen.get('camera', 'front')} camera" + (f" ({fovy:g} degree field of view)" if fovy else "")
+    if seen.get("image_kind", "rgb") == "depth":
+        view = f"{view}'s depth map (robo_asym.specs.encode_depth; Policy.act takes float metres)"
     if module is not None:
         err = {k: v for k, v in (module.get("error_cm") or {}).items() if " without " not in k}  # no ablation rows
         reads = ", ".join(f"{k} {v:.1f} cm" for k, v in err.items())

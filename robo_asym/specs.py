@@ -37,6 +37,57 @@ ACTOR_KEYS: tuple[str, ...] = (*DEPLOYABLE_ACTOR_KEYS, PERCEPT)
 PRIVILEGED_KEYS: tuple[str, ...] = (STATE, ACHIEVED_GOAL)
 ALL_KEYS: tuple[str, ...] = (IMAGE, PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL, STATE, PERCEPT)
 
+#: What the actor's camera measures (EnvConfig.image_kind): ``rgb`` colour, or ``depth`` (an RGB-D sensor's
+#: depth map, as a Fetch's head camera gives), encoded into the same uint8 (H, W, 3) image by :func:`encode_depth`
+#: so that every network, augmentation, replay and export handles both alike.
+IMAGE_KINDS: tuple[str, ...] = ("rgb", "depth")
+#: Depth readings beyond this many metres (and zero, negative or non-finite ones) count as missing, as on a real
+#: depth sensor: they become a hole (all three channels 0).
+DEPTH_MAX_M = 3.0
+#: Per camera, the (near, far) metres of the fine depth channel: the workspace as that camera sees it (the table,
+#: the block and the gripper), at 0.8 m / 255 = 3.1 mm per level.
+DEPTH_WINDOWS: dict[str, tuple[float, float]] = {
+    "front": (0.45, 1.25),
+    "side": (0.55, 1.35),
+    "wrist": (0.02, 0.82),
+}
+#: The coarse depth channel's (near, far) metres: the whole view, 11.7 mm per level.
+DEPTH_COARSE_M: tuple[float, float] = (0.02, DEPTH_MAX_M)
+
+
+def depth_window(camera: str) -> tuple[float, float]:
+    """The fine depth channel's (near, far) metres for ``camera``, or ValueError naming the valid cameras."""
+    if camera not in DEPTH_WINDOWS:
+        raise ValueError(f"no depth window for camera {camera!r}; valid: {sorted(DEPTH_WINDOWS)}")
+    return DEPTH_WINDOWS[camera]
+
+
+def encode_depth(depth_m: np.ndarray, window: tuple[float, float]) -> np.ndarray:
+    """A depth map in metres (H, W) -> the uint8 (H, W, 3) image a depth actor reads.
+
+    - channel 0: depth in the fine ``window`` (near, far), linear, clipped: 0 at near, 255 at far;
+    - channel 1: depth over :data:`DEPTH_COARSE_M`, linear, clipped;
+    - channel 2: 255 where the sensor measured a depth, 0 at a hole (missing, non-finite, <= 0 or beyond
+      :data:`DEPTH_MAX_M`), where channels 0 and 1 are 0 too.
+
+    The simulator and a real robot's loop (``robo_asym.Policy.act`` with a depth map) both encode through this
+    one function, so the policy reads the same numbers in both."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    if d.ndim != 2:
+        raise ValueError(f"a depth map must be (H, W) metres, got shape {d.shape}")
+    near, far = (float(v) for v in window)
+    if not 0.0 <= near < far:
+        raise ValueError(f"a depth window needs 0 <= near < far metres, got {window!r}")
+    valid = np.isfinite(d) & (d > 0.0) & (d <= DEPTH_MAX_M)
+    d = np.where(valid, d, 0.0)
+    out = np.empty((*d.shape, 3), dtype=np.uint8)
+    for c, (lo, hi) in enumerate(((near, far), DEPTH_COARSE_M)):
+        out[..., c] = np.rint(np.clip((d - lo) / (hi - lo), 0.0, 1.0) * 255.0)
+    out[..., 2] = 255
+    out[~valid] = 0
+    return out
+
+
 GOAL_DIM = 3
 ACTION_DIM = 4
 

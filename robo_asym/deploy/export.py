@@ -128,7 +128,7 @@ class PerceptionModule:
     estimate_stats: tuple[torch.Tensor, torch.Tensor]
     gripper_stats: tuple[torch.Tensor, torch.Tensor] | None
     task: str
-    view: dict[str, Any]  # camera, camera_fovy, image_size: the world the module reads
+    view: dict[str, Any]  # camera, camera_fovy, image_kind, image_size: the world the module reads
     sha256: str | None = None  # of the file it was loaded from (load_perception)
     relative: bool = False  # the read-out regresses the block's offset from the gripper (target "block-gripper")
 
@@ -195,7 +195,7 @@ def _perception_from_encoder_file(perception: str | Path) -> PerceptionModule:
     # The policy sees what the module was trained on: its camera, field of view and image size (a percept run
     # renders nothing, so the controller's own image settings never mattered).
     view = {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
-            "image_size": int(arch["image_shape"][0])}
+            "image_kind": meta.get("image_kind", "rgb"), "image_size": int(arch["image_shape"][0])}
     grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
     return PerceptionModule(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])), grip,
                             meta.get("task"), view, relative=ro["target"] == "block-gripper")
@@ -279,7 +279,8 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
             encoder.requires_grad_(False)
             readout.requires_grad_(False)
             env = meta.env or {}
-            view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"), "image_size": s}
+            view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"),
+                    "image_kind": env.get("image_kind", "rgb"), "image_size": s}
             relative = bool(sd.get("actor.est_relative", torch.tensor(0.0)).item())  # absent before it existed
             return PerceptionModule(encoder.eval(), readout.eval(), uses_gripper, (stats[0], stats[1]),
                                     (stats[2], stats[3]) if uses_gripper else None, meta.task, view,
@@ -324,11 +325,11 @@ def run_perception(cfg: Any, trained_sha256: str | None = None,
                          "put the original back at that path")
     if parts.task != cfg.task:
         raise ValueError(f"percept_module {path} reads {parts.task!r} frames, and this run is {cfg.task!r}")
-    mine = {"camera": cfg.env.camera, "camera_fovy": cfg.env.camera_fovy, "image_size": cfg.env.image_size}
+    mine = {k: getattr(cfg.env, k) for k in parts.view}
     differ = [f"{k} {mine[k]!r} vs {parts.view[k]!r}" for k in mine if mine[k] != parts.view[k]]
     if differ:
         raise ValueError(f"percept_module {path} reads another view than this run's env (run vs module): "
-                         f"{'; '.join(differ)}; set the run's --camera / --camera-fovy / --image-size")
+                         f"{'; '.join(differ)}; set the run's --camera / --camera-fovy / --image-kind / --image-size")
     return parts
 
 

@@ -15,6 +15,12 @@ Bad input raises ``ValueError`` naming it before the network runs: a frame of th
 dtype, proprio or goal with the wrong number of values, a non-numeric dtype, or NaN / inf anywhere
 in them. A non-finite action is never returned (``RuntimeError``): a NaN never reaches a robot.
 
+A policy trained on a depth camera (``image_kind`` "depth" in its training world, :attr:`Policy.image_kind`)
+takes the sensor's depth map instead: float (H, W) metres, holes as 0 or NaN, cropped the same way and
+resized with nearest-neighbour sampling (depth is never averaged across an object's edge), then encoded
+by ``robo_asym.specs.encode_depth`` with the camera's window, as the simulator encodes it. The encoded
+uint8 (S, S, 3) training image (what the simulator's env returns) is accepted as it is.
+
 ``proprio`` follows robo_asym.specs.PROPRIO_LAYOUT (gripper position, gripper velocity * dt,
 finger positions, finger velocities * dt), the goal is the 3-D target. Depends on torch, numpy and OpenCV only.
 """
@@ -147,13 +153,38 @@ class Policy:
         self._prev = torch.zeros(1, self.meta.action_dim)
         self._first = True
 
+    @property
+    def image_kind(self) -> str:
+        """What the policy's camera measured in training: "rgb", or "depth" (then :meth:`act` takes a depth map)."""
+        return (self.meta.env or {}).get("image_kind", "rgb")
+
+    def _preprocess_depth(self, image: np.ndarray) -> np.ndarray:
+        from robo_asym.specs import depth_window, encode_depth
+
+        s = self.meta.image_size
+        if image.dtype == np.uint8 and image.shape == (s, s, 3):
+            return np.ascontiguousarray(image)  # already encoded at the training size (the simulator's image)
+        if image.ndim != 2 or not np.issubdtype(image.dtype, np.floating):
+            raise ValueError(f"this policy reads a depth camera: give the depth map in metres, float (H, W) (holes "
+                             f"as 0 or NaN), or the encoded uint8 ({s}, {s}, 3) image; got {image.dtype} "
+                             f"{image.shape}")
+        x, y, w, h = self.crop_box(image.shape[1], image.shape[0])
+        depth = np.ascontiguousarray(image[y : y + h, x : x + w], dtype=np.float32)
+        if depth.shape != (s, s):
+            depth = cv2.resize(depth, (s, s), interpolation=cv2.INTER_NEAREST)
+        return encode_depth(depth, depth_window((self.meta.env or {}).get("camera", "front")))
+
     def preprocess(self, image: np.ndarray, color: str = "rgb") -> np.ndarray:
-        """Raw camera frame (H, W, 3) uint8 in RGB or BGR -> the training-time (S, S, 3) RGB image."""
+        """Raw camera frame (H, W, 3) uint8 in RGB or BGR -> the training-time (S, S, 3) RGB image; for a depth
+        policy, a depth map float (H, W) in metres -> the encoded (S, S, 3) depth image (``color`` unused)."""
         if color not in ("rgb", "bgr"):
             raise ValueError(f"color must be 'rgb' or 'bgr', got {color!r}")
         image = np.asarray(image)
+        if self.image_kind == "depth":
+            return self._preprocess_depth(image)
         if image.ndim != 3 or image.shape[2] != 3:
-            raise ValueError(f"image must be (H, W, 3) with 3 colour channels, got shape {image.shape}")
+            raise ValueError(f"image must be (H, W, 3) with 3 colour channels (this policy reads a colour camera), "
+                             f"got shape {image.shape}")
         if image.dtype != np.uint8:
             raise ValueError(f"image must be uint8, got {image.dtype}")
         x, y, w, h = self.crop_box(image.shape[1], image.shape[0])

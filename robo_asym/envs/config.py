@@ -42,6 +42,10 @@ class EnvConfig:
     """The actor camera's vertical field of view in degrees before randomisation (None: the scene's own,
     front 45, side 55). A narrower view frames the workspace tighter, so the block covers more pixels;
     the camera group's fovy offsets are added to it."""
+    image_kind: str = "rgb"
+    """What the actor's camera measures: rgb (colour), or depth (an RGB-D sensor's depth map, which
+    textures, colours and lights do not change; encoded as uint8 (H, W, 3) by
+    :func:`robo_asym.specs.encode_depth`, and the noise group's pixel noise becomes depth noise)."""
     randomization: str = "train"
     """Randomisation split (a registered name; library callers may also pass a Split or a dict spec)."""
     strength: float = 1.0
@@ -112,6 +116,10 @@ class EnvConfig:
 
         if self.camera not in CAMERAS:
             raise ValueError(f"unknown camera {self.camera!r}; valid: {sorted(CAMERAS)}")
+        from robo_asym.specs import IMAGE_KINDS
+
+        if self.image_kind not in IMAGE_KINDS:
+            raise ValueError(f"unknown image_kind {self.image_kind!r}; valid: {list(IMAGE_KINDS)}")
         fovy = self.camera_fovy
         if fovy is not None:
             if isinstance(fovy, bool) or not isinstance(fovy, (int, float)) or not 10.0 <= fovy <= 120.0:
@@ -160,9 +168,11 @@ class EnvConfig:
         rand: Any = self.randomization
         if isinstance(rand, (Split, Mapping)):
             rand = get_split(rand).to_dict()
-        # camera_fovy and the percept errors only when set, so that configs without them stay readable by
-        # versions before them
+        # camera_fovy, a depth image and the percept errors only when set, so that configs without them stay
+        # readable by versions before them
         fovy = {} if self.camera_fovy is None else {"camera_fovy": self.camera_fovy}
+        if self.image_kind != "rgb":
+            fovy["image_kind"] = self.image_kind
         fovy.update({k: getattr(self, k) for k in PERCEPT_ERROR_FIELDS if getattr(self, k)})
         return {
             "task": self.task, "image_size": self.image_size, "camera": self.camera, **fovy, "randomization": rand,

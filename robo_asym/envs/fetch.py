@@ -178,7 +178,8 @@ class FetchEnv(gym.Env):
         self.renderer: OffscreenRenderer | None = None
         if self.obs_mode == "pixels" or self.render_mode == "rgb_array":
             # Created lazily on first render: vector-env parents build an env only to read its spaces.
-            self.renderer = OffscreenRenderer(m, self.image_size, self.image_size, self.camera)
+            self.renderer = OffscreenRenderer(m, self.image_size, self.image_size, self.camera,
+                                              depth=self.config.image_kind == "depth")
         cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[self.camera])
         if self.config.camera_fovy is not None:  # before the modder, so the camera group's defaults include it
             m.cam_fovy[cam_id] = self.config.camera_fovy
@@ -242,7 +243,8 @@ class FetchEnv(gym.Env):
         self.domain = self.modder.sample(self.split, self.strengths, self._domain_rng)
         self.modder.apply(self.domain)
         self._noise = (
-            ImageNoise(self.domain.noise, self.obs_spec.image_shape, self._domain_rng)
+            ImageNoise(self.domain.noise, self.obs_spec.image_shape, self._domain_rng,
+                       depth=self.config.image_kind == "depth")
             if self.domain.noise and self.obs_mode == "pixels"
             else None
         )
@@ -504,6 +506,8 @@ class FetchEnv(gym.Env):
             img = np.zeros((self.image_size, self.image_size, 3), dtype=np.uint8)
         else:
             img = self.renderer.render(self.data)
+            if self.renderer.depth:
+                img = specs.encode_depth(img, specs.depth_window(self.camera))
             if self._noise is not None:
                 img = self._noise(img, rng)
         self._last_image = img

@@ -48,9 +48,10 @@ def _register_exit_hook() -> None:
 
 
 class OffscreenRenderer:
-    """Renders one camera of one model into uint8 (H, W, 3) arrays. Not thread-safe."""
+    """Renders one camera of one model into uint8 (H, W, 3) colour arrays, or with ``depth=True`` into
+    float32 (H, W) depth maps in metres (distance from the camera's image plane). Not thread-safe."""
 
-    def __init__(self, model: mujoco.MjModel, height: int, width: int, camera: str) -> None:
+    def __init__(self, model: mujoco.MjModel, height: int, width: int, camera: str, *, depth: bool = False) -> None:
         if camera not in CAMERAS:
             raise ValueError(f"unknown camera {camera!r}; valid: {sorted(CAMERAS)}")
         self.model = model
@@ -60,6 +61,7 @@ class OffscreenRenderer:
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, self.camera_name)
         if self.camera_id < 0:
             raise ValueError(f"camera {self.camera_name!r} is not in the model")
+        self.depth = bool(depth)
         self._renderer: mujoco.Renderer | None = None
         _LIVE.add(self)
 
@@ -69,6 +71,8 @@ class OffscreenRenderer:
                 self._renderer = mujoco.Renderer(self.model, self.height, self.width)
             except Exception as exc:  # noqa: BLE001 - re-raised with the fix
                 raise render_setup_error(exc) from exc
+            if self.depth:
+                self._renderer.enable_depth_rendering()
             _register_exit_hook()
         return self._renderer
 

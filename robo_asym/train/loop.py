@@ -309,6 +309,10 @@ def read_init_encoder(cfg: TrainConfig, obs_spec: Any, command: str = "train") -
         raise ValueError(f"--init-encoder {cfg.init_encoder} does not fit this run's actor encoder (this run vs "
                          f"file): {'; '.join(differ)}")
     meta = saved.get("meta", {})
+    kind = meta.get("image_kind", "rgb")  # files from before depth cameras read colour
+    if kind != cfg.env.image_kind:
+        raise ValueError(f"--init-encoder {cfg.init_encoder} reads {kind} images and this run's camera gives "
+                         f"{cfg.env.image_kind} (--image-kind): its weights would read one as the other")
     seen = {"task": cfg.task, "camera": cfg.env.camera, "camera_fovy": cfg.env.camera_fovy}
     other = [f"{k}: {v!r} vs {meta.get(k)!r}" for k, v in seen.items() if k in meta and meta[k] != v]
     if other:
@@ -335,6 +339,9 @@ def read_init_actor(cfg: TrainConfig, obs_spec: Any) -> tuple[dict[str, Any], st
     if differ:
         raise ValueError(f"--init-actor {cfg.init_actor}: its actor does not fit this run's (this run vs it): "
                          + "; ".join(differ))
+    if source.env.image_kind != cfg.env.image_kind:
+        raise ValueError(f"--init-actor {cfg.init_actor} read {source.env.image_kind} images and this run's camera "
+                         f"gives {cfg.env.image_kind} (--image-kind): its weights would read one as the other")
     view = [f"{name}: {getattr(cfg.env, name)!r} vs {getattr(source.env, name)!r}" for name in ("camera", "camera_fovy")
             if getattr(cfg.env, name) != getattr(source.env, name)]
     if view:  # the weights fit, but they learnt another view: allowed (fine-tuning to a new camera), and said

@@ -111,6 +111,22 @@ def test_the_composed_policy_sees_through_the_camera_its_module_was_trained_on(p
     assert (env["camera"], env["camera_fovy"], env["image_size"]) == ("side", 40.0, SIZE)
 
 
+def test_a_depth_module_composes_into_a_policy_that_reads_and_is_evaluated_through_depth(parts, tmp_path):
+    from robo_asym.evaluation.cli import eval_main
+
+    encoder_file, controller = parts
+    assert Policy.load(compose_policy(encoder_file, controller, tmp_path / "rgb.pt")).image_kind == "rgb"
+    depth = _probe(tmp_path, "--image-kind", "depth")
+    assert json.loads((tmp_path / "probe.json").read_text())["image_kind"] == "depth"
+    path = compose_policy(depth, controller, tmp_path / "policy.pt")
+    policy = Policy.load(path)
+    assert policy.image_kind == "depth" and policy.meta.env["image_kind"] == "depth"
+    assert perception_from_policy(path).view["image_kind"] == "depth"  # kept when the module is reused
+    # evaluated in a depth env, through the policy's depth path (a colour frame would be refused there)
+    assert eval_main([str(path), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "eval")]) == 0
+    assert json.loads((tmp_path / "eval" / "eval.json").read_text())["env"]["train"]["image_kind"] == "depth"
+
+
 def test_the_composed_policy_evaluates_like_an_exported_one(parts, tmp_path):
     from robo_asym.evaluation.cli import eval_main
 

@@ -507,7 +507,9 @@ def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_f
     push = dataclasses.replace(cfg, env=cfg.env.replace(task="push"))
     bigger = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, rnn_hidden_dim=32))
     missing = dataclasses.replace(cfg, init_actor=str(tmp_path / "nowhere"))
+    depth = dataclasses.replace(cfg, env=cfg.env.replace(image_kind="depth"))
     for bad, match in ((push, r"'reach' run and this run is 'push'"), (bigger, r"rnn_hidden_dim: 32 vs 16"),
+                       (depth, "read rgb images and this run's camera gives depth"),
                        (missing, "--init-actor")):
         with pytest.raises(ValueError, match=match):
             Trainer(bad, tmp_path / "refused", progress=False)

@@ -89,7 +89,9 @@ def test_what_does_not_fit_is_refused_before_the_run_directory_exists(encoder_fi
     a = {**saved["arch"], **wide}
     torch.save({**saved, "state_dict": ConvEncoder(tuple(a["image_shape"]), a["channels"], a["strides"],
                                                    a["feature_dim"], a["head"]).state_dict()}, other_weights)
+    depth = dataclasses.replace(cfg, env=cfg.env.replace(image_kind="depth"))  # colour weights cannot read depth
     for bad, match in ((wider, r"channels: 16 vs 8"), (bigger, r"image_shape: \[48, 48, 3\] vs \[32, 32, 3\]"),
+                       (depth, "reads rgb images and this run's camera gives depth"),
                        (dataclasses.replace(cfg, init_encoder=str(tmp_path / "nowhere.pt")), "no such file"),
                        (dataclasses.replace(cfg, init_encoder=str(not_one)), "not an encoder file"),
                        (dataclasses.replace(cfg, init_encoder=str(no_arch)), r"architecture lacks \['strides'\]"),

@@ -143,6 +143,8 @@ def test_what_a_module_run_cannot_be_is_refused_before_anything_is_written(modul
         dataclasses.replace(load_preset("debug"), percept_module=str(module_file))
     with pytest.raises(ValueError, match="image_size 48 vs 32"):
         Trainer(_config(module_file, env={"image_size": 48}), tmp_path / "wide", progress=False)
+    with pytest.raises(ValueError, match="image_kind 'depth' vs 'rgb'"):  # a colour module cannot read depth
+        Trainer(_config(module_file, env={"image_kind": "depth"}), tmp_path / "wide", progress=False)
     with pytest.raises(ValueError, match="no such file"):
         Trainer(_config(tmp_path / "nowhere.pt"), tmp_path / "nowhere", progress=False)
     assert not (tmp_path / "wide").exists() and not (tmp_path / "nowhere").exists()

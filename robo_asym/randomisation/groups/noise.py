@@ -51,10 +51,17 @@ class ImageNoise:
     Gaussian noise of a frame is a random window into a per-episode bank of ``bank_frames`` frames of
     i.i.d. N(0, std^2) noise (rounded to integers); the window's offset is drawn each frame from the
     episode's generator.
+
+    ``depth=True`` (a depth image, :func:`robo_asym.specs.encode_depth`): the Gaussian noise is depth noise on
+    the two depth channels (one level is 3.1 mm in the fine one), brightness, contrast and colour do not apply,
+    and holes stay holes.
     """
 
     def __init__(self, noise: Mapping[str, Any], shape: tuple[int, ...], rng: np.random.Generator,
-                 bank_frames: int = 8) -> None:
+                 bank_frames: int = 8, *, depth: bool = False) -> None:
+        self.depth = bool(depth)
+        if self.depth:
+            noise = {**noise, "contrast": 1.0, "brightness": 0.0, "gains": np.ones(3)}
         levels = np.arange(256, dtype=np.float64)[:, None]
         mapped = ((levels - 128.0) * float(noise["contrast"]) + 128.0 + float(noise["brightness"])) * np.asarray(
             noise["gains"], dtype=np.float64
@@ -78,4 +85,9 @@ class ImageNoise:
         start = int(rng.integers(0, len(self.bank) - self.size + 1))
         noisy = out.reshape(-1).astype(np.int16)
         noisy += self.bank[start : start + self.size]
-        return np.clip(noisy, 0, 255).astype(np.uint8).reshape(self.shape)
+        noisy = np.clip(noisy, 0, 255).astype(np.uint8).reshape(self.shape)
+        if self.depth:  # the validity channel is exact, and a hole has no depth to be noisy
+            hole = image[..., 2] == 0
+            noisy[..., 2] = image[..., 2]
+            noisy[hole] = 0
+        return noisy
