@@ -174,6 +174,15 @@ def replay_file(source: str | Path) -> Path:
     return path
 
 
+def replay_image_kind(path: Path) -> str | None:
+    """What the camera of the run that saved replay ``path`` measured ("rgb" or "depth"), read from that run's
+    config.json (``RUN/checkpoints/replay-*.npz``); None for a replay file outside a run directory."""
+    config = path.parent.parent / "config.json" if path.parent.name == "checkpoints" else None
+    if config is None or not config.is_file():
+        return None
+    return json.loads(config.read_text())["config"]["env"].get("image_kind", "rgb")
+
+
 def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_size: int
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Training and test frames from a policy's own replay: ``frames`` and ``test_frames`` (image, block and
@@ -415,11 +424,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             args.replay = replay_file(args.replay)
         except ValueError as exc:
             p.error(str(exc))
+        kind = replay_image_kind(args.replay)
+        if kind is not None and kind != args.image_kind:
+            p.error(f"--replay {args.replay} holds {kind} images and --image-kind is {args.image_kind}; "
+                    f"give --image-kind {kind}")
     if args.augment == "none" and (args.rotate_deg or args.zoom or args.tilt_deg):
         p.error("--rotate-deg, --zoom and --tilt-deg need an augmentation: --augment shift or shift+conv")
     try:
         args.aug = augmentation(args)
         args.aug.check_view_camera(args.camera, args.camera_fovy)
+        args.aug.check_image_kind(args.image_kind)
     except ValueError as exc:
         p.error(str(exc))
     # every split and env option checked before any frame is rendered

@@ -157,6 +157,7 @@ class TrainConfig:
         self._check_choices()
         self._check_rates()
         self.agent.check_view_camera(self.env.camera, self.env.camera_fovy)
+        self.agent.check_image_kind(self.env.image_kind)
         object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
 
     def _check_percept_module(self) -> None:

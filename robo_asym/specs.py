@@ -62,26 +62,40 @@ def depth_window(camera: str) -> tuple[float, float]:
     return DEPTH_WINDOWS[camera]
 
 
-def encode_depth(depth_m: np.ndarray, window: tuple[float, float]) -> np.ndarray:
+def depth_encoding(camera: str) -> dict[str, Any]:
+    """The encoding of ``camera``'s depth images as plain JSON: an exported depth policy records it and
+    encodes a robot's depth maps with it (:func:`encode_depth`), whatever this version's defaults become."""
+    return {"window": list(depth_window(camera)), "coarse": list(DEPTH_COARSE_M), "max_m": DEPTH_MAX_M}
+
+
+def encode_depth(depth_m: np.ndarray, window: tuple[float, float], coarse: tuple[float, float] = DEPTH_COARSE_M,
+                 max_m: float = DEPTH_MAX_M) -> np.ndarray:
     """A depth map in metres (H, W) -> the uint8 (H, W, 3) image a depth actor reads.
 
     - channel 0: depth in the fine ``window`` (near, far), linear, clipped: 0 at near, 255 at far;
-    - channel 1: depth over :data:`DEPTH_COARSE_M`, linear, clipped;
+    - channel 1: depth over ``coarse`` (:data:`DEPTH_COARSE_M`), linear, clipped;
     - channel 2: 255 where the sensor measured a depth, 0 at a hole (missing, non-finite, <= 0 or beyond
-      :data:`DEPTH_MAX_M`), where channels 0 and 1 are 0 too.
+      ``max_m``, :data:`DEPTH_MAX_M`), where channels 0 and 1 are 0 too.
+
+    ``depth_m`` must be floating-point metres: an integer map (a uint16 millimetre image, as many drivers
+    give) is refused rather than read as metres.
 
     The simulator and a real robot's loop (``robo_asym.Policy.act`` with a depth map) both encode through this
     one function, so the policy reads the same numbers in both."""
-    d = np.asarray(depth_m, dtype=np.float32)
+    d = np.asarray(depth_m)
+    if not np.issubdtype(d.dtype, np.floating):
+        raise ValueError(f"a depth map must be floating-point metres, got dtype {d.dtype} (a uint16 millimetre "
+                         "image: divide by 1000.0)")
+    d = d.astype(np.float32, copy=False)
     if d.ndim != 2:
         raise ValueError(f"a depth map must be (H, W) metres, got shape {d.shape}")
-    near, far = (float(v) for v in window)
-    if not 0.0 <= near < far:
-        raise ValueError(f"a depth window needs 0 <= near < far metres, got {window!r}")
-    valid = np.isfinite(d) & (d > 0.0) & (d <= DEPTH_MAX_M)
+    for name, (lo, hi) in (("window", window), ("coarse", coarse)):
+        if not 0.0 <= float(lo) < float(hi):
+            raise ValueError(f"a depth {name} needs 0 <= near < far metres, got {(lo, hi)!r}")
+    valid = np.isfinite(d) & (d > 0.0) & (d <= float(max_m))
     d = np.where(valid, d, 0.0)
     out = np.empty((*d.shape, 3), dtype=np.uint8)
-    for c, (lo, hi) in enumerate(((near, far), DEPTH_COARSE_M)):
+    for c, (lo, hi) in enumerate(((float(window[0]), float(window[1])), (float(coarse[0]), float(coarse[1])))):
         out[..., c] = np.rint(np.clip((d - lo) / (hi - lo), 0.0, 1.0) * 255.0)
     out[..., 2] = 255
     out[~valid] = 0

@@ -279,6 +279,17 @@ class AgentConfig:
                              f"this run uses {view}; leave aug_tilt_deg at 0 (aug_rotate_deg, aug_zoom and aug_pad do "
                              "not depend on the camera)")
 
+    def check_image_kind(self, image_kind: str) -> None:
+        """A depth image (robo_asym.specs.encode_depth) is measurements, not colours: random convolution would mix
+        its depth and validity channels, and rotation, zoom and tilt resample it bilinearly, inventing depths
+        across edges and holes. Refuse them for a depth camera (the random shift moves whole pixels and stays).
+        TrainConfig and DistillConfig call this."""
+        used = [name for name in ("random_conv", "aug_rotate_deg", "aug_zoom", "aug_tilt_deg") if getattr(self, name)]
+        if image_kind == "depth" and used:
+            raise ValueError(f"{', '.join(used)} would corrupt a depth camera's image (they mix its channels or "
+                             "blend depths across edges); leave them at 0 with image_kind depth (aug_pad's random "
+                             "shift stays)")
+
     def _check_rates(self) -> None:
         if not 0.0 < self.gamma < 1.0:
             raise ValueError(f"AgentConfig.gamma must be in (0, 1), got {self.gamma}")

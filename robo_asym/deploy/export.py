@@ -12,8 +12,9 @@ from typing import Any
 
 import torch
 
-from robo_asym.deploy.policy import FORMAT, METADATA_FILE, PolicyMetadata
+from robo_asym.deploy.policy import DEPTH_FORMAT, FORMAT, METADATA_FILE, PolicyMetadata
 from robo_asym.io import atomic_write
+from robo_asym.specs import depth_encoding
 
 EXPORT_FORMATS = ("torchscript", "onnx")
 
@@ -82,12 +83,15 @@ def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, ac
     env = cfg.env.replace(randomization=cfg.env.split)
     if env.obs_mode == "percept":  # a composed policy: it sees pixels, and its percept errors are its own
         env = env.replace(obs_mode="pixels", percept_bias_cm=0.0, percept_noise_cm=0.0)
+    depth = env.image_kind == "depth" and env.obs_mode == "pixels"
     meta = PolicyMetadata(
-        format=FORMAT, task=cfg.task, actor=actor, image_size=s, proprio_dim=spec.proprio_dim,
+        format=DEPTH_FORMAT if depth else FORMAT, task=cfg.task, actor=actor, image_size=s,
+        proprio_dim=spec.proprio_dim,
         goal_dim=spec.goal_dim, action_dim=spec.action_dim,
         hidden=[[list(h.shape[1:]), str(h.dtype).replace("torch.", "")] for h in hidden],
         version=robo_asym.__version__, source_checkpoint=source, weights=weights,
         env=env.to_dict(), crop=None if crop is None else list(crop),
+        resize_interpolation="nearest" if depth else "area", depth=depth_encoding(env.camera) if depth else None,
     )
     out = Path(out)
     if fmt == "onnx":

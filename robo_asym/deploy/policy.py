@@ -40,6 +40,10 @@ import torch
 
 METADATA_FILE = "robo_asym.json"
 FORMAT = "robo_asym.policy/1"
+#: A depth camera's policy (its inputs are depth maps): a format of its own, so that a version of robo_asym from
+#: before depth cameras refuses it instead of feeding it colour frames. Colour policies are still written as FORMAT.
+DEPTH_FORMAT = "robo_asym.policy/2"
+FORMATS = (FORMAT, DEPTH_FORMAT)
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,7 @@ class PolicyMetadata:
     weights: str = "online"  # which actor weights were exported: online or target (Polyak average)
     env: dict | None = None  # the training world (EnvConfig dict, split spec included); None before 0.1.0's env config
     crop: list | None = None  # [x, y, width, height] of a camera frame, or None: the centre square
+    depth: dict | None = None  # a depth policy's encoding (robo_asym.specs.depth_encoding); None: a colour camera
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__)
@@ -141,8 +146,10 @@ class Policy:
         if not extra[METADATA_FILE]:
             raise ValueError(f"{path} has no {METADATA_FILE}: not exported by `robo-asym export`")
         raw = json.loads(extra[METADATA_FILE])
-        if raw.get("format") != FORMAT:
-            raise ValueError(f"{path} has policy format {raw.get('format')!r}; this robo_asym reads {FORMAT!r}")
+        if raw.get("format") not in FORMATS:
+            raise ValueError(f"{path} has policy format {raw.get('format')!r}; this robo_asym reads {list(FORMATS)}")
+        if (raw.get("env") or {}).get("image_kind", "rgb") == "depth" and not isinstance(raw.get("depth"), dict):
+            raise ValueError(f"{path} is a depth camera's policy without its depth encoding: export it again")
         module.eval()
         return cls(module, PolicyMetadata(**raw), crop=crop)
 
@@ -159,11 +166,16 @@ class Policy:
         return (self.meta.env or {}).get("image_kind", "rgb")
 
     def _preprocess_depth(self, image: np.ndarray) -> np.ndarray:
-        from robo_asym.specs import depth_window, encode_depth
+        from robo_asym.specs import encode_depth
 
         s = self.meta.image_size
-        if image.dtype == np.uint8 and image.shape == (s, s, 3):
-            return np.ascontiguousarray(image)  # already encoded at the training size (the simulator's image)
+        if image.dtype == np.uint8 and image.shape == (s, s, 3):  # encoded at the training size (the simulator's)
+            valid = image[..., 2]
+            if not (np.isin(valid, (0, 255)).all() and not image[valid == 0].any()):
+                raise ValueError(f"a uint8 ({s}, {s}, 3) image for this depth policy must be encode_depth's (channel 2 "
+                                 "0 or 255, and all channels 0 at a hole); this one is not (a colour frame?): give "
+                                 "the depth map in metres, float (H, W)")
+            return np.ascontiguousarray(image)
         if image.ndim != 2 or not np.issubdtype(image.dtype, np.floating):
             raise ValueError(f"this policy reads a depth camera: give the depth map in metres, float (H, W) (holes "
                              f"as 0 or NaN), or the encoded uint8 ({s}, {s}, 3) image; got {image.dtype} "
@@ -172,7 +184,8 @@ class Policy:
         depth = np.ascontiguousarray(image[y : y + h, x : x + w], dtype=np.float32)
         if depth.shape != (s, s):
             depth = cv2.resize(depth, (s, s), interpolation=cv2.INTER_NEAREST)
-        return encode_depth(depth, depth_window((self.meta.env or {}).get("camera", "front")))
+        enc = self.meta.depth  # the encoding the policy was trained with, recorded at export
+        return encode_depth(depth, tuple(enc["window"]), tuple(enc["coarse"]), float(enc["max_m"]))
 
     def preprocess(self, image: np.ndarray, color: str = "rgb") -> np.ndarray:
         """Raw camera frame (H, W, 3) uint8 in RGB or BGR -> the training-time (S, S, 3) RGB image; for a depth

@@ -108,6 +108,7 @@ class DistillConfig:
         self._check_rates()
         self._check_choices()
         self.agent.check_view_camera(self.env.camera, self.env.camera_fovy)
+        self.agent.check_image_kind(self.env.image_kind)
 
     def _check_counts(self) -> None:
         for name, minimum in (("iterations", 1), ("episodes_per_iteration", 1), ("updates_per_iteration", 0),

@@ -120,6 +120,10 @@ class EnvConfig:
 
         if self.image_kind not in IMAGE_KINDS:
             raise ValueError(f"unknown image_kind {self.image_kind!r}; valid: {list(IMAGE_KINDS)}")
+        if self.image_kind == "depth":
+            from robo_asym.specs import depth_window
+
+            depth_window(self.camera)  # every camera has its window; a new camera must be given one
         fovy = self.camera_fovy
         if fovy is not None:
             if isinstance(fovy, bool) or not isinstance(fovy, (int, float)) or not 10.0 <= fovy <= 120.0:

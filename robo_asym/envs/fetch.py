@@ -242,12 +242,14 @@ class FetchEnv(gym.Env):
         self._domain_rng = np.random.default_rng(int(domain_seed))
         self.domain = self.modder.sample(self.split, self.strengths, self._domain_rng)
         self.modder.apply(self.domain)
-        self._noise = (
-            ImageNoise(self.domain.noise, self.obs_spec.image_shape, self._domain_rng,
-                       depth=self.config.image_kind == "depth")
-            if self.domain.noise and self.obs_mode == "pixels"
-            else None
-        )
+        self._noise = None
+        if self.domain.noise and self.obs_mode == "pixels":
+            if self.config.image_kind == "depth":  # noise in metres: std levels of the fine depth channel
+                near, far = specs.depth_window(self.camera)
+                self._noise = ImageNoise(self.domain.noise, self.obs_spec.image_shape[:2], self._domain_rng,
+                                         depth_level_m=(far - near) / 255.0)
+            else:
+                self._noise = ImageNoise(self.domain.noise, self.obs_spec.image_shape, self._domain_rng)
         dynamics = self.domain.params.get("dynamics")
         self._latency = bool(getattr(dynamics, "latency", False))
         self._pending_action = np.zeros(specs.ACTION_DIM)
@@ -387,7 +389,10 @@ class FetchEnv(gym.Env):
             return None
         if self._last_image is not None:
             return self._last_image.copy()
-        return self.renderer.render(self.data) if self.renderer is not None else None
+        if self.renderer is None:
+            return None
+        img = self.renderer.render(self.data)
+        return specs.encode_depth(img, specs.depth_window(self.camera)) if self.renderer.depth else img
 
     def close(self) -> None:
         if self.renderer is not None:
@@ -506,9 +511,9 @@ class FetchEnv(gym.Env):
             img = np.zeros((self.image_size, self.image_size, 3), dtype=np.uint8)
         else:
             img = self.renderer.render(self.data)
+            if self._noise is not None:  # a depth map's noise is in metres, before it is encoded
+                img = self._noise(img, rng)
             if self.renderer.depth:
                 img = specs.encode_depth(img, specs.depth_window(self.camera))
-            if self._noise is not None:
-                img = self._noise(img, rng)
         self._last_image = img
         return img

@@ -339,7 +339,7 @@ def read_init_actor(cfg: TrainConfig, obs_spec: Any) -> tuple[dict[str, Any], st
     if differ:
         raise ValueError(f"--init-actor {cfg.init_actor}: its actor does not fit this run's (this run vs it): "
                          + "; ".join(differ))
-    if source.env.image_kind != cfg.env.image_kind:
+    if obs_spec.image_shape is not None and source.env.image_kind != cfg.env.image_kind:
         raise ValueError(f"--init-actor {cfg.init_actor} read {source.env.image_kind} images and this run's camera "
                          f"gives {cfg.env.image_kind} (--image-kind): its weights would read one as the other")
     view = [f"{name}: {getattr(cfg.env, name)!r} vs {getattr(source.env, name)!r}" for name in ("camera", "camera_fovy")

@@ -121,8 +121,15 @@ def test_a_depth_module_composes_into_a_policy_that_reads_and_is_evaluated_throu
     path = compose_policy(depth, controller, tmp_path / "policy.pt")
     policy = Policy.load(path)
     assert policy.image_kind == "depth" and policy.meta.env["image_kind"] == "depth"
+    # its own format (a version without depth cameras refuses it), nearest resizing, and the encoding it reads
+    from robo_asym.deploy.policy import DEPTH_FORMAT
+    from robo_asym.specs import depth_encoding
+
+    assert (policy.meta.format, policy.meta.resize_interpolation) == (DEPTH_FORMAT, "nearest")
+    assert policy.meta.depth == depth_encoding("front")
+    assert Policy.load(tmp_path / "rgb.pt").meta.format == "robo_asym.policy/1"
     assert perception_from_policy(path).view["image_kind"] == "depth"  # kept when the module is reused
-    # evaluated in a depth env, through the policy's depth path (a colour frame would be refused there)
+    # evaluated in a depth env, through the policy's depth path (which refuses what is not a depth image)
     assert eval_main([str(path), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "eval")]) == 0
     assert json.loads((tmp_path / "eval" / "eval.json").read_text())["env"]["train"]["image_kind"] == "depth"
 

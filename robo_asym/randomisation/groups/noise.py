@@ -52,21 +52,22 @@ class ImageNoise:
     i.i.d. N(0, std^2) noise (rounded to integers); the window's offset is drawn each frame from the
     episode's generator.
 
-    ``depth=True`` (a depth image, :func:`robo_asym.specs.encode_depth`): the Gaussian noise is depth noise on
-    the two depth channels (one level is 3.1 mm in the fine one), brightness, contrast and colour do not apply,
-    and holes stay holes.
+    ``depth_level_m`` (a depth camera): the frame is a float (H, W) depth map in metres, before
+    :func:`robo_asym.specs.encode_depth`, ``shape`` is (H, W), and the Gaussian noise is depth noise of ``std``
+    levels of ``depth_level_m`` metres each (one level of the encoding's fine channel); brightness, contrast and
+    colour do not apply, and holes (0 or non-finite) stay holes.
     """
 
     def __init__(self, noise: Mapping[str, Any], shape: tuple[int, ...], rng: np.random.Generator,
-                 bank_frames: int = 8, *, depth: bool = False) -> None:
-        self.depth = bool(depth)
-        if self.depth:
-            noise = {**noise, "contrast": 1.0, "brightness": 0.0, "gains": np.ones(3)}
-        levels = np.arange(256, dtype=np.float64)[:, None]
-        mapped = ((levels - 128.0) * float(noise["contrast"]) + 128.0 + float(noise["brightness"])) * np.asarray(
-            noise["gains"], dtype=np.float64
-        )
-        self.lut = np.clip(np.rint(mapped), 0, 255).astype(np.uint8).reshape(1, 256, 3)
+                 bank_frames: int = 8, *, depth_level_m: float | None = None) -> None:
+        self.depth_level_m = depth_level_m
+        self.lut = None
+        if depth_level_m is None:
+            levels = np.arange(256, dtype=np.float64)[:, None]
+            mapped = ((levels - 128.0) * float(noise["contrast"]) + 128.0 + float(noise["brightness"])) * np.asarray(
+                noise["gains"], dtype=np.float64
+            )
+            self.lut = np.clip(np.rint(mapped), 0, 255).astype(np.uint8).reshape(1, 256, 3)
         self.size = int(np.prod(shape))
         self.shape = shape
         self.std = float(noise["std"])
@@ -79,15 +80,17 @@ class ImageNoise:
 
         if image.shape != self.shape:
             raise ValueError(f"image shape {image.shape} != noise shape {self.shape}")
+        if self.depth_level_m is not None:
+            if self.bank is None:
+                return image
+            start = int(rng.integers(0, len(self.bank) - self.size + 1))
+            noise = self.bank[start : start + self.size].reshape(self.shape) * np.float32(self.depth_level_m)
+            hole = ~np.isfinite(image) | (image <= 0)
+            return np.where(hole, image, image + noise).astype(np.float32)
         out = cv2.LUT(image, self.lut)
         if self.bank is None:
             return out
         start = int(rng.integers(0, len(self.bank) - self.size + 1))
         noisy = out.reshape(-1).astype(np.int16)
         noisy += self.bank[start : start + self.size]
-        noisy = np.clip(noisy, 0, 255).astype(np.uint8).reshape(self.shape)
-        if self.depth:  # the validity channel is exact, and a hole has no depth to be noisy
-            hole = image[..., 2] == 0
-            noisy[..., 2] = image[..., 2]
-            noisy[hole] = 0
-        return noisy
+        return np.clip(noisy, 0, 255).astype(np.uint8).reshape(self.shape)
