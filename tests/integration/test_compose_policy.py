@@ -264,3 +264,24 @@ def test_a_composed_policy_ships_with_a_card_that_names_both_parts(parts, tmp_pa
         ship.main([str(controller), "--name", "x", "--out-dir", str(tmp_path), "--perception",
                    str(tmp_path / "again.pt")])
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_module_on_policy_measures_the_module_along_the_policys_own_episodes(parts, tmp_path):
+    script = load_eval_script("module_on_policy")
+    path = compose_policy(*parts, tmp_path / "policy.pt")
+    out = tmp_path / "m.json"
+    report = script.main([str(path), "--splits", "train", "--episodes", "2", "--json", str(out)])
+    row = report["policies"][str(path)]["train"]
+    frames = sum(row[ph]["all"]["frames"] for ph in script.PHASES)
+    assert frames == 2 * 50 and json.loads(out.read_text())["policies"][str(path)]["train"] == row  # every step
+    assert sum(row[ph]["succeeded"]["frames"] + row[ph]["failed"]["frames"] for ph in script.PHASES) == frames
+    assert row["far"]["all"]["mean_cm"] > 0  # a few-update module misreads the block
+    # the same episodes, the same errors
+    again = script.main([str(path), "--splits", "train", "--episodes", "2", "--json", str(tmp_path / "n.json")])
+    assert again["policies"][str(path)]["train"] == row
+    rest = 0.42
+    assert script.phase_of(np.array([1.3, 0.75, rest + 0.03]), np.array([1.3, 0.75, 0.6]), rest) == "lifted"
+    assert script.phase_of(np.array([1.3, 0.75, rest]), np.array([1.3, 0.79, rest]), rest) == "near"
+    assert script.phase_of(np.array([1.3, 0.75, rest]), np.array([1.3, 0.85, rest]), rest) == "far"
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path / "nowhere.pt")])
