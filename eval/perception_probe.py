@@ -98,9 +98,10 @@ EXPERT_NOISE = 0.2
 
 
 def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
-            driver: str = "random") -> tuple[np.ndarray, np.ndarray]:
+            driver: str = "random", policy: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``frames`` (image uint8 (N, H, W, 3), block and gripper positions float32 (N, 6)) from episodes
-    seeded seed, seed+1... and driven by ``driver`` (random actions, or the noisy scripted expert); read
+    seeded seed, seed+1... and driven by ``driver`` (random actions, or the noisy scripted expert), or by the
+    exported ``policy`` file (robo_asym.Policy, frames at the expert's steps); read
     from / written to ``cache`` when given."""
     path = None
     if cache is not None:
@@ -111,6 +112,10 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
         spec = hashlib.sha1(json.dumps(split.to_dict(), sort_keys=True).encode()).hexdigest()
         label = "".join(c if c.isalnum() or c in "-_" else "-" for c in split.name)  # "train+none:camera" too
         drive = "" if driver == "random" else f"_{driver}{EXPERT_NOISE:g}-{'-'.join(map(str, FRAME_STEPS[driver]))}"
+        if policy is not None:
+            from robo_asym.io import file_sha256
+
+            drive = f"_policy-{file_sha256(policy)[:12]}-{'-'.join(map(str, FRAME_STEPS['expert']))}"
         # peek_push's targets became the block's position (specs.block_position), not achieved_goal: a new name
         # so that frames cached before cannot be read with the old targets (on the other tasks they are the same)
         target = "_block" if env.task == "peek_push" else ""
@@ -123,8 +128,9 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
     sim = robo_asym.make(env)
     rng = np.random.default_rng(seed)
     grip = slice(*PROPRIO_LAYOUT["grip_pos"])
-    steps = FRAME_STEPS[driver]
-    expert = ExpertPolicy(env.task) if driver == "expert" else None
+    steps = FRAME_STEPS["expert" if policy is not None else driver]
+    expert = ExpertPolicy(env.task) if driver == "expert" and policy is None else None
+    driving = robo_asym.Policy.load(policy) if policy is not None else None
     images, targets = [], []
     ep = 0
     try:
@@ -133,13 +139,17 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
             ep += 1
             if expert is not None:
                 expert.reset(1)
+            if driving is not None:
+                driving.reset()
             for t in range(steps[-1] + 1):
                 if t in steps and len(images) < frames:
                     images.append(obs["image"])
                     targets.append(np.concatenate([block_position(obs["achieved_goal"], obs["state"]),
                                                    obs["proprio"][grip]]))
                 if t < steps[-1]:
-                    if expert is None:
+                    if driving is not None:
+                        action = driving.act(obs["image"], obs["proprio"], obs["desired_goal"])
+                    elif expert is None:
                         action = rng.uniform(-1, 1, 4).astype(np.float32)
                     else:
                         action = expert.act({k: v[None] for k, v in obs.items()}, np.array([t == 0]))[0]
@@ -377,6 +387,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--ablate", action="store_true",
                    help="also test on the training split without each of its randomisation groups in turn (that "
                         "group as in 'none'): which randomisation makes the block hard to read")
+    p.add_argument("--mix-policy", default=None, metavar="POLICY.pt",
+                   help="add --mix-frames training frames from episodes that this exported policy drives (a composed "
+                        "policy with its own module in the loop: the states it visits, failures included), at the "
+                        "expert's frame steps; the test rows stay --driver's")
+    p.add_argument("--mix-frames", type=int, default=0, help="how many --mix-policy frames (default 0)")
     p.add_argument("--driver", default="random", choices=DRIVERS,
                    help="what moves the arm while frames are taken: random actions or the noisy scripted expert")
     p.add_argument("--replay", default=None, metavar="RUN_OR_FILE",
@@ -445,6 +460,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             args.env.replace(randomization=split)
     except ValueError as exc:
         p.error(str(exc))
+    if args.mix_policy or args.mix_frames:
+        if not (args.mix_policy and args.mix_frames >= 1):
+            p.error("--mix-policy FILE and --mix-frames N (>= 1) go together")
+        if args.train_on != "rendered":
+            p.error("--mix-policy adds rendered frames: not with --train-on replay")
+        try:
+            meta = robo_asym.Policy.load(args.mix_policy).meta
+        except ValueError as exc:
+            p.error(f"--mix-policy: {exc}")
+        seen = meta.env or {}
+        mine = {"task": args.task, "camera": args.camera, "camera_fovy": args.camera_fovy,
+                "image_kind": args.image_kind, "image_size": args.image_size}
+        theirs = {**{"camera": "front", "camera_fovy": None, "image_kind": "rgb"}, **seen,
+                  "task": meta.task, "image_size": meta.image_size}
+        differ = [f"{k} {mine[k]!r} vs {theirs.get(k)!r}" for k in mine if mine[k] != theirs.get(k)]
+        if differ:
+            p.error(f"--mix-policy {args.mix_policy} sees another world than the probe's (probe vs policy): "
+                    f"{'; '.join(differ)}")
     args.ablations = ablations(args.train_split) if args.ablate else {}
     if args.ablate and not args.ablations:
         p.error(f"--ablate: the training split {args.train_split!r} randomises no group")
@@ -485,6 +518,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.train_on == "rendered":
         images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache,
                                     driver=args.driver)
+        if args.mix_policy:
+            more = collect(args.env, args.mix_frames, seed=args.seed * 1_000_003 + 5_000_000, cache=cache,
+                           policy=args.mix_policy)
+            images, positions = np.concatenate([images, more[0]]), np.concatenate([positions, more[1]])
     targets = target_of(positions, args.target)
     t_collect = time.time() - t0
     probe, norm = train_probe(images, targets, args, gripper=positions[:, 3:])
@@ -512,7 +549,7 @@ def main(argv: list[str] | None = None) -> dict:
         "readout": args.readout,
         "image_size": args.image_size,
         "camera": args.camera, "camera_fovy": args.camera_fovy, "image_kind": args.image_kind, "driver": args.driver,
-        "frames": args.frames,
+        "frames": args.frames, "mix_policy": args.mix_policy, "mix_frames": args.mix_frames if args.mix_policy else 0,
         "replay": None if args.replay is None else str(args.replay), "train_on": args.train_on,
         "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
@@ -529,6 +566,7 @@ def main(argv: list[str] | None = None) -> dict:
     tag += "" if args.camera == "front" else f"_{args.camera}"
     tag += "" if args.image_kind == "rgb" else f"_{args.image_kind}"
     tag += "" if args.driver == "random" or args.train_on == "replay" else f"_{args.driver}"
+    tag += f"_mix{args.mix_frames}-{Path(args.mix_policy).stem}" if args.mix_policy else ""
     tag += f"_replay-{Path(args.replay).stem}" if args.replay else ""
     tag += "_trained-on-replay" if args.train_on == "replay" else ""
     tag = f"{args.task}_{tag}" if args.task != "push" else tag
@@ -538,7 +576,7 @@ def main(argv: list[str] | None = None) -> dict:
         from robo_asym.networks.pretrained import encoder_payload
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_kind", "image_size",
-                                       "driver", "frames",
+                                       "driver", "frames", "mix_policy", "mix_frames",
                                        "replay", "train_on", "updates", "augment", "target", "encoder_head", "readout",
                                        "encoder_channels", "feature_dim", "collect_s", "train_s", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}

@@ -158,6 +158,8 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
         reads = ", ".join(f"{k} {v:.1f} cm" for k, v in err.items())
         frames = (f"frames of {module['replay']}'s replay" if module.get("train_on") == "replay" else
                   f"{module['driver']}-driven frames of {module['train_split']}")
+        if module.get("mix_policy"):
+            frames += f" and {module['mix_frames']:,} frames of episodes driven by {module['mix_policy']}"
         back = module.get("read_back_from")
         back = f", read back from the composed policy {back}" if back else ""
         rel = (" relative to the gripper (whose known position is added back)"

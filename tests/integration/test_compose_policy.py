@@ -285,3 +285,25 @@ def test_module_on_policy_measures_the_module_along_the_policys_own_episodes(par
     assert script.phase_of(np.array([1.3, 0.75, rest]), np.array([1.3, 0.85, rest]), rest) == "far"
     with pytest.raises(SystemExit):
         script.main([str(tmp_path / "nowhere.pt")])
+
+
+def test_the_probe_adds_frames_of_episodes_a_policy_drives(parts, tmp_path, capsys):
+    path = compose_policy(*parts, tmp_path / "policy.pt")
+    probe = _probe_module()
+    cache = tmp_path / "cache"
+    env = probe.EnvConfig(task="push", image_size=SIZE)
+    images, targets = probe.collect(env, 10, seed=3, cache=cache, policy=str(path))
+    assert images.shape == (10, SIZE, SIZE, 3) and len(list(cache.glob("*_policy-*"))) == 1
+    expert, _ = probe.collect(env, 10, seed=3, driver="expert")
+    np.testing.assert_array_equal(images[0], expert[0])  # the same first frame (step 0), then the policy drives
+    assert np.abs(targets[1:, 3:] - _[1:, 3:]).max() > 1e-3  # the gripper goes where the policy takes it
+    encoder = _probe(tmp_path, "--mix-policy", str(path), "--mix-frames", "5")
+    report = json.loads((tmp_path / "probe.json").read_text())
+    assert (report["mix_policy"], report["mix_frames"]) == (str(path), 5)
+    assert torch.load(encoder, weights_only=True)["meta"]["mix_frames"] == 5
+    for bad, match in ((["--mix-policy", str(path)], "go together"),
+                       (["--mix-policy", str(path), "--mix-frames", "5", "--image-kind", "depth"],
+                        "image_kind 'depth' vs 'rgb'")):
+        with pytest.raises(SystemExit):
+            _probe(tmp_path / "bad", *bad)
+        assert match in capsys.readouterr().err
