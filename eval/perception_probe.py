@@ -59,6 +59,11 @@ every 10th episode of a run's saved replay (every stored step alike, demonstrati
 position from the stored state), the frames a policy meets. With --train-on replay the training frames
 come from the replay's other episodes instead of rendered ones. The --test-splits rows always come from
 rendered episodes (--driver).
+--mix-policy POLICY.pt --mix-frames N adds N training frames of episodes that an exported policy drives, at
+the expert's frame steps. With a composed policy its own module is in the loop, so these are the states that
+policy visits, its failures included (the expert's frames at steps 10-40 almost always have the gripper at
+the block, so a module trained on them alone has never seen a gripper far from it late in an episode): one
+DAgger step for the perception module. --image-kind depth reads a depth camera (robo_asym.specs.encode_depth).
 With --cache, the frames of each (task, split,
 image size, camera, driver, count, seed) are kept as .npz files and read back, so several
 augmentation settings train on identical data. Not a test: it prints a table and
