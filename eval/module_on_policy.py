@@ -11,7 +11,10 @@ against where the block is. Errors are grouped by phase:
 - ``near``: within 5 cm, the block not lifted (pushing, or closing on it for a grasp);
 - ``lifted``: the block more than 2 cm above its resting height (carried: pick-and-place).
 
-Each phase is also split by episodes that succeeded and that failed.
+Each phase is also split by episodes that succeeded and that failed, and says how far the module put the
+block from the gripper against how far it was (``to_gripper_cm``, ``true_to_gripper_cm``): a module that has
+learned "the block is at the gripper" from the expert's frames shows an estimate much nearer the gripper
+than the block is.
 
     .venv/bin/python eval/module_on_policy.py POLICY.pt [POLICY.pt ...] [--splits val] [--episodes 50] \
         [--seed 0] [--splits-file F] [--json F]
@@ -40,11 +43,13 @@ def phase_of(block: np.ndarray, gripper: np.ndarray, rest_height: float) -> str:
     return "near" if np.linalg.norm(block - gripper) < NEAR_M else "far"
 
 
-def _stats(errors: list[float]) -> dict:
-    if not errors:
+def _stats(steps: list[tuple[float, float, float]]) -> dict:
+    """(error, estimate-to-gripper, block-to-gripper) cm per step -> the phase's figures."""
+    if not steps:
         return {"frames": 0}
-    e = np.asarray(errors)
-    return {"frames": int(e.size), "mean_cm": float(e.mean()), "p90_cm": float(np.percentile(e, 90))}
+    e, est, true = np.asarray(steps).T
+    return {"frames": int(e.size), "mean_cm": float(e.mean()), "p90_cm": float(np.percentile(e, 90)),
+            "to_gripper_cm": float(est.mean()), "true_to_gripper_cm": float(true.mean())}
 
 
 def run_split(path: str, split: str, episodes: int, seed: int) -> dict:
@@ -60,20 +65,21 @@ def run_split(path: str, split: str, episodes: int, seed: int) -> dict:
                          "(robo-asym export RUN --perception MODULE, or a --percept-module run)")
     module = perception_from_policy(path)
     env = robo_asym.make(EnvConfig.from_dict(policy.meta.env).replace(randomization=split))
-    errors: dict[str, dict[str, list[float]]] = {o: {p: [] for p in PHASES} for o in ("succeeded", "failed")}
+    errors: dict[str, dict[str, list]] = {o: {p: [] for p in PHASES} for o in ("succeeded", "failed")}
     successes = 0
     try:
         for ep in range(episodes):
             obs, _ = env.reset(seed=seed + ep)
             policy.reset()
-            steps: list[tuple[str, float]] = []
+            steps: list[tuple[str, tuple[float, float, float]]] = []
             done, info = False, {}
             while not done:
                 grip = obs["proprio"][:3]
                 block = block_position(obs["achieved_goal"], obs["state"])
                 estimate = module.estimate(obs["image"][None], grip[None])[0]
-                steps.append((phase_of(block, grip, env.unwrapped.height_offset),
-                              float(np.linalg.norm(estimate - block) * 100)))
+                pairs = ((estimate, block), (estimate, grip), (block, grip))
+                cm = [float(np.linalg.norm(a - b) * 100) for a, b in pairs]
+                steps.append((phase_of(block, grip, env.unwrapped.height_offset), tuple(cm)))
                 obs, _, terminated, truncated, info = env.step(policy.act(obs["image"], obs["proprio"],
                                                                           obs["desired_goal"]))
                 done = terminated or truncated

@@ -276,6 +276,8 @@ def test_module_on_policy_measures_the_module_along_the_policys_own_episodes(par
     assert frames == 2 * 50 and json.loads(out.read_text())["policies"][str(path)]["train"] == row  # every step
     assert sum(row[ph]["succeeded"]["frames"] + row[ph]["failed"]["frames"] for ph in script.PHASES) == frames
     assert row["far"]["all"]["mean_cm"] > 0  # a few-update module misreads the block
+    far = row["far"]["all"]  # the block is more than 5 cm from the gripper in every far frame
+    assert far["true_to_gripper_cm"] > 5 and far["to_gripper_cm"] != far["true_to_gripper_cm"]
     # the same episodes, the same errors
     again = script.main([str(path), "--splits", "train", "--episodes", "2", "--json", str(tmp_path / "n.json")])
     assert again["policies"][str(path)]["train"] == row
