@@ -18,8 +18,9 @@ in them. A non-finite action is never returned (``RuntimeError``): a NaN never r
 A policy trained on a depth camera (``image_kind`` "depth" in its training world, :attr:`Policy.image_kind`)
 takes the sensor's depth map instead: float (H, W) metres, holes as 0 or NaN, cropped the same way and
 resized with nearest-neighbour sampling (depth is never averaged across an object's edge), then encoded
-by ``robo_asym.specs.encode_depth`` with the camera's window, as the simulator encodes it. The encoded
-uint8 (S, S, 3) training image (what the simulator's env returns) is accepted as it is.
+by ``robo_asym.specs.encode_depth`` with the encoding recorded in the file (``PolicyMetadata.depth``), as the
+simulator encoded it in training. The encoded uint8 (S, S, 3) training image (what the simulator's env returns)
+is accepted as it is, once checked to be one.
 
 ``proprio`` follows robo_asym.specs.PROPRIO_LAYOUT (gripper position, gripper velocity * dt,
 finger positions, finger velocities * dt), the goal is the 3-D target. Depends on torch, numpy and OpenCV only.
