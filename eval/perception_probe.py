@@ -474,12 +474,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             meta = robo_asym.Policy.load(args.mix_policy).meta
         except ValueError as exc:
             p.error(f"--mix-policy: {exc}")
-        seen = meta.env or {}
-        mine = {"task": args.task, "camera": args.camera, "camera_fovy": args.camera_fovy,
-                "image_kind": args.image_kind, "image_size": args.image_size}
-        theirs = {**{"camera": "front", "camera_fovy": None, "image_kind": "rgb"}, **seen,
-                  "task": meta.task, "image_size": meta.image_size}
-        differ = [f"{k} {mine[k]!r} vs {theirs.get(k)!r}" for k in mine if mine[k] != theirs.get(k)]
+        theirs = EnvConfig.from_dict(meta.env) if meta.env else EnvConfig(task=meta.task, image_size=meta.image_size)
+        view = ("task", "camera", "camera_fovy", "image_kind", "image_size")
+        differ = [f"{k} {getattr(args.env, k)!r} vs {getattr(theirs, k)!r}" for k in view
+                  if getattr(args.env, k) != getattr(theirs, k)]
         if differ:
             p.error(f"--mix-policy {args.mix_policy} sees another world than the probe's (probe vs policy): "
                     f"{'; '.join(differ)}")

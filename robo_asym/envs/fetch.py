@@ -180,6 +180,8 @@ class FetchEnv(gym.Env):
             # Created lazily on first render: vector-env parents build an env only to read its spaces.
             self.renderer = OffscreenRenderer(m, self.image_size, self.image_size, self.camera,
                                               depth=self.config.image_kind == "depth")
+        #: a depth camera's fine window (specs.encode_depth), looked up once; None for a colour camera
+        self._depth_window = specs.depth_window(self.camera) if self.config.image_kind == "depth" else None
         cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[self.camera])
         if self.config.camera_fovy is not None:  # before the modder, so the camera group's defaults include it
             m.cam_fovy[cam_id] = self.config.camera_fovy
@@ -244,8 +246,8 @@ class FetchEnv(gym.Env):
         self.modder.apply(self.domain)
         self._noise = None
         if self.domain.noise and self.obs_mode == "pixels":
-            if self.config.image_kind == "depth":  # noise in metres: std levels of the fine depth channel
-                near, far = specs.depth_window(self.camera)
+            if self._depth_window is not None:  # noise in metres: std levels of the fine depth channel
+                near, far = self._depth_window
                 self._noise = ImageNoise(self.domain.noise, self.obs_spec.image_shape[:2], self._domain_rng,
                                          depth_level_m=(far - near) / 255.0)
             else:
@@ -391,8 +393,11 @@ class FetchEnv(gym.Env):
             return self._last_image.copy()
         if self.renderer is None:
             return None
-        img = self.renderer.render(self.data)
-        return specs.encode_depth(img, specs.depth_window(self.camera)) if self.renderer.depth else img
+        return self._encoded(self.renderer.render(self.data))
+
+    def _encoded(self, frame: np.ndarray) -> np.ndarray:
+        """A rendered frame as the actor's image: a depth map encoded (specs.encode_depth), colour as it is."""
+        return frame if self._depth_window is None else specs.encode_depth(frame, self._depth_window)
 
     def close(self) -> None:
         if self.renderer is not None:
@@ -513,7 +518,6 @@ class FetchEnv(gym.Env):
             img = self.renderer.render(self.data)
             if self._noise is not None:  # a depth map's noise is in metres, before it is encoded
                 img = self._noise(img, rng)
-            if self.renderer.depth:
-                img = specs.encode_depth(img, specs.depth_window(self.camera))
+            img = self._encoded(img)
         self._last_image = img
         return img
