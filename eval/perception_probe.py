@@ -38,6 +38,13 @@ its proprioception), so that the read-out can place the image in the world by th
 --save-encoder the read-out and its normalisation are saved beside the encoder: the file is then a perception
 module, and `robo-asym export PERCEPT_RUN --perception FILE` composes it with a recurrent-percept controller
 into one deployable pixel policy (robo_asym.networks.actors.ModularPixelActor).
+"keypoint" regresses no world position: a score map per keypoint on the conv stack's last map finds where the
+block and the gripper are in the image (a spatial softmax, supervised with their true pixels through each frame's
+camera), and geometry places the block: its pixel is cast onto the table through the scene's nominal camera (what
+a robot's calibration says), corrected by how far the nominal camera misplaces the gripper, whose position the
+proprioception gives (keypoint_world). A CNN finds a thing where it is in the image whatever the camera did; only
+the correction has to absorb a camera that is not where its calibration says. Its rows add the pixel errors and
+the error without the correction. It cannot be saved as a module yet (export composes the other read-outs).
 
 --ablate adds a test row per randomisation group of the training split with that group as in `none`: which
 randomisation makes the block hard to read.
@@ -89,9 +96,10 @@ from robo_asym.algorithms.kinds import ENCODER_HEADS
 from robo_asym.algorithms.learner import weak_augment
 from robo_asym.envs import EnvConfig
 from robo_asym.evaluation import ExpertPolicy
+from robo_asym.geometry import CameraGeometry, back_project, project
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.networks import init_weights_
-from robo_asym.networks.encoders import ConvEncoder, mlp, random_conv
+from robo_asym.networks.encoders import ConvEncoder, apply_shift, conv_cell_centres, draw_shift, mlp, random_conv
 from robo_asym.randomisation import get_split
 from robo_asym.specs import IMAGE_KINDS, PROPRIO_LAYOUT, block_position
 
@@ -103,11 +111,14 @@ EXPERT_NOISE = 0.2
 
 
 def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
-            driver: str = "random", policy: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+            driver: str = "random", policy: str | None = None,
+            keypoints: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``frames`` (image uint8 (N, H, W, 3), block and gripper positions float32 (N, 6)) from episodes
     seeded seed, seed+1... and driven by ``driver`` (random actions, or the noisy scripted expert), or by the
     exported ``policy`` file (robo_asym.Policy, frames at the expert's steps); read
-    from / written to ``cache`` when given."""
+    from / written to ``cache`` when given. With ``keypoints`` the positions are (N, 10): then the pixel
+    coordinates (u, v) of the block and of the gripper in each frame, through that episode's camera
+    (FetchEnv.camera_geometry, robo_asym.geometry.project)."""
     path = None
     if cache is not None:
         # the split's spec is in the key: an edited splits file never reads stale frames
@@ -124,12 +135,15 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
         # peek_push's targets became the block's position (specs.block_position), not achieved_goal: a new name
         # so that frames cached before cannot be read with the old targets (on the other tasks they are the same)
         target = "_block" if env.task == "peek_push" else ""
+        kp = "_kp" if keypoints else ""
         name = (f"{env.task}{target}_{label}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_"
-                f"{frames}_{seed}.npz")
+                f"{frames}_{seed}{kp}.npz")
         path = cache / name
-        if path.exists():
-            with np.load(path) as z:
-                return z["images"], z["targets"]
+        # frames rendered with keypoints serve a probe without them too (the same episodes, fewer columns)
+        for found, columns in ((path, None), (path.with_name(name.replace(".npz", "_kp.npz")), 6)):
+            if found.exists():
+                with np.load(found) as z:
+                    return z["images"], z["targets"][:, :columns]
     sim = robo_asym.make(env)
     rng = np.random.default_rng(seed)
     grip = slice(*PROPRIO_LAYOUT["grip_pos"])
@@ -149,8 +163,10 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
             for t in range(steps[-1] + 1):
                 if t in steps and len(images) < frames:
                     images.append(obs["image"])
-                    targets.append(np.concatenate([block_position(obs["achieved_goal"], obs["state"]),
-                                                   obs["proprio"][grip]]))
+                    where = [block_position(obs["achieved_goal"], obs["state"]), obs["proprio"][grip]]
+                    if keypoints:
+                        where.append(project(np.stack(where[:2]), sim.camera_geometry()).reshape(4))
+                    targets.append(np.concatenate(where))
                 if t < steps[-1]:
                     if driving is not None:
                         action = driving.act(obs["image"], obs["proprio"], obs["desired_goal"])
@@ -251,7 +267,7 @@ def replay_frames(path: Path, frames: int, test_frames: int, seed: int, image_si
 
 def target_of(positions: np.ndarray, target: str) -> np.ndarray:
     """The regressed quantity (N, 3) from :func:`collect`'s (N, 6) block and gripper positions."""
-    return positions[:, :3] if target == "block" else positions[:, :3] - positions[:, 3:]
+    return positions[:, :3] if target == "block" else positions[:, :3] - positions[:, 3:6]
 
 
 def augmentation(args: argparse.Namespace) -> AgentConfig:
@@ -265,12 +281,14 @@ def augmentation(args: argparse.Namespace) -> AgentConfig:
 #: What the probe's read-out sees: "linear" is the actor's auxiliary head (a linear map of the image features);
 #: "mlp" a two-layer MLP on them; "mlp+gripper" the MLP on the features and the gripper's world position (which
 #: the actor has in its proprioception), so that it can place the image in the world by the gripper it shows.
-READOUTS = ("linear", "mlp", "mlp+gripper")
+#: "keypoint" finds where the block and the gripper are in the image instead (:func:`keypoint_world`).
+READOUTS = ("linear", "mlp", "mlp+gripper", "keypoint")
 READOUT_HIDDEN = (256, 256)
 
 
 class Probe(nn.Module):
-    """ConvEncoder (the actor's) + a read-out (:data:`READOUTS`) -> normalised block position."""
+    """ConvEncoder (the actor's) + a read-out (:data:`READOUTS`) -> normalised block position, or for
+    "keypoint" the block's and the gripper's pixel coordinates (u, v) divided by the image size, (N, 4)."""
 
     def __init__(self, image_size: int, head: str = "flatten", channels: int = 32, feature_dim: int = 64,
                  readout: str = "linear") -> None:
@@ -280,11 +298,22 @@ class Probe(nn.Module):
         self.encoder = ConvEncoder((image_size, image_size, 3), channels, feature_dim=feature_dim,
                                    head=head)  # type: ignore[arg-type]
         self.readout = readout
+        if readout == "keypoint":
+            # one score map per keypoint (block, gripper) from the conv stack's last map; its softmax is where
+            # the keypoint is, and the expected cell centre (in image pixels) its coordinates
+            self.head = nn.Conv2d(channels, 2, kernel_size=1)
+            c = conv_cell_centres(image_size, self.encoder.strides) / image_size
+            v, u = torch.meshgrid(c, c, indexing="ij")
+            self.register_buffer("cells", torch.stack([u.flatten(), v.flatten()], dim=1), persistent=False)
+            return
         width = self.encoder.feature_dim + (3 if readout == "mlp+gripper" else 0)
         self.head = nn.Linear(width, 3) if readout == "linear" else mlp(width, READOUT_HIDDEN, 3)
 
     def forward(self, images: torch.Tensor, gripper: torch.Tensor | None = None) -> torch.Tensor:
         """``images`` uint8 (N, H, W, 3), ``gripper`` (N, 3) normalised (read by "mlp+gripper" only)."""
+        if self.readout == "keypoint":
+            scores = self.head(self.encoder.feature_maps(images)).flatten(2)  # (N, 2, cells)
+            return (torch.softmax(scores, dim=-1) @ self.cells).flatten(1)  # (N, 4): u, v of block, gripper
         z = self.encoder(images)
         if self.readout == "mlp+gripper":
             if gripper is None:
@@ -294,9 +323,10 @@ class Probe(nn.Module):
 
 
 def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespace,
-                gripper: np.ndarray | None = None) -> tuple[Probe, dict]:
+                gripper: np.ndarray | None = None, pixels: np.ndarray | None = None) -> tuple[Probe, dict]:
     """The probe trained on ``images`` -> ``targets`` (N, 3); ``gripper`` (N, 3) world positions feed the
-    "mlp+gripper" read-out. Returns it and its normalisation (``mean``/``std`` of the targets, ``grip_mean``/
+    "mlp+gripper" read-out, and the "keypoint" read-out learns ``pixels`` (N, 4) instead (:func:`collect`'s
+    keypoints). Returns it and its normalisation (``mean``/``std`` of the targets, ``grip_mean``/
     ``grip_std`` of the gripper)."""
     gen = torch.Generator().manual_seed(args.seed)
     with torch.random.fork_rng(devices=[]):  # the default initialisation's draws; init_weights_ uses gen
@@ -305,6 +335,8 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
     opt = torch.optim.Adam(probe.parameters(), lr=1e-3)
     mean, std = targets.mean(0), targets.std(0) + 1e-6
     norm = {"mean": mean, "std": std}
+    if probe.readout == "keypoint":
+        return train_keypoints(probe, opt, gen, images, pixels, args), norm
     grip = None
     if probe.readout == "mlp+gripper":
         if gripper is None:
@@ -325,11 +357,68 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
     return probe.eval(), {**norm, "final_loss": float(loss.item())}
 
 
+def train_keypoints(probe: Probe, opt: torch.optim.Optimizer, gen: torch.Generator, images: np.ndarray,
+                    pixels: np.ndarray | None, args: argparse.Namespace) -> Probe:
+    """The "keypoint" read-out trained to put the block and the gripper where they are in the image (squared
+    error of the pixel coordinates over the image size). The random shift moves the labels with the image;
+    rotation, zoom and tilt are refused for it (parse_args)."""
+    if pixels is None:
+        raise ValueError("the keypoint read-out needs the frames' keypoints (collect(..., keypoints=True))")
+    size = images.shape[1]
+    x, y = torch.from_numpy(images), torch.from_numpy(pixels.astype(np.float32) / size)
+    for _ in range(args.updates):
+        idx = torch.randint(0, len(x), (args.batch,), generator=gen)
+        batch, labels = x[idx], y[idx]
+        if args.aug.augment and args.aug.aug_pad > 0:
+            batch, labels = shift_with_pixels(batch, labels, args.aug.aug_pad, gen)
+        if args.aug.random_conv > 0:
+            batch = random_conv(batch, args.aug.random_conv, gen)
+        loss = (probe(batch) - labels).pow(2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    probe.final_loss = float(loss.item())
+    return probe.eval()
+
+
+def shift_with_pixels(images: torch.Tensor, pixels: torch.Tensor, pad: int, gen: torch.Generator
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The learner's random shift (encoders.draw_shift, apply_shift) of ``images`` (B, H, W, 3), with the
+    keypoints ``pixels`` (B, 2K: u, v pairs over the image size) moved with the picture."""
+    offsets = draw_shift(len(images), pad, gen)  # (dy, dx): a point moves by -(dx, dy)
+    moved = pixels - offsets.flip(1).repeat(1, pixels.shape[1] // 2).float() / images.shape[-2]
+    return apply_shift(images, offsets), moved
+
+
+def keypoint_world(pixels: np.ndarray, gripper: np.ndarray, camera: CameraGeometry, rest_z: float,
+                   correct: bool = True) -> np.ndarray:
+    """The block's world position (N, 3) from the "keypoint" read-out's ``pixels`` (N, 4: u, v of the block and
+    of the gripper) and the gripper's world position (N, 3, the proprioception), through the scene's nominal
+    ``camera`` (no randomisation: what a robot's calibration says) and the block's resting height ``rest_z``
+    (the block is taken to lie on the table).
+
+    The block's pixel is cast onto the table through the nominal camera. With ``correct``, the gripper's pixel is
+    cast the same way onto the plane of its known height, and the horizontal difference between where it really
+    is and where the nominal camera puts it is added to the block: a camera that sits or points elsewhere than
+    its calibration says moves both by nearly the same amount where they are close, which is where a grasp or a
+    push needs the block most."""
+    block = back_project(pixels[:, :2], rest_z, camera)
+    if correct:
+        seen = back_project(pixels[:, 2:], gripper[:, 2], camera)
+        block[:, :2] += gripper[:, :2] - seen[:, :2]
+    return block
+
+
 @torch.no_grad()
 def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray,
               gripper: np.ndarray | None = None) -> np.ndarray:
     """Per-frame error vectors ``(N, 3)`` in cm: where the probe puts the target minus where it is
     (``gripper`` (N, 3) world positions for the "mlp+gripper" read-out)."""
+    if probe.readout == "keypoint":
+        if gripper is None:
+            raise ValueError("the keypoint read-out needs the gripper's positions")
+        block = keypoint_world(keypoint_pixels(probe, images), gripper, norm["camera"], norm["rest_z"])
+        return (block - targets) * 100
     grip = None
     if "grip_mean" in norm:
         if gripper is None:
@@ -339,6 +428,40 @@ def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray,
                       for i in range(0, len(images), 256)])
     pos = pred.numpy() * norm["std"] + norm["mean"]
     return (pos - targets) * 100
+
+
+@torch.no_grad()
+def keypoint_pixels(probe: Probe, images: np.ndarray) -> np.ndarray:
+    """The "keypoint" read-out's (u, v) of the block and of the gripper, in pixels, (N, 4)."""
+    out = torch.cat([probe(torch.from_numpy(images[i : i + 256])) for i in range(0, len(images), 256)])
+    return out.numpy().astype(np.float64) * images.shape[1]
+
+
+def keypoint_row(probe: Probe, norm: dict, images: np.ndarray, positions: np.ndarray) -> dict[str, float]:
+    """What the "keypoint" read-out adds to a split's row: its mean pixel errors (block, gripper), the block's
+    world error without the gripper's correction (:func:`keypoint_world`), beside the corrected one, and both
+    errors from the true pixels: what the geometry alone costs under the split's camera."""
+    pixels = keypoint_pixels(probe, images)
+    px = np.linalg.norm((pixels - positions[:, 6:10]).reshape(-1, 2, 2), axis=2).mean(0)
+    def world_cm(uv: np.ndarray, correct: bool) -> float:
+        block = keypoint_world(uv, positions[:, 3:6], norm["camera"], norm["rest_z"], correct=correct)
+        return float(np.linalg.norm(block - positions[:, :3], axis=1).mean() * 100)
+
+    # the geometry's own floor: the true pixels through the nominal camera, with and without the correction
+    return {"block_px": float(px[0]), "gripper_px": float(px[1]), "uncorrected_cm": world_cm(pixels, False),
+            "true_pixels_cm": world_cm(positions[:, 6:10], True),
+            "true_pixels_uncorrected_cm": world_cm(positions[:, 6:10], False)}
+
+
+def nominal_view(env: EnvConfig) -> tuple[CameraGeometry, float]:
+    """The scene's camera without randomisation (the ``none`` split's: a robot's calibration) and the block's
+    resting height on the table, read from one reset of ``env`` with ``randomization="none"``."""
+    sim = robo_asym.make(env.replace(randomization="none"))
+    try:
+        obs, _ = sim.reset(seed=0)
+        return sim.camera_geometry(), float(block_position(obs["achieved_goal"], obs["state"])[2])
+    finally:
+        sim.close()
 
 
 def rendered_episodes(count: int, driver: str) -> np.ndarray:
@@ -448,6 +571,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if kind is not None and kind != args.image_kind:
             p.error(f"--replay {args.replay} holds {kind} images and --image-kind is {args.image_kind}; "
                     f"give --image-kind {kind}")
+    if args.readout == "keypoint":
+        # what the read-out cannot do yet, refused before any frame is rendered
+        if args.rotate_deg or args.zoom or args.tilt_deg:
+            p.error("--readout keypoint moves its pixel labels with the random shift only: give --rotate-deg, "
+                    "--zoom and --tilt-deg 0")
+        if args.target != "block":
+            p.error("--readout keypoint places the block itself (through the camera): give --target block")
+        if args.replay:
+            p.error("--readout keypoint needs pixel labels, which a saved replay does not hold: no --replay")
+        if args.save_encoder:
+            p.error("--readout keypoint cannot be saved as a perception module yet (robo-asym export composes the "
+                    "linear and MLP read-outs only); drop --save-encoder")
     if args.augment == "none" and (args.rotate_deg or args.zoom or args.tilt_deg):
         p.error("--rotate-deg, --zoom and --tilt-deg need an augmentation: --augment shift or shift+conv")
     try:
@@ -518,23 +653,29 @@ def main(argv: list[str] | None = None) -> dict:
         except ValueError as exc:
             raise SystemExit(f"perception_probe: {exc}") from None
         tests["replay"] = tuple(held_out)
+    keypoints = args.readout == "keypoint"
     if args.train_on == "rendered":
         images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache,
-                                    driver=args.driver)
+                                    driver=args.driver, keypoints=keypoints)
         if args.mix_policy:
             more = collect(args.env, args.mix_frames, seed=args.seed * 1_000_003 + 5_000_000, cache=cache,
-                           policy=args.mix_policy)
+                           policy=args.mix_policy, keypoints=keypoints)
             images, positions = np.concatenate([images, more[0]]), np.concatenate([positions, more[1]])
     targets = target_of(positions, args.target)
     t_collect = time.time() - t0
-    probe, norm = train_probe(images, targets, args, gripper=positions[:, 3:])
+    probe, norm = train_probe(images, targets, args, gripper=positions[:, 3:6],
+                              pixels=positions[:, 6:10] if keypoints else None)
+    if keypoints:
+        norm["camera"], norm["rest_z"] = nominal_view(args.env)
+        norm["final_loss"] = probe.final_loss
     t_train = time.time() - t0 - t_collect
     rows = {}
 
     def row(test_images: np.ndarray, test_positions: np.ndarray, test_episodes: np.ndarray) -> dict:
         test_targets = target_of(test_positions, args.target)
-        errors = errors_cm(probe, norm, test_images, test_targets, gripper=test_positions[:, 3:])
-        return {**error_row(errors, test_episodes),
+        errors = errors_cm(probe, norm, test_images, test_targets, gripper=test_positions[:, 3:6])
+        extra = keypoint_row(probe, norm, test_images, test_positions) if keypoints else {}
+        return {**error_row(errors, test_episodes), **extra,
                 "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
 
     for split, held_out_frames in tests.items():
@@ -542,7 +683,7 @@ def main(argv: list[str] | None = None) -> dict:
     for split, spec in [*((s, s) for s in args.tests), *args.ablations.items()]:
         test_images, test_positions = collect(args.env.replace(randomization=spec), args.test_frames,
                                               seed=10_000_000 + args.seed * 1_000_003, cache=cache,
-                                              driver=args.driver)
+                                              driver=args.driver, keypoints=keypoints)
         rows[split] = row(test_images, test_positions, rendered_episodes(len(test_images), args.driver))
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
@@ -558,7 +699,9 @@ def main(argv: list[str] | None = None) -> dict:
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
         "ablations": {name: spec.to_dict() for name, spec in args.ablations.items()},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
-        "final_loss": norm["final_loss"], "collect_s": t_collect, "train_s": t_train, "results": rows,
+        "final_loss": norm["final_loss"], "collect_s": t_collect,
+        "nominal_camera": norm["camera"].to_dict() if keypoints else None,
+        "rest_z": norm.get("rest_z"), "train_s": t_train, "results": rows,
         "revision": git_revision(), "machine": machine_info(),
     }
     tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"

@@ -38,6 +38,7 @@ from gymnasium import spaces
 from robo_asym import specs
 from robo_asym.envs.config import EnvConfig
 from robo_asym.envs.tasks import get_task, mat2euler
+from robo_asym.geometry import CameraGeometry
 from robo_asym.randomisation import DomainModder, DomainSample, ImageNoise
 from robo_asym.randomisation.groups.distractors import GRIPPER_RADIUS, keepouts
 from robo_asym.rendering.renderer import CAMERAS, OffscreenRenderer
@@ -183,6 +184,7 @@ class FetchEnv(gym.Env):
         #: a depth camera's fine window (specs.encode_depth), looked up once; None for a colour camera
         self._depth_window = specs.depth_window(self.camera) if self.config.image_kind == "depth" else None
         cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[self.camera])
+        self._camera_id = cam_id
         if self.config.camera_fovy is not None:  # before the modder, so the camera group's defaults include it
             m.cam_fovy[cam_id] = self.config.camera_fovy
         self.modder = DomainModder(
@@ -385,6 +387,14 @@ class FetchEnv(gym.Env):
         return sparse_goal_reward(
             np.asarray(achieved_goal), np.asarray(desired_goal), self.task.distance_threshold
         )
+
+    def camera_geometry(self) -> CameraGeometry:
+        """The actor's camera as it is now, with this episode's camera draw: where it is, how it is turned and its
+        field of view (robo_asym.geometry; ``geometry.project`` then gives where a world point appears in the
+        image). Simulator truth, for labelling and recordings: never an actor's input."""
+        c = self._camera_id
+        return CameraGeometry(self.data.cam_xpos[c].copy(), self.data.cam_xmat[c].reshape(3, 3).copy(),
+                              float(self.model.cam_fovy[c]), self.image_size)
 
     def render(self):
         if self.render_mode != "rgb_array":

@@ -120,6 +120,17 @@ def conv_output_hw(hw: tuple[int, int], strides: Sequence[int], kernel: int = 3)
     return h, w
 
 
+def conv_cell_centres(size: int, strides: Sequence[int], kernel: int = 3) -> Tensor:
+    """Where the centre of each cell of the last map of un-padded ``kernel x kernel`` convolutions with ``strides``
+    lies in the input, along one axis of ``size`` pixels, in continuous pixel coordinates (pixel ``j`` spans
+    ``[j, j + 1)``): cell ``n`` of a layer is centred on input cell ``stride * n + (kernel - 1) / 2``."""
+    (n, _) = conv_output_hw((size, size), strides, kernel)
+    centre = torch.arange(n, dtype=torch.float64)
+    for s in reversed(tuple(strides)):
+        centre = s * centre + (kernel - 1) / 2
+    return (centre + 0.5).float()
+
+
 class SpatialSoftmax(nn.Module):
     """``(N, C, H, W)`` feature maps -> ``(N, 2C)`` expected (x, y) positions in [-1, 1], one per channel
     (module docstring), with a learned temperature."""
@@ -165,6 +176,7 @@ class ConvEncoder(nn.Module):
         if any(s not in (1, 2) for s in strides):
             raise ValueError(f"conv strides must each be 1 or 2, got {tuple(strides)}")
         self.image_shape = tuple(int(v) for v in image_shape)
+        self.strides = tuple(int(s) for s in strides)
         self.feature_dim = int(feature_dim)
         layers: list[nn.Module] = []
         c_in = 3
@@ -191,18 +203,20 @@ class ConvEncoder(nn.Module):
                 f"expected images (..., {self.image_shape}), got {tuple(image.shape)}"
             )
         lead = image.shape[:-3]
-        x = image.reshape(-1, *self.image_shape)
-        # (N, H, W, 3) viewed as (N, 3, H, W) with channels_last strides; scale to [0, 1].
-        x = x.permute(0, 3, 1, 2).float().mul_(1.0 / 255.0)
-        if self.precision == "bfloat16":
-            with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
-                x = self.convs(x)
-            x = x.float()
-        else:
-            x = self.convs(x)
+        x = self.feature_maps(image.reshape(-1, *self.image_shape))
         x = self.keypoints(x) if self.keypoints is not None else x.flatten(1)
         x = self.trunk(x)
         return x.reshape(*lead, self.feature_dim)
+
+    def feature_maps(self, image: Tensor) -> Tensor:
+        """The conv stack's output: ``uint8 (N, H, W, 3) -> float (N, C, H', W')``, before the head and trunk."""
+        # (N, H, W, 3) viewed as (N, 3, H, W) with channels_last strides; scale to [0, 1].
+        x = image.permute(0, 3, 1, 2).float().mul_(1.0 / 255.0)
+        if self.precision == "bfloat16":
+            with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
+                x = self.convs(x)
+            return x.float()
+        return self.convs(x)
 
 
 def native_bfloat16(device: torch.device) -> bool | None:
@@ -367,6 +381,7 @@ def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor
 
     ``out[b, ..., i, j] = images[b, ..., clamp(i + dy_b - pad), clamp(j + dx_b - pad)]``
     with ``dy_b, dx_b ~ U{0, ..., 2 * pad}`` drawn from ``generator``.  Same shape and dtype.
+    :func:`draw_shift` and :func:`apply_shift` are its two halves, for a caller that must move labels too.
     """
     if pad < 0:
         raise ValueError(f"pad must be >= 0, got {pad}")
@@ -374,9 +389,18 @@ def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor
         raise ValueError(f"expected (B, ..., H, W, C) images, got shape {tuple(images.shape)}")
     if pad == 0:
         return images
+    return apply_shift(images, draw_shift(images.shape[0], pad, generator).to(images.device))
+
+
+def draw_shift(batch: int, pad: int, generator: torch.Generator) -> Tensor:
+    """:func:`random_shift`'s offsets ``(batch, 2)`` as ``(dy - pad, dx - pad)``: a point at pixel ``(v, u)`` of
+    an image appears at ``(v - dy + pad, u - dx + pad)`` of the shifted one (borders aside)."""
+    return torch.randint(0, 2 * pad + 1, (batch, 2), generator=generator, device=generator.device) - pad
+
+
+def apply_shift(images: Tensor, offsets: Tensor) -> Tensor:
+    """Shift ``(B, ..., H, W, C)`` images by :func:`draw_shift`'s ``offsets`` (B, 2), borders replicated."""
     b, h, w = images.shape[0], images.shape[-3], images.shape[-2]
-    offsets = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator, device=generator.device)
-    offsets = offsets.to(images.device) - pad
     rows = (torch.arange(h, device=images.device)[None, :] + offsets[:, :1]).clamp_(0, h - 1)  # (B, H)
     cols = (torch.arange(w, device=images.device)[None, :] + offsets[:, 1:]).clamp_(0, w - 1)  # (B, W)
     out = torch.empty_like(images)

@@ -370,3 +370,37 @@ def test_camera_fovy_frames_the_workspace_tighter():
     assert min(low) == 1.0
     for e in (default, narrow, train, extreme):
         e.close()
+
+
+def test_camera_geometry_puts_the_block_where_the_image_shows_it():
+    """FetchEnv.camera_geometry is this episode's randomised camera: the block's centre projects onto pixels
+    that show the block (segmentation render), after reset and after steps, while the scene's nominal camera
+    misplaces it by pixels (so the draw is really read)."""
+    import mujoco
+
+    from robo_asym.geometry import project
+
+    env = robo_asym.make("push", randomization="train")
+    u = env.unwrapped
+    block = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_GEOM, "object0")
+    nominal = robo_asym.make("push", randomization="none")
+    nominal.reset(seed=0)
+    nominal_cam = nominal.unwrapped.camera_geometry()
+    misses = []
+    with mujoco.Renderer(u.model, u.image_size, u.image_size) as r:
+        r.enable_segmentation_rendering()
+        for seed in range(4):
+            obs, _ = env.reset(seed=seed)
+            for step in range(3):
+                where = u.data.site_xpos[u._obj_site]  # noqa: SLF001 - the block's centre, simulator truth
+                cam = u.camera_geometry()
+                assert cam.size == u.image_size and cam.fovy_deg == float(u.model.cam_fovy[u._camera_id])  # noqa: SLF001
+                col, row = np.floor(project(where, cam)).astype(int)
+                r.update_scene(u.data, camera=u.renderer.camera_name)
+                seg = r.render()
+                assert seg[row, col, 0] == block and seg[row, col, 1] == mujoco.mjtObj.mjOBJ_GEOM, (seed, step)
+                misses.append(float(np.linalg.norm(project(where, nominal_cam) - project(where, cam))))
+                env.step(np.array([0.5, 0.0, 0.0, 0.0], np.float32))
+    assert max(misses) > 2.0, misses  # the randomised camera is not the nominal one
+    env.close()
+    nominal.close()

@@ -50,3 +50,90 @@ def test_ablations_drop_one_group_each_and_keep_the_rest():
     assert list(args.ablations) == list(rows)
     with pytest.raises(SystemExit):
         probe.parse_args(["--ablate", "--train-split", "none"])  # nothing to ablate
+
+
+def test_the_shift_moves_the_keypoint_labels_with_the_picture():
+    import torch
+
+    probe = _probe()
+    images = torch.zeros((16, 30, 30, 3), dtype=torch.uint8)
+    rng = np.random.default_rng(0)
+    where = rng.integers(6, 24, (16, 2))  # (row, col) of one bright pixel each
+    for i, (r, c) in enumerate(where):
+        images[i, r, c] = 255
+    labels = torch.tensor([[c + 0.5, r + 0.5] for r, c in where], dtype=torch.float32) / 30
+    shifted, moved = probe.shift_with_pixels(images, labels, 4, torch.Generator().manual_seed(1))
+    found = [np.argwhere(shifted[i, :, :, 0].numpy() == 255)[0] for i in range(16)]
+    np.testing.assert_allclose(moved.numpy() * 30, [[c + 0.5, r + 0.5] for r, c in found], atol=1e-5)
+    assert not np.allclose(moved.numpy(), labels.numpy())  # they did move
+
+
+def test_the_keypoint_read_out_finds_the_block_and_the_geometry_places_it():
+    """Synthetic frames: a white 3x3 block and a grey 3x3 gripper at random places. The read-out learns their
+    pixels; keypoint_world casts them onto the table through the nominal camera."""
+    from robo_asym.geometry import CameraGeometry, back_project, project
+
+    probe = _probe()
+    rng = np.random.default_rng(0)
+    n, size = 384, 36
+    images = np.zeros((n, size, size, 3), np.uint8)
+    pixels = np.zeros((n, 4), np.float32)
+    for i in range(n):
+        for k, value in enumerate((255, 120)):
+            r, c = rng.integers(10, 26, 2)
+            images[i, r - 1 : r + 2, c - 1 : c + 2] = value
+            pixels[i, 2 * k : 2 * k + 2] = (c + 0.5, r + 0.5)
+    args = _args("keypoint", updates=400)
+    args.aug = AgentConfig(augment=True, aug_pad=2)
+    net, norm = probe.train_probe(images, np.zeros((n, 3), np.float32), args, pixels=pixels)
+    found = probe.keypoint_pixels(net, images)
+    error = np.linalg.norm((found - pixels).reshape(n, 2, 2), axis=2).mean(0)
+    spread = np.linalg.norm((pixels - pixels.mean(0)).reshape(n, 2, 2), axis=2).mean(0)
+    assert (error < 0.35 * spread).all(), (error, spread)
+    # geometry: with the true pixels of a camera turned 3 degrees from its calibration, the gripper's correction
+    # takes most of the error away for a block near the gripper
+    s = np.sqrt(0.5)
+    nominal = CameraGeometry(np.array([-1.0, 0.0, 1.0]), np.array([[0.0, s, -s], [-1.0, 0.0, 0.0], [0.0, s, s]]),
+                             45.0, 84)
+    a = np.deg2rad(3.0)
+    turn = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    true = CameraGeometry(nominal.position + [0.02, 0.03, 0.0], turn @ nominal.rotation, 47.0, 84)
+    block = np.concatenate([rng.uniform(-0.15, 0.15, (40, 2)), np.zeros((40, 1))], axis=1)
+    gripper = block + np.concatenate([rng.uniform(-0.03, 0.03, (40, 2)), np.full((40, 1), 0.02)], axis=1)
+    uv = np.concatenate([project(block, true), project(gripper, true)], axis=1)
+    plain = probe.keypoint_world(uv, gripper, nominal, 0.0, correct=False)
+    fixed = probe.keypoint_world(uv, gripper, nominal, 0.0)
+    np.testing.assert_allclose(plain, back_project(uv[:, :2], 0.0, nominal))
+    assert np.linalg.norm(fixed - block, axis=1).mean() < 0.2 * np.linalg.norm(plain - block, axis=1).mean()
+    np.testing.assert_allclose(probe.keypoint_world(uv, gripper, true, 0.0), block, atol=1e-9)  # exact camera
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--rotate-deg", "3"], "random shift only"),
+    (["--target", "block-gripper"], "--target block"),
+    (["--save-encoder", "x.pt"], "cannot be saved"),
+])
+def test_the_keypoint_read_out_refuses_what_it_cannot_do(extra, match, capsys):
+    with pytest.raises(SystemExit):
+        _probe().parse_args(["--readout", "keypoint", *extra])
+    assert match in capsys.readouterr().err
+
+
+def test_keypoint_frames_carry_true_pixels_and_serve_a_probe_without_them(tmp_path, monkeypatch):
+    """collect(keypoints=True) adds each frame's block and gripper pixels through that episode's camera; its
+    cached frames are read back by a probe that does not ask for them, without rendering again."""
+    import robo_asym
+    from robo_asym.envs import EnvConfig
+
+    probe = _probe()
+    env = EnvConfig(task="push", randomization="train", image_size=48)
+    images, positions = probe.collect(env, 6, seed=3, cache=tmp_path, keypoints=True)
+    assert positions.shape == (6, 10)
+    assert ((positions[:, 6:] > 0) & (positions[:, 6:] < 48)).all()  # in the picture
+    first = probe.collect(env.replace(randomization="none"), 3, seed=3, keypoints=True)[1]
+    np.testing.assert_allclose(first[0, :6], positions[0, :6])  # the same block and gripper in the world...
+    assert np.abs(first[0, 6:8] - positions[0, 6:8]).max() > 0.3  # ...seen through another camera draw
+    monkeypatch.setattr(robo_asym, "make", lambda *a, **k: pytest.fail("rendered again"))
+    again, plain = probe.collect(env, 6, seed=3, cache=tmp_path)
+    np.testing.assert_array_equal(again, images)
+    np.testing.assert_array_equal(plain, positions[:, :6])
