@@ -135,12 +135,12 @@ def collect(env: EnvConfig, frames: int, seed: int, cache: Path | None = None,
         # peek_push's targets became the block's position (specs.block_position), not achieved_goal: a new name
         # so that frames cached before cannot be read with the old targets (on the other tasks they are the same)
         target = "_block" if env.task == "peek_push" else ""
-        kp = "_kp" if keypoints else ""
+        kp = "_kp1" if keypoints else ""  # the label convention's version (robo_asym.geometry)
         name = (f"{env.task}{target}_{label}-{spec[:8]}_{env.image_size}_{env.camera}{fov}{drive}_"
                 f"{frames}_{seed}{kp}.npz")
         path = cache / name
         # frames rendered with keypoints serve a probe without them too (the same episodes, fewer columns)
-        for found, columns in ((path, None), (path.with_name(name.replace(".npz", "_kp.npz")), 6)):
+        for found, columns in ((path, None), (path.with_name(name.replace(".npz", "_kp1.npz")), 6)):
             if found.exists():
                 with np.load(found) as z:
                     return z["images"], z["targets"][:, :columns]
@@ -366,6 +366,7 @@ def train_keypoints(probe: Probe, opt: torch.optim.Optimizer, gen: torch.Generat
         raise ValueError("the keypoint read-out needs the frames' keypoints (collect(..., keypoints=True))")
     size = images.shape[1]
     x, y = torch.from_numpy(images), torch.from_numpy(pixels.astype(np.float32) / size)
+    lo, hi = float(probe.cells.min()), float(probe.cells.max())
     for _ in range(args.updates):
         idx = torch.randint(0, len(x), (args.batch,), generator=gen)
         batch, labels = x[idx], y[idx]
@@ -373,7 +374,10 @@ def train_keypoints(probe: Probe, opt: torch.optim.Optimizer, gen: torch.Generat
             batch, labels = shift_with_pixels(batch, labels, args.aug.aug_pad, gen)
         if args.aug.random_conv > 0:
             batch = random_conv(batch, args.aug.random_conv, gen)
-        loss = (probe(batch) - labels).pow(2).mean()
+        # a keypoint outside the cell centres' square cannot be predicted (the softmax's expectation stays inside
+        # it): it teaches nothing and is left out of the loss (keypoint_row reports how often that happens)
+        inside = ((labels >= lo) & (labels <= hi)).view(-1, 2, 2).all(-1).repeat_interleave(2, dim=1).float()
+        loss = ((probe(batch) - labels).pow(2) * inside).sum() / inside.sum().clamp(min=1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -411,13 +415,14 @@ def keypoint_world(pixels: np.ndarray, gripper: np.ndarray, camera: CameraGeomet
 
 @torch.no_grad()
 def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray,
-              gripper: np.ndarray | None = None) -> np.ndarray:
+              gripper: np.ndarray | None = None, pixels: np.ndarray | None = None) -> np.ndarray:
     """Per-frame error vectors ``(N, 3)`` in cm: where the probe puts the target minus where it is
     (``gripper`` (N, 3) world positions for the "mlp+gripper" read-out)."""
     if probe.readout == "keypoint":
         if gripper is None:
             raise ValueError("the keypoint read-out needs the gripper's positions")
-        block = keypoint_world(keypoint_pixels(probe, images), gripper, norm["camera"], norm["rest_z"])
+        pixels = keypoint_pixels(probe, images) if pixels is None else pixels
+        block = keypoint_world(pixels, gripper, norm["camera"], norm["rest_z"])
         return (block - targets) * 100
     grip = None
     if "grip_mean" in norm:
@@ -437,11 +442,14 @@ def keypoint_pixels(probe: Probe, images: np.ndarray) -> np.ndarray:
     return out.numpy().astype(np.float64) * images.shape[1]
 
 
-def keypoint_row(probe: Probe, norm: dict, images: np.ndarray, positions: np.ndarray) -> dict[str, float]:
+def keypoint_row(probe: Probe, norm: dict, pixels: np.ndarray, positions: np.ndarray) -> dict[str, float]:
     """What the "keypoint" read-out adds to a split's row: its mean pixel errors (block, gripper), the block's
     world error without the gripper's correction (:func:`keypoint_world`), beside the corrected one, and both
-    errors from the true pixels: what the geometry alone costs under the split's camera."""
-    pixels = keypoint_pixels(probe, images)
+    errors from the true pixels: what the geometry alone costs under the split's camera; and the share of frames
+    whose block or gripper lies where the read-out cannot reach (outside the cell centres' square)."""
+    lo, hi = float(probe.cells.min()), float(probe.cells.max())
+    uv = positions[:, 6:10] / probe.encoder.image_shape[0]
+    out = ~((uv >= lo) & (uv <= hi)).reshape(-1, 2, 2).all(-1)
     px = np.linalg.norm((pixels - positions[:, 6:10]).reshape(-1, 2, 2), axis=2).mean(0)
     def world_cm(uv: np.ndarray, correct: bool) -> float:
         block = keypoint_world(uv, positions[:, 3:6], norm["camera"], norm["rest_z"], correct=correct)
@@ -450,7 +458,8 @@ def keypoint_row(probe: Probe, norm: dict, images: np.ndarray, positions: np.nda
     # the geometry's own floor: the true pixels through the nominal camera, with and without the correction
     return {"block_px": float(px[0]), "gripper_px": float(px[1]), "uncorrected_cm": world_cm(pixels, False),
             "true_pixels_cm": world_cm(positions[:, 6:10], True),
-            "true_pixels_uncorrected_cm": world_cm(positions[:, 6:10], False)}
+            "true_pixels_uncorrected_cm": world_cm(positions[:, 6:10], False),
+            "block_out_of_reach": float(out[:, 0].mean()), "gripper_out_of_reach": float(out[:, 1].mean())}
 
 
 def nominal_view(env: EnvConfig) -> tuple[CameraGeometry, float]:
@@ -580,6 +589,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             p.error("--readout keypoint places the block itself (through the camera): give --target block")
         if args.replay:
             p.error("--readout keypoint needs pixel labels, which a saved replay does not hold: no --replay")
+        if args.task != "push":
+            p.error(f"--readout keypoint places the block on the table, where push keeps it; {args.task} lifts it "
+                    "(valid with keypoint: --task push)")
+        if args.camera not in ("front", "side"):
+            p.error(f"--readout keypoint casts pixels through the camera's calibration, which a camera that moves "
+                    f"with the arm does not have: --camera {args.camera} (valid with keypoint: front, side)")
         if args.save_encoder:
             p.error("--readout keypoint cannot be saved as a perception module yet (robo-asym export composes the "
                     "linear and MLP read-outs only); drop --save-encoder")
@@ -673,8 +688,9 @@ def main(argv: list[str] | None = None) -> dict:
 
     def row(test_images: np.ndarray, test_positions: np.ndarray, test_episodes: np.ndarray) -> dict:
         test_targets = target_of(test_positions, args.target)
-        errors = errors_cm(probe, norm, test_images, test_targets, gripper=test_positions[:, 3:6])
-        extra = keypoint_row(probe, norm, test_images, test_positions) if keypoints else {}
+        pixels = keypoint_pixels(probe, test_images) if keypoints else None
+        errors = errors_cm(probe, norm, test_images, test_targets, gripper=test_positions[:, 3:6], pixels=pixels)
+        extra = keypoint_row(probe, norm, pixels, test_positions) if keypoints else {}
         return {**error_row(errors, test_episodes), **extra,
                 "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
 

@@ -114,7 +114,7 @@ def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, ac
 
 #: The actor name a composed policy's metadata records.
 MODULAR_ACTOR = "modular"
-#: The read-outs a perception module may have (eval/perception_probe.py's READOUTS).
+#: The read-outs a perception module may have (those of eval/perception_probe.py's READOUTS that it can save).
 READOUT_KINDS = ("linear", "mlp", "mlp+gripper")
 #: What a module's read-out may regress (eval/perception_probe.py's TARGETS): the block's world position, or its
 #: offset from the gripper, to which the gripper's known position is added back.

@@ -389,7 +389,7 @@ def random_shift(images: Tensor, pad: int, generator: torch.Generator) -> Tensor
         raise ValueError(f"expected (B, ..., H, W, C) images, got shape {tuple(images.shape)}")
     if pad == 0:
         return images
-    return apply_shift(images, draw_shift(images.shape[0], pad, generator).to(images.device))
+    return apply_shift(images, draw_shift(images.shape[0], pad, generator))
 
 
 def draw_shift(batch: int, pad: int, generator: torch.Generator) -> Tensor:
@@ -401,6 +401,7 @@ def draw_shift(batch: int, pad: int, generator: torch.Generator) -> Tensor:
 def apply_shift(images: Tensor, offsets: Tensor) -> Tensor:
     """Shift ``(B, ..., H, W, C)`` images by :func:`draw_shift`'s ``offsets`` (B, 2), borders replicated."""
     b, h, w = images.shape[0], images.shape[-3], images.shape[-2]
+    offsets = offsets.to(images.device)
     rows = (torch.arange(h, device=images.device)[None, :] + offsets[:, :1]).clamp_(0, h - 1)  # (B, H)
     cols = (torch.arange(w, device=images.device)[None, :] + offsets[:, 1:]).clamp_(0, w - 1)  # (B, W)
     out = torch.empty_like(images)

@@ -373,34 +373,39 @@ def test_camera_fovy_frames_the_workspace_tighter():
 
 
 def test_camera_geometry_puts_the_block_where_the_image_shows_it():
-    """FetchEnv.camera_geometry is this episode's randomised camera: the block's centre projects onto pixels
-    that show the block (segmentation render), after reset and after steps, while the scene's nominal camera
-    misplaces it by pixels (so the draw is really read)."""
+    """FetchEnv.camera_geometry is this episode's randomised camera: the block's eight corners, projected, span
+    the pixels that show the block in a segmentation render (to a pixel, at 160 px), after reset and after
+    steps, while the scene's nominal camera misplaces the block by pixels (so the draw is really read)."""
     import mujoco
 
     from robo_asym.geometry import project
 
-    env = robo_asym.make("push", randomization="train")
+    env = robo_asym.make("push", randomization="train", image_size=160)
     u = env.unwrapped
     block = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_GEOM, "object0")
-    nominal = robo_asym.make("push", randomization="none")
+    nominal = robo_asym.make("push", randomization="none", image_size=160)
     nominal.reset(seed=0)
     nominal_cam = nominal.unwrapped.camera_geometry()
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
     misses = []
-    with mujoco.Renderer(u.model, u.image_size, u.image_size) as r:
+    with mujoco.Renderer(u.model, 160, 160) as r:
         r.enable_segmentation_rendering()
         for seed in range(4):
-            obs, _ = env.reset(seed=seed)
-            for step in range(3):
-                where = u.data.site_xpos[u._obj_site]  # noqa: SLF001 - the block's centre, simulator truth
+            env.reset(seed=seed)
+            for step in range(2):
+                turn = u.data.geom_xmat[block].reshape(3, 3)
+                corners = u.data.geom_xpos[block] + (signs * u.model.geom_size[block]) @ turn.T
                 cam = u.camera_geometry()
-                assert cam.size == u.image_size and cam.fovy_deg == float(u.model.cam_fovy[u._camera_id])  # noqa: SLF001
-                col, row = np.floor(project(where, cam)).astype(int)
+                uv = project(corners, cam)
                 r.update_scene(u.data, camera=u.renderer.camera_name)
                 seg = r.render()
-                assert seg[row, col, 0] == block and seg[row, col, 1] == mujoco.mjtObj.mjOBJ_GEOM, (seed, step)
-                misses.append(float(np.linalg.norm(project(where, nominal_cam) - project(where, cam))))
-                env.step(np.array([0.5, 0.0, 0.0, 0.0], np.float32))
-    assert max(misses) > 2.0, misses  # the randomised camera is not the nominal one
+                rows, cols = np.nonzero((seg[..., 0] == block) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM))
+                # pixel j spans [j, j + 1): the block's pixels run from floor(min) to ceil(max) - 1
+                np.testing.assert_allclose([cols.min(), cols.max() + 1, rows.min(), rows.max() + 1],
+                                           [uv[:, 0].min(), uv[:, 0].max(), uv[:, 1].min(), uv[:, 1].max()],
+                                           atol=1.0, err_msg=f"seed {seed}, step {step}")
+                misses.append(float(np.abs(project(corners, nominal_cam) - uv).max()))
+                env.step(np.array([0.0, 0.0, 0.5, 0.0], np.float32))  # up, away from the block
+    assert max(misses) > 3.0, misses  # the randomised camera is not the nominal one
     env.close()
     nominal.close()

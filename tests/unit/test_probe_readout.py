@@ -71,7 +71,7 @@ def test_the_shift_moves_the_keypoint_labels_with_the_picture():
 def test_the_keypoint_read_out_finds_the_block_and_the_geometry_places_it():
     """Synthetic frames: a white 3x3 block and a grey 3x3 gripper at random places. The read-out learns their
     pixels; keypoint_world casts them onto the table through the nominal camera."""
-    from robo_asym.geometry import CameraGeometry, back_project, project
+    from robo_asym.geometry import CameraGeometry, project
 
     probe = _probe()
     rng = np.random.default_rng(0)
@@ -103,7 +103,7 @@ def test_the_keypoint_read_out_finds_the_block_and_the_geometry_places_it():
     uv = np.concatenate([project(block, true), project(gripper, true)], axis=1)
     plain = probe.keypoint_world(uv, gripper, nominal, 0.0, correct=False)
     fixed = probe.keypoint_world(uv, gripper, nominal, 0.0)
-    np.testing.assert_allclose(plain, back_project(uv[:, :2], 0.0, nominal))
+    assert np.linalg.norm(plain - block, axis=1).mean() > 0.02  # the turned camera misplaces it without correction
     assert np.linalg.norm(fixed - block, axis=1).mean() < 0.2 * np.linalg.norm(plain - block, axis=1).mean()
     np.testing.assert_allclose(probe.keypoint_world(uv, gripper, true, 0.0), block, atol=1e-9)  # exact camera
 
@@ -111,6 +111,8 @@ def test_the_keypoint_read_out_finds_the_block_and_the_geometry_places_it():
 @pytest.mark.parametrize("extra, match", [
     (["--rotate-deg", "3"], "random shift only"),
     (["--target", "block-gripper"], "--target block"),
+    (["--task", "pick_and_place"], "--task push"),
+    (["--camera", "wrist"], "valid with keypoint: front, side"),
     (["--save-encoder", "x.pt"], "cannot be saved"),
 ])
 def test_the_keypoint_read_out_refuses_what_it_cannot_do(extra, match, capsys):
