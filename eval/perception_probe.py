@@ -40,11 +40,12 @@ module, and `robo-asym export PERCEPT_RUN --perception FILE` composes it with a 
 into one deployable pixel policy (robo_asym.networks.actors.ModularPixelActor).
 "keypoint" regresses no world position: a score map per keypoint on the conv stack's last map finds where the
 block and the gripper are in the image (a spatial softmax, supervised with their true pixels through each frame's
-camera), and geometry places the block: its pixel is cast onto the table through the scene's nominal camera (what
-a robot's calibration says), corrected by how far the nominal camera misplaces the gripper, whose position the
-proprioception gives (keypoint_world). A CNN finds a thing where it is in the image whatever the camera did; only
-the correction has to absorb a camera that is not where its calibration says. Its rows add the pixel errors and
-the error without the correction. It cannot be saved as a module yet (export composes the other read-outs).
+camera), and geometry places the block (robo_asym.networks.keypoints): its pixel is cast onto the table through
+the scene's nominal camera (what a robot's calibration says), corrected by how far that camera misplaces the
+gripper, whose position the proprioception gives. A CNN finds a thing where it is in the image whatever the
+camera did; only the correction has to absorb a camera that is not where its calibration says. Its rows add the
+pixel errors, the error without the correction, and both from the true pixels (the geometry's own floor).
+Saved with --save-encoder, it composes like the others (push, front or side camera).
 
 --ablate adds a test row per randomisation group of the training split with that group as in `none`: which
 randomisation makes the block hard to read.
@@ -96,10 +97,11 @@ from robo_asym.algorithms.kinds import ENCODER_HEADS
 from robo_asym.algorithms.learner import weak_augment
 from robo_asym.envs import EnvConfig
 from robo_asym.evaluation import ExpertPolicy
-from robo_asym.geometry import CameraGeometry, back_project, project
+from robo_asym.geometry import CameraGeometry, project
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.networks import init_weights_
-from robo_asym.networks.encoders import ConvEncoder, apply_shift, conv_cell_centres, draw_shift, mlp, random_conv
+from robo_asym.networks.encoders import ConvEncoder, apply_shift, draw_shift, mlp, random_conv
+from robo_asym.networks.keypoints import KeypointReadout
 from robo_asym.randomisation import get_split
 from robo_asym.specs import IMAGE_KINDS, PROPRIO_LAYOUT, block_position
 
@@ -291,7 +293,9 @@ class Probe(nn.Module):
     "keypoint" the block's and the gripper's pixel coordinates (u, v) divided by the image size, (N, 4)."""
 
     def __init__(self, image_size: int, head: str = "flatten", channels: int = 32, feature_dim: int = 64,
-                 readout: str = "linear") -> None:
+                 readout: str = "linear", view: tuple[CameraGeometry, float] | None = None) -> None:
+        """``view``: the nominal camera and the block's resting height (:func:`nominal_view`), which the
+        "keypoint" read-out places the block with."""
         super().__init__()
         if readout not in READOUTS:
             raise ValueError(f"unknown probe read-out {readout!r}; valid: {list(READOUTS)}")
@@ -299,21 +303,17 @@ class Probe(nn.Module):
                                    head=head)  # type: ignore[arg-type]
         self.readout = readout
         if readout == "keypoint":
-            # one score map per keypoint (block, gripper) from the conv stack's last map; its softmax is where
-            # the keypoint is, and the expected cell centre (in image pixels) its coordinates
-            self.head = nn.Conv2d(channels, 2, kernel_size=1)
-            c = conv_cell_centres(image_size, self.encoder.strides) / image_size
-            v, u = torch.meshgrid(c, c, indexing="ij")
-            self.register_buffer("cells", torch.stack([u.flatten(), v.flatten()], dim=1), persistent=False)
+            if view is None:
+                raise ValueError("the keypoint read-out needs the nominal camera and the block's resting height")
+            self.head = KeypointReadout(channels, image_size, self.encoder.strides, *view)
             return
         width = self.encoder.feature_dim + (3 if readout == "mlp+gripper" else 0)
         self.head = nn.Linear(width, 3) if readout == "linear" else mlp(width, READOUT_HIDDEN, 3)
 
     def forward(self, images: torch.Tensor, gripper: torch.Tensor | None = None) -> torch.Tensor:
         """``images`` uint8 (N, H, W, 3), ``gripper`` (N, 3) normalised (read by "mlp+gripper" only)."""
-        if self.readout == "keypoint":
-            scores = self.head(self.encoder.feature_maps(images)).flatten(2)  # (N, 2, cells)
-            return (torch.softmax(scores, dim=-1) @ self.cells).flatten(1)  # (N, 4): u, v of block, gripper
+        if self.readout == "keypoint":  # (N, 4): u, v of the block and of the gripper over the image size
+            return self.head.pixels(self.encoder.feature_maps(images)) / self.head.size
         z = self.encoder(images)
         if self.readout == "mlp+gripper":
             if gripper is None:
@@ -323,14 +323,16 @@ class Probe(nn.Module):
 
 
 def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespace,
-                gripper: np.ndarray | None = None, pixels: np.ndarray | None = None) -> tuple[Probe, dict]:
+                gripper: np.ndarray | None = None, pixels: np.ndarray | None = None,
+                view: tuple[CameraGeometry, float] | None = None) -> tuple[Probe, dict]:
     """The probe trained on ``images`` -> ``targets`` (N, 3); ``gripper`` (N, 3) world positions feed the
     "mlp+gripper" read-out, and the "keypoint" read-out learns ``pixels`` (N, 4) instead (:func:`collect`'s
-    keypoints). Returns it and its normalisation (``mean``/``std`` of the targets, ``grip_mean``/
-    ``grip_std`` of the gripper)."""
+    keypoints) and places the block with ``view`` (:func:`nominal_view`). Returns it and its normalisation
+    (``mean``/``std`` of the targets, ``grip_mean``/``grip_std`` of the gripper)."""
     gen = torch.Generator().manual_seed(args.seed)
     with torch.random.fork_rng(devices=[]):  # the default initialisation's draws; init_weights_ uses gen
-        probe = Probe(images.shape[1], args.encoder_head, args.encoder_channels, args.feature_dim, args.readout)
+        probe = Probe(images.shape[1], args.encoder_head, args.encoder_channels, args.feature_dim, args.readout,
+                      view)
     probe = init_weights_(probe, gen)
     opt = torch.optim.Adam(probe.parameters(), lr=1e-3)
     mean, std = targets.mean(0), targets.std(0) + 1e-6
@@ -366,7 +368,7 @@ def train_keypoints(probe: Probe, opt: torch.optim.Optimizer, gen: torch.Generat
         raise ValueError("the keypoint read-out needs the frames' keypoints (collect(..., keypoints=True))")
     size = images.shape[1]
     x, y = torch.from_numpy(images), torch.from_numpy(pixels.astype(np.float32) / size)
-    lo, hi = float(probe.cells.min()), float(probe.cells.max())
+    lo, hi = (r / size for r in probe.head.reach)
     for _ in range(args.updates):
         idx = torch.randint(0, len(x), (args.batch,), generator=gen)
         batch, labels = x[idx], y[idx]
@@ -394,23 +396,13 @@ def shift_with_pixels(images: torch.Tensor, pixels: torch.Tensor, pad: int, gen:
     return apply_shift(images, offsets), moved
 
 
-def keypoint_world(pixels: np.ndarray, gripper: np.ndarray, camera: CameraGeometry, rest_z: float,
-                   correct: bool = True) -> np.ndarray:
-    """The block's world position (N, 3) from the "keypoint" read-out's ``pixels`` (N, 4: u, v of the block and
-    of the gripper) and the gripper's world position (N, 3, the proprioception), through the scene's nominal
-    ``camera`` (no randomisation: what a robot's calibration says) and the block's resting height ``rest_z``
-    (the block is taken to lie on the table).
-
-    The block's pixel is cast onto the table through the nominal camera. With ``correct``, the gripper's pixel is
-    cast the same way onto the plane of its known height, and the horizontal difference between where it really
-    is and where the nominal camera puts it is added to the block: a camera that sits or points elsewhere than
-    its calibration says moves both by nearly the same amount where they are close, which is where a grasp or a
-    push needs the block most."""
-    block = back_project(pixels[:, :2], rest_z, camera)
-    if correct:
-        seen = back_project(pixels[:, 2:], gripper[:, 2], camera)
-        block[:, :2] += gripper[:, :2] - seen[:, :2]
-    return block
+@torch.no_grad()
+def keypoint_world(probe: Probe, pixels: np.ndarray, gripper: np.ndarray, correct: bool = True) -> np.ndarray:
+    """The block's world position (N, 3) from pixels (N, 4: u, v of the block and of the gripper) and the
+    gripper's world position (N, 3), placed by the probe's read-out (robo_asym.networks.keypoints)."""
+    out = probe.head.place(torch.from_numpy(np.asarray(pixels, np.float32)),
+                           torch.from_numpy(np.asarray(gripper, np.float32)), correct=correct)
+    return out.numpy().astype(np.float64)
 
 
 @torch.no_grad()
@@ -422,7 +414,7 @@ def errors_cm(probe: Probe, norm: dict, images: np.ndarray, targets: np.ndarray,
         if gripper is None:
             raise ValueError("the keypoint read-out needs the gripper's positions")
         pixels = keypoint_pixels(probe, images) if pixels is None else pixels
-        block = keypoint_world(pixels, gripper, norm["camera"], norm["rest_z"])
+        block = keypoint_world(probe, pixels, gripper)
         return (block - targets) * 100
     grip = None
     if "grip_mean" in norm:
@@ -444,15 +436,15 @@ def keypoint_pixels(probe: Probe, images: np.ndarray) -> np.ndarray:
 
 def keypoint_row(probe: Probe, norm: dict, pixels: np.ndarray, positions: np.ndarray) -> dict[str, float]:
     """What the "keypoint" read-out adds to a split's row: its mean pixel errors (block, gripper), the block's
-    world error without the gripper's correction (:func:`keypoint_world`), beside the corrected one, and both
+    world error without the gripper's correction (robo_asym.networks.keypoints), beside the corrected one, and both
     errors from the true pixels: what the geometry alone costs under the split's camera; and the share of frames
     whose block or gripper lies where the read-out cannot reach (outside the cell centres' square)."""
-    lo, hi = float(probe.cells.min()), float(probe.cells.max())
-    uv = positions[:, 6:10] / probe.encoder.image_shape[0]
+    lo, hi = probe.head.reach
+    uv = positions[:, 6:10]
     out = ~((uv >= lo) & (uv <= hi)).reshape(-1, 2, 2).all(-1)
     px = np.linalg.norm((pixels - positions[:, 6:10]).reshape(-1, 2, 2), axis=2).mean(0)
     def world_cm(uv: np.ndarray, correct: bool) -> float:
-        block = keypoint_world(uv, positions[:, 3:6], norm["camera"], norm["rest_z"], correct=correct)
+        block = keypoint_world(probe, uv, positions[:, 3:6], correct=correct)
         return float(np.linalg.norm(block - positions[:, :3], axis=1).mean() * 100)
 
     # the geometry's own floor: the true pixels through the nominal camera, with and without the correction
@@ -595,9 +587,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if args.camera not in ("front", "side"):
             p.error(f"--readout keypoint casts pixels through the camera's calibration, which a camera that moves "
                     f"with the arm does not have: --camera {args.camera} (valid with keypoint: front, side)")
-        if args.save_encoder:
-            p.error("--readout keypoint cannot be saved as a perception module yet (robo-asym export composes the "
-                    "linear and MLP read-outs only); drop --save-encoder")
     if args.augment == "none" and (args.rotate_deg or args.zoom or args.tilt_deg):
         p.error("--rotate-deg, --zoom and --tilt-deg need an augmentation: --augment shift or shift+conv")
     try:
@@ -643,6 +632,8 @@ def readout_payload(probe: Probe, norm: dict, target: str) -> dict:
     out = {"kind": probe.readout, "target": target, "hidden": list(READOUT_HIDDEN),
            "state_dict": {k: v.detach().to("cpu", torch.float32).clone() for k, v in probe.head.state_dict().items()}}
     out.update({k: [float(x) for x in norm[k]] for k in ("mean", "std", "grip_mean", "grip_std") if k in norm})
+    if isinstance(probe.head, KeypointReadout):  # the calibration it places the block with (also in its weights)
+        out.update(camera=norm["view"][0].to_dict(), rest_z=float(norm["view"][1]))
     return out
 
 
@@ -678,11 +669,11 @@ def main(argv: list[str] | None = None) -> dict:
             images, positions = np.concatenate([images, more[0]]), np.concatenate([positions, more[1]])
     targets = target_of(positions, args.target)
     t_collect = time.time() - t0
+    view = nominal_view(args.env) if keypoints else None
     probe, norm = train_probe(images, targets, args, gripper=positions[:, 3:6],
-                              pixels=positions[:, 6:10] if keypoints else None)
+                              pixels=positions[:, 6:10] if keypoints else None, view=view)
     if keypoints:
-        norm["camera"], norm["rest_z"] = nominal_view(args.env)
-        norm["final_loss"] = probe.final_loss
+        norm["final_loss"], norm["view"] = probe.final_loss, view
     t_train = time.time() - t0 - t_collect
     rows = {}
 
@@ -716,8 +707,8 @@ def main(argv: list[str] | None = None) -> dict:
         "ablations": {name: spec.to_dict() for name, spec in args.ablations.items()},
         "test_frames": args.test_frames, "updates": args.updates, "batch": args.batch, "seed": args.seed,
         "final_loss": norm["final_loss"], "collect_s": t_collect,
-        "nominal_camera": norm["camera"].to_dict() if keypoints else None,
-        "rest_z": norm.get("rest_z"), "train_s": t_train, "results": rows,
+        "nominal_camera": view[0].to_dict() if keypoints else None,
+        "rest_z": view[1] if keypoints else None, "train_s": t_train, "results": rows,
         "revision": git_revision(), "machine": machine_info(),
     }
     tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"

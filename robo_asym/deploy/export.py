@@ -115,7 +115,7 @@ def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, ac
 #: The actor name a composed policy's metadata records.
 MODULAR_ACTOR = "modular"
 #: The read-outs a perception module may have (those of eval/perception_probe.py's READOUTS that it can save).
-READOUT_KINDS = ("linear", "mlp", "mlp+gripper")
+READOUT_KINDS = ("linear", "mlp", "mlp+gripper", "keypoint")
 #: What a module's read-out may regress (eval/perception_probe.py's TARGETS): the block's world position, or its
 #: offset from the gripper, to which the gripper's known position is added back.
 READOUT_TARGETS = ("block", "block-gripper")
@@ -143,9 +143,14 @@ class PerceptionModule:
         normaliser's clip of +-5 sigma, tens of cm around the gripper's positions in training)."""
         import numpy as np
 
+        from robo_asym.networks.keypoints import KeypointReadout
+
         with torch.inference_mode():
-            x = self.encoder(torch.as_tensor(np.ascontiguousarray(images)))
             g = torch.as_tensor(np.asarray(gripper, dtype=np.float32))
+            if isinstance(self.readout, KeypointReadout):
+                maps = self.encoder.feature_maps(torch.as_tensor(np.ascontiguousarray(images)))
+                return self.readout(maps, g).numpy().astype(np.float32)
+            x = self.encoder(torch.as_tensor(np.ascontiguousarray(images)))
             if self.uses_gripper:
                 mean, std = self.gripper_stats
                 x = torch.cat([x, (g - mean.float()) / std.float()], dim=-1)
@@ -179,6 +184,8 @@ def _perception_from_encoder_file(perception: str | Path) -> PerceptionModule:
     kind = ro.get("kind")
     if kind not in READOUT_KINDS:
         raise ValueError(f"{perception}: unknown read-out {kind!r}; valid: {list(READOUT_KINDS)}")
+    if kind == "keypoint":
+        return _keypoint_module(perception, saved, ro)
     wanted = ["state_dict", "mean", "std"] + (["grip_mean", "grip_std"] if kind == "mlp+gripper" else [])
     wanted += [] if kind == "linear" else ["hidden"]
     missing = [k for k in wanted if k not in ro]
@@ -196,13 +203,42 @@ def _perception_from_encoder_file(perception: str | Path) -> PerceptionModule:
         readout.load_state_dict(ro["state_dict"])
     except RuntimeError as exc:
         raise ValueError(f"{perception}: a damaged read-out ({' '.join(str(exc).split())[:200]})") from None
-    # The policy sees what the module was trained on: its camera, field of view and image size (a percept run
-    # renders nothing, so the controller's own image settings never mattered).
-    view = {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
-            "image_kind": meta.get("image_kind", "rgb"), "image_size": int(arch["image_shape"][0])}
+    view = _module_view(meta, arch)
     grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
     return PerceptionModule(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])), grip,
                             meta.get("task"), view, relative=ro["target"] == "block-gripper")
+
+
+def _module_view(meta: dict[str, Any], arch: dict[str, Any]) -> dict[str, Any]:
+    """The world a module reads: the camera, field of view, image kind and size it was trained on. The policy
+    sees through them (a percept run renders nothing, so the controller's own image settings never mattered)."""
+    return {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
+            "image_kind": meta.get("image_kind", "rgb"), "image_size": int(arch["image_shape"][0])}
+
+
+def _keypoint_module(perception: str | Path, saved: dict[str, Any], ro: dict[str, Any]) -> PerceptionModule:
+    """A module with the keypoint read-out (robo_asym.networks.keypoints) from its encoder file."""
+    from robo_asym.geometry import CameraGeometry
+    from robo_asym.networks.encoders import ConvEncoder
+    from robo_asym.networks.keypoints import KeypointReadout
+    from robo_asym.networks.pretrained import load_encoder_weights
+
+    missing = [k for k in ("state_dict", "camera", "rest_z") if k not in ro]
+    if missing:
+        raise ValueError(f"{perception}: a damaged keypoint read-out (missing {missing})")
+    arch, meta = saved["arch"], saved["meta"]
+    try:
+        with torch.random.fork_rng(devices=[]):
+            encoder = ConvEncoder(tuple(arch["image_shape"]), arch["channels"], arch["strides"], arch["feature_dim"],
+                                  arch["head"])
+            readout = KeypointReadout(arch["channels"], int(arch["image_shape"][0]), arch["strides"],
+                                      CameraGeometry.from_dict(ro["camera"]), float(ro["rest_z"]))
+        readout.load_state_dict(ro["state_dict"])
+    except (RuntimeError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{perception}: a damaged keypoint read-out ({' '.join(str(exc).split())[:200]})") from None
+    load_encoder_weights(encoder, saved)
+    return PerceptionModule(encoder, readout, False, (torch.zeros(3), torch.ones(3)), None, meta.get("task"),
+                            _module_view(meta, arch))
 
 
 def _layers(sd: dict[str, torch.Tensor], prefix: str) -> list[torch.Tensor]:
@@ -229,6 +265,10 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
         raise ValueError(f"{path}: a {meta.actor!r} policy; only a composed policy (actor {MODULAR_ACTOR!r}, "
                          "written by robo-asym export --perception) holds a perception module")
     sd = dict(policy.module.state_dict())
+    if "actor.readout.cam_rotation" in sd:
+        raise ValueError(f"{path}: its module has the keypoint read-out, which this version does not read back from a "
+                         "policy file; compose from the module's encoder file (eval/perception_probe.py "
+                         "--save-encoder) instead")
 
     def under(prefix: str) -> dict[str, torch.Tensor]:
         return {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}

@@ -53,6 +53,7 @@ from robo_asym.algorithms.kinds import ACTOR_KINDS as ACTOR_KINDS
 from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS as PIXEL_ACTOR_KINDS
 from robo_asym.algorithms.kinds import ActorKind, CoreKind, EncoderHead
 from robo_asym.networks.encoders import ConvEncoder, mlp
+from robo_asym.networks.keypoints import KeypointReadout
 from robo_asym.networks.normalizer import RunningNormalizer
 from robo_asym.networks.recurrent import RecurrentCore
 from robo_asym.specs import DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO, PROPRIO_LAYOUT, STATE, actor_view
@@ -441,6 +442,10 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
     the actor view (image, proprio, goal, previous action): the estimate replaces the perfect percept, so what
     the controller was trained to tolerate (percept errors) is what it meets. Built by
     :func:`robo_asym.deploy.export.compose_policy`.
+
+    A :class:`~robo_asym.networks.keypoints.KeypointReadout` module reads the conv stack's maps instead of the
+    features: it finds the block and the gripper in the image and places the block through the nominal camera,
+    corrected by the gripper's known position (no statistics: ``estimate_stats`` and ``gripper_stats`` unused).
     """
 
     def __init__(
@@ -478,13 +483,17 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
         self.percept_norm = percept_norm
         self._build_memory(percept_norm.dim, core, rnn_hidden_dim, mlp_hidden)
 
+    def gripper(self, proprio: Tensor) -> Tensor:
+        """The gripper's world position ``(..., 3)`` read back from normalised ``proprio``: exact within the
+        normaliser's clip (+-5 sigma of the controller's gripper positions, tens of cm)."""
+        return proprio[..., _GRIP] * self.proprio_std[_GRIP] + self.proprio_mean[_GRIP]
+
     def estimate(self, z: Tensor, proprio: Tensor) -> Tensor:
         """The block's estimated world position ``(B, T, 3)`` from features ``z`` and normalised ``proprio``."""
         if not (self.readout_uses_gripper or self.estimate_relative):
             return self.readout(z) * self.est_std + self.est_mean
-        # exact within the normaliser's clip (+-5 sigma of the controller's gripper positions, tens of cm); a
-        # relative module's estimate takes any clipping error one for one
-        gripper = proprio[..., _GRIP] * self.proprio_std[_GRIP] + self.proprio_mean[_GRIP]
+        # a relative module's estimate takes any clipping error of the gripper's position one for one
+        gripper = self.gripper(proprio)
         x = torch.cat([z, (gripper - self.grip_mean) / self.grip_std], dim=-1) if self.readout_uses_gripper else z
         out = self.readout(x) * self.est_std + self.est_mean
         return out + gripper if self.estimate_relative else out
@@ -501,6 +510,11 @@ class ModularPixelActor(_RecurrentMemory, PixelActor):
         """Same inputs as :meth:`RecurrentPixelActor.forward`."""
         self._check_common(first, proprio, desired_goal, prev_action)
         _check_seq("image", image, tuple(first.shape), None)
+        if isinstance(self.readout, KeypointReadout):
+            lead = image.shape[:-3]
+            maps = self.encoder.feature_maps(image.reshape(-1, *image.shape[-3:]))
+            block = self.readout(maps, self.gripper(proprio).reshape(-1, 3)).reshape(*lead, 3)
+            return self._act(self.percept_norm(block), proprio, desired_goal, prev_action, hidden, first, None)
         z = self.encoder(image)
         sense = self.percept_norm(self.estimate(z, proprio))
         return self._act(sense, proprio, desired_goal, prev_action, hidden, first, z)

@@ -159,7 +159,8 @@ def test_what_cannot_be_composed_is_refused_before_anything_is_written(parts, tm
         compose_policy(variant("bare.pt", lambda d: d.pop("readout")), controller, out)
     with pytest.raises(ValueError, match="regresses 'gripper'; valid: \\['block', 'block-gripper'\\]"):
         compose_policy(variant("rel.pt", lambda d: d["readout"].update(target="gripper")), controller, out)
-    with pytest.raises(ValueError, match="unknown read-out 'cnn'; valid: \\['linear', 'mlp', 'mlp\\+gripper'\\]"):
+    valid = "\\['linear', 'mlp', 'mlp\\+gripper', 'keypoint'\\]"
+    with pytest.raises(ValueError, match=f"unknown read-out 'cnn'; valid: {valid}"):
         compose_policy(variant("kind.pt", lambda d: d["readout"].update(kind="cnn")), controller, out)
     with pytest.raises(ValueError, match="damaged read-out .*missing \\['grip_std'\\]"):
         compose_policy(variant("nogrip.pt", lambda d: d["readout"].pop("grip_std")), controller, out)
@@ -309,3 +310,50 @@ def test_the_probe_adds_frames_of_episodes_a_policy_drives(parts, tmp_path, caps
         with pytest.raises(SystemExit):
             _probe(tmp_path / "bad", *bad)
         assert match in capsys.readouterr().err
+
+
+def test_a_keypoint_module_composes_into_a_policy_that_acts_on_the_block_it_places(parts, tmp_path):
+    """--readout keypoint --save-encoder: the composed policy is the controller acting on the block that the
+    module finds in the image and places through its calibration (the same as load_perception's estimate, which a
+    controller trained on its estimates reads); a policy file cannot hand that module back yet, and says so."""
+    from robo_asym.deploy.export import load_perception
+    from robo_asym.networks.keypoints import KeypointReadout
+
+    _, controller = parts
+    encoder_file = _probe(tmp_path, "--readout", "keypoint")
+    report = json.loads((tmp_path / "probe.json").read_text())
+    assert report["readout"] == "keypoint" and report["nominal_camera"]["size"] == SIZE
+    module_parts = load_perception(encoder_file)
+    assert isinstance(module_parts.readout, KeypointReadout)
+    assert float(module_parts.readout.rest_z) == pytest.approx(report["rest_z"])
+    path = compose_policy(encoder_file, controller, tmp_path / "policy.pt")
+    agent, cfg, _ = load_agent(controller)
+    pol, actor = agent.policy, agent.policy.actor_weights(cfg.eval_weights)
+    module = torch.jit.load(str(path))
+    rng = np.random.default_rng(0)
+    hidden_a, hidden_b = tuple(torch.zeros(1, *s) for s, _ in Policy.load(path).meta.hidden), actor.initial_hidden(1)
+    prev = torch.zeros(1, 4)
+    for step in range(3):
+        image = rng.integers(0, 256, (1, SIZE, SIZE, 3), dtype=np.uint8)
+        proprio = np.concatenate([[1.3, 0.75, 0.45] + rng.normal(0, 0.05, 3), rng.normal(0, 0.1, 7)])[None]
+        proprio = torch.from_numpy(proprio.astype(np.float32))
+        goal, first = torch.tensor([[1.3, 0.8, 0.42]]), torch.tensor([step == 0])
+        estimate = torch.from_numpy(module_parts.estimate(image, proprio[:, :3].numpy())).unsqueeze(1)
+        with torch.no_grad():
+            want = actor(pol.percept_norm(estimate), pol.proprio_norm(proprio).unsqueeze(1),
+                         pol.goal_norm(goal).unsqueeze(1), prev.unsqueeze(1), hidden_b, first.unsqueeze(1))
+            got, hidden_a = module(torch.from_numpy(image), proprio, goal, prev, hidden_a, first)
+        torch.testing.assert_close(got, want.action.squeeze(1), rtol=0, atol=1e-5)
+        hidden_b, prev = want.hidden, got
+    # the estimate is the read-out's pixels placed on the table: at the resting height, where the pixels' rays meet
+    frames = rng.integers(0, 256, (4, SIZE, SIZE, 3), dtype=np.uint8)
+    grip = np.array([[1.3, 0.75, 0.45]] * 4, np.float32)
+    assert np.allclose(module_parts.estimate(frames, grip)[:, 2], report["rest_z"], atol=1e-5)
+    assert torch.isfinite(_act(path)).all()  # another batch size than the one it was traced with
+    with pytest.raises(ValueError, match="keypoint read-out.*encoder file"):
+        perception_from_policy(path)
+    saved = torch.load(encoder_file, weights_only=True)
+    saved["readout"].pop("camera")
+    torch.save(saved, tmp_path / "damaged.pt")
+    with pytest.raises(ValueError, match="damaged keypoint read-out .*'camera'"):
+        load_perception(tmp_path / "damaged.pt")

@@ -184,3 +184,25 @@ def test_a_module_run_ships_composed_with_its_module_and_a_card_that_says_how_it
     with pytest.raises(SystemExit, match="drop --perception"):
         ship.main([str(run), "--name", "other", "--out-dir", str(tmp_path), "--perception", str(module_file)])
     assert not (tmp_path / "other.pt").exists()
+
+
+def test_a_controller_trains_on_a_keypoint_modules_estimates_and_exports_with_it(tmp_path):
+    """--percept-module with the keypoint read-out (the block found in the image, placed on the table): the actor
+    learns from those estimates, and the run exports as the composed policy that acts on them."""
+    load_eval_script("perception_probe").main([
+        "--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6", "--updates", "3",
+        "--batch", "4", "--test-splits", "train", "--torch-threads", "1", "--encoder-channels", "8",
+        "--feature-dim", "16", "--readout", "keypoint", "--json", str(tmp_path / "probe.json"),
+        "--save-encoder", str(tmp_path / "encoder.pt")])
+    module_file = tmp_path / "encoder.pt"
+    rest_z = json.loads((tmp_path / "probe.json").read_text())["rest_z"]
+    trainer = Trainer(_config(module_file, eval_every=0), tmp_path / "run", progress=False)
+    trainer.run()
+    percept = trainer.replay.state_dict()[f"obs.{specs.PERCEPT}"]
+    np.testing.assert_allclose(percept[..., 2], rest_z, atol=1e-5)  # on the table, where the module places it
+    exported = Policy.load(export_policy(tmp_path / "run", tmp_path / "policy.pt"))
+    assert exported.meta.actor == "modular"
+    env = robo_asym.make(exported.meta.env["task"], image_size=SIZE, randomization="train")
+    obs, _ = env.reset(seed=0)
+    assert np.isfinite(exported.act(obs[specs.IMAGE], obs[specs.PROPRIO], obs[specs.DESIRED_GOAL], color="rgb")).all()
+    env.close()

@@ -49,3 +49,48 @@ def test_impossible_geometry_is_refused_with_the_reason():
         CameraGeometry(np.zeros(3), np.eye(3), 0.0, 84)
     with pytest.raises(ValueError, match="position"):
         CameraGeometry(np.zeros(2), np.eye(3), 45.0, 84)
+
+
+def test_the_keypoint_read_out_places_the_block_and_the_gripper_corrects_a_miscalibrated_camera():
+    import torch
+
+    from robo_asym.networks.keypoints import KeypointReadout
+
+    rng = np.random.default_rng(0)
+    nominal = _camera()
+    a = np.deg2rad(3.0)
+    turn = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    true = CameraGeometry(nominal.position + [0.02, 0.03, 0.0], turn @ nominal.rotation, 47.0, 84)
+    block = np.concatenate([rng.uniform(-0.15, 0.15, (40, 2)), np.zeros((40, 1))], axis=1)
+    gripper = block + np.concatenate([rng.uniform(-0.03, 0.03, (40, 2)), np.full((40, 1), 0.02)], axis=1)
+    g = torch.as_tensor(gripper, dtype=torch.float32)
+
+    def placed(readout_camera, seen_by, correct=True):
+        readout = KeypointReadout(4, 84, (2, 2, 1, 1), readout_camera, 0.0)
+        uv = np.concatenate([project(block, seen_by), project(gripper, seen_by)], axis=1)
+        return readout.place(torch.as_tensor(uv, dtype=torch.float32), g, correct=correct).numpy()
+
+    np.testing.assert_allclose(placed(true, true), block, atol=1e-4)  # the exact camera: exact
+    np.testing.assert_allclose(placed(nominal, nominal, correct=False), block, atol=1e-4)
+    plain = np.linalg.norm(placed(nominal, true, correct=False) - block, axis=1).mean()
+    fixed = np.linalg.norm(placed(nominal, true) - block, axis=1).mean()
+    assert plain > 0.02 and fixed < 0.2 * plain, (plain, fixed)
+    # a ray above the horizon meets the table nowhere: the answer stays finite
+    readout = KeypointReadout(4, 84, (2, 2, 1, 1), nominal, 0.0)
+    far = readout.place(torch.tensor([[42.0, -500.0, 42.0, 42.0]]), torch.zeros(1, 3))
+    assert torch.isfinite(far).all()
+    with pytest.raises(ValueError, match="84 px"):
+        KeypointReadout(4, 64, (2, 2, 1, 1), nominal, 0.0)
+
+
+def test_the_geometry_imports_numpy_only():
+    """The env, the learner and an exported policy all use it: it may import nothing of the simulator or torch."""
+    import ast
+    import pathlib
+
+    import robo_asym.geometry as geometry
+
+    tree = ast.parse(pathlib.Path(geometry.__file__).read_text())
+    names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    assert names <= {"__future__", "dataclasses", "typing", "numpy"}, names

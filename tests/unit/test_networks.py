@@ -70,7 +70,9 @@ def test_no_simulator_or_viewer_imports(package: str) -> None:
             for n in names:
                 assert n.split(".")[0] not in banned, f"{f.name} imports {n}"
                 if n.startswith("robo_asym."):
-                    assert n.split(".")[1] in {"specs", "networks", "algorithms", "_lazy"}, f"{f.name} imports {n}"
+                    # geometry, like specs, is numpy only (its own test checks it)
+                    allowed = {"specs", "geometry", "networks", "algorithms", "_lazy"}
+                    assert n.split(".")[1] in allowed, f"{f.name} imports {n}"
 
 
 # ----------------------------------------------------------------------------- normaliser

@@ -68,10 +68,10 @@ def test_the_shift_moves_the_keypoint_labels_with_the_picture():
     assert not np.allclose(moved.numpy(), labels.numpy())  # they did move
 
 
-def test_the_keypoint_read_out_finds_the_block_and_the_geometry_places_it():
+def test_the_keypoint_read_out_finds_the_block_and_the_gripper():
     """Synthetic frames: a white 3x3 block and a grey 3x3 gripper at random places. The read-out learns their
-    pixels; keypoint_world casts them onto the table through the nominal camera."""
-    from robo_asym.geometry import CameraGeometry, project
+    pixels (and its errors_cm are those pixels placed through the camera it was given)."""
+    from robo_asym.geometry import CameraGeometry
 
     probe = _probe()
     rng = np.random.default_rng(0)
@@ -85,27 +85,20 @@ def test_the_keypoint_read_out_finds_the_block_and_the_geometry_places_it():
             pixels[i, 2 * k : 2 * k + 2] = (c + 0.5, r + 0.5)
     args = _args("keypoint", updates=400)
     args.aug = AgentConfig(augment=True, aug_pad=2)
-    net, norm = probe.train_probe(images, np.zeros((n, 3), np.float32), args, pixels=pixels)
+    s = np.sqrt(0.5)
+    camera = CameraGeometry(np.array([-1.0, 0.0, 1.0]), np.array([[0.0, s, -s], [-1.0, 0.0, 0.0], [0.0, s, s]]),
+                            45.0, size)
+    with pytest.raises(ValueError, match="nominal camera"):
+        probe.train_probe(images, np.zeros((n, 3), np.float32), args, pixels=pixels)
+    net, norm = probe.train_probe(images, np.zeros((n, 3), np.float32), args, pixels=pixels, view=(camera, 0.0))
     found = probe.keypoint_pixels(net, images)
     error = np.linalg.norm((found - pixels).reshape(n, 2, 2), axis=2).mean(0)
     spread = np.linalg.norm((pixels - pixels.mean(0)).reshape(n, 2, 2), axis=2).mean(0)
     assert (error < 0.35 * spread).all(), (error, spread)
-    # geometry: with the true pixels of a camera turned 3 degrees from its calibration, the gripper's correction
-    # takes most of the error away for a block near the gripper
-    s = np.sqrt(0.5)
-    nominal = CameraGeometry(np.array([-1.0, 0.0, 1.0]), np.array([[0.0, s, -s], [-1.0, 0.0, 0.0], [0.0, s, s]]),
-                             45.0, 84)
-    a = np.deg2rad(3.0)
-    turn = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-    true = CameraGeometry(nominal.position + [0.02, 0.03, 0.0], turn @ nominal.rotation, 47.0, 84)
-    block = np.concatenate([rng.uniform(-0.15, 0.15, (40, 2)), np.zeros((40, 1))], axis=1)
-    gripper = block + np.concatenate([rng.uniform(-0.03, 0.03, (40, 2)), np.full((40, 1), 0.02)], axis=1)
-    uv = np.concatenate([project(block, true), project(gripper, true)], axis=1)
-    plain = probe.keypoint_world(uv, gripper, nominal, 0.0, correct=False)
-    fixed = probe.keypoint_world(uv, gripper, nominal, 0.0)
-    assert np.linalg.norm(plain - block, axis=1).mean() > 0.02  # the turned camera misplaces it without correction
-    assert np.linalg.norm(fixed - block, axis=1).mean() < 0.2 * np.linalg.norm(plain - block, axis=1).mean()
-    np.testing.assert_allclose(probe.keypoint_world(uv, gripper, true, 0.0), block, atol=1e-9)  # exact camera
+    gripper = np.zeros((n, 3), np.float32)
+    placed = probe.keypoint_world(net, found, gripper)
+    np.testing.assert_allclose(probe.errors_cm(net, norm, images, np.zeros((n, 3)), gripper=gripper),
+                               placed * 100, rtol=1e-4, atol=1e-3)
 
 
 @pytest.mark.parametrize("extra, match", [
@@ -113,7 +106,6 @@ def test_the_keypoint_read_out_finds_the_block_and_the_geometry_places_it():
     (["--target", "block-gripper"], "--target block"),
     (["--task", "pick_and_place"], "--task push"),
     (["--camera", "wrist"], "valid with keypoint: front, side"),
-    (["--save-encoder", "x.pt"], "cannot be saved"),
 ])
 def test_the_keypoint_read_out_refuses_what_it_cannot_do(extra, match, capsys):
     with pytest.raises(SystemExit):
