@@ -629,11 +629,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def readout_payload(probe: Probe, norm: dict, target: str) -> dict:
     """The probe's read-out as plain tensors and lists: its kind, weights and normalisation, beside the encoder
     in a --save-encoder file, so that encoder and read-out together are a perception module."""
-    out = {"kind": probe.readout, "target": target, "hidden": list(READOUT_HIDDEN),
+    out = {"kind": probe.readout, "target": target,
            "state_dict": {k: v.detach().to("cpu", torch.float32).clone() for k, v in probe.head.state_dict().items()}}
-    out.update({k: [float(x) for x in norm[k]] for k in ("mean", "std", "grip_mean", "grip_std") if k in norm})
     if isinstance(probe.head, KeypointReadout):  # the calibration it places the block with (also in its weights)
-        out.update(camera=norm["view"][0].to_dict(), rest_z=float(norm["view"][1]))
+        return {**out, "camera": norm["view"][0].to_dict(), "rest_z": float(norm["view"][1])}
+    out["hidden"] = list(READOUT_HIDDEN)
+    out.update({k: [float(x) for x in norm[k]] for k in ("mean", "std", "grip_mean", "grip_std") if k in norm})
     return out
 
 
@@ -733,6 +734,8 @@ def main(argv: list[str] | None = None) -> dict:
                                        "replay", "train_on", "updates", "augment", "target", "encoder_head", "readout",
                                        "encoder_channels", "feature_dim", "collect_s", "train_s", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
+        if args.readout == "keypoint":  # the calibration baked into its weights, for the card
+            meta.update(nominal_camera=report["nominal_camera"], rest_z=report["rest_z"])
         payload = encoder_payload(probe.encoder, meta)  # written whole or not at all
         payload["readout"] = readout_payload(probe, norm, args.target)
         print(f"wrote the encoder to {atomic_write(args.save_encoder, lambda f: torch.save(payload, f))}")

@@ -164,11 +164,22 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
         back = f", read back from the composed policy {back}" if back else ""
         rel = (" relative to the gripper (whose known position is added back)"
                if module.get("target") == "block-gripper" else "")
+        if module.get("readout") == "keypoint":
+            cam = module.get("nominal_camera") or {}
+            where = (f" (at {', '.join(f'{x:.3f}' for x in cam['position'])} m, {cam['fovy_deg']:g} degree field of "
+                     f"view, {cam['size']} px; block resting at z = {module['rest_z']:.3f} m)") if cam else ""
+            trained = ("trained by eval/perception_probe.py to find the block and the gripper in the image (their "
+                       "true pixels), which it places on the table through the scene's nominal camera"
+                       f"{where}, corrected by the gripper's known position,")
+            calib = (" That calibration is in the weights: a robot's camera must sit where it says (small offsets "
+                     "are what the gripper's correction takes away), with its images framed the same.")
+        else:
+            trained, calib = f"trained by eval/perception_probe.py to regress the block's position{rel}", ""
         how = (f"composed from a perception module and a controller. The module{back} is the actor's CNN "
                f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
-               f"trained by eval/perception_probe.py to regress the block's position{rel} on {module['frames']:,} "
+               f"{trained} on {module['frames']:,} "
                f"{frames} ({module['updates']:,} updates, seed "
-               f"{module['seed']}, revision {module['revision']}; mean error {reads}). The controller is a "
+               f"{module['seed']}, revision {module['revision']}; mean error {reads}).{calib} The controller is a "
                f"recurrent-percept actor trained with the asymmetric learner ({agent['critic']} critic, "
                f"{agent['algo']}) ")
         if cfg.get("percept_module"):

@@ -226,6 +226,9 @@ def _keypoint_module(perception: str | Path, saved: dict[str, Any], ro: dict[str
     missing = [k for k in ("state_dict", "camera", "rest_z") if k not in ro]
     if missing:
         raise ValueError(f"{perception}: a damaged keypoint read-out (missing {missing})")
+    if ro["target"] != "block":
+        raise ValueError(f"{perception}: a keypoint read-out places the block itself (target 'block'), "
+                         f"not {ro['target']!r}")
     arch, meta = saved["arch"], saved["meta"]
     try:
         with torch.random.fork_rng(devices=[]):
@@ -233,9 +236,14 @@ def _keypoint_module(perception: str | Path, saved: dict[str, Any], ro: dict[str
                                   arch["head"])
             readout = KeypointReadout(arch["channels"], int(arch["image_shape"][0]), arch["strides"],
                                       CameraGeometry.from_dict(ro["camera"]), float(ro["rest_z"]))
+        said = {k: v.clone() for k, v in readout.state_dict().items() if k != "head.weight" and k != "head.bias"}
         readout.load_state_dict(ro["state_dict"])
     except (RuntimeError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{perception}: a damaged keypoint read-out ({' '.join(str(exc).split())[:200]})") from None
+    differ = [k for k, v in readout.state_dict().items() if k in said and not torch.allclose(v, said[k], atol=1e-6)]
+    if differ:
+        raise ValueError(f"{perception}: a damaged keypoint read-out (its weights' calibration {differ} is not the "
+                         "camera and resting height it names)")
     load_encoder_weights(encoder, saved)
     return PerceptionModule(encoder, readout, False, (torch.zeros(3), torch.ones(3)), None, meta.get("task"),
                             _module_view(meta, arch))
@@ -265,14 +273,12 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
         raise ValueError(f"{path}: a {meta.actor!r} policy; only a composed policy (actor {MODULAR_ACTOR!r}, "
                          "written by robo-asym export --perception) holds a perception module")
     sd = dict(policy.module.state_dict())
-    if "actor.readout.cam_rotation" in sd:
-        raise ValueError(f"{path}: its module has the keypoint read-out, which this version does not read back from a "
-                         "policy file; compose from the module's encoder file (eval/perception_probe.py "
-                         "--save-encoder) instead")
 
     def under(prefix: str) -> dict[str, torch.Tensor]:
         return {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}
 
+    if "actor.readout.cam_rotation" in sd:
+        return _keypoint_from_policy(path, policy, under("actor.encoder."), under("actor.readout."))
     enc = under("actor.encoder.")
     try:
         convs, readout_w = _layers(sd, "actor.encoder.convs."), _layers(sd, "actor.readout.")
@@ -333,6 +339,63 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
     said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
     raise ValueError(f"{path}: its perception weights could not be rebuilt into a module that reads images as the "
                      f"file does ({said}); compose from the encoder file instead")
+
+
+def _keypoint_from_policy(path: str | Path, policy: Any, enc: dict[str, torch.Tensor],
+                          ro: dict[str, torch.Tensor]) -> PerceptionModule:
+    """:func:`perception_from_policy` for a keypoint read-out: the conv stack and the read-out with the file's
+    calibration. Every conv weight is loaded by name (strictly); the strides, which no weight records, are those
+    whose placed blocks (through the file's own read-out, on the rebuilt stack's maps of seeded images) are the
+    file's: they fix the cells the keypoints are read at, so a wrong guess places the block elsewhere. (The file's
+    conv stack is not called on its own: a traced keypoint policy keeps it inside the actor's graph.)"""
+    import itertools
+    import math
+
+    from robo_asym.geometry import CameraGeometry
+    from robo_asym.networks.encoders import ConvEncoder, conv_output_hw
+    from robo_asym.networks.keypoints import KeypointReadout
+
+    meta, s = policy.meta, int(policy.meta.image_size)
+    try:
+        convs = _layers(enc, "convs.")
+        channels, feature_dim = int(convs[0].shape[0]), int(enc["trunk.0.weight"].shape[0])
+        camera = CameraGeometry(ro["cam_position"].double().numpy(), ro["cam_rotation"].double().numpy(),
+                                math.degrees(2 * math.atan(0.5 * s / float(ro["cam_focal"]))), s)
+        rest_z = float(ro["rest_z"])
+    except (KeyError, IndexError, ValueError) as exc:
+        raise ValueError(f"{path}: a composed policy without the keypoint weights this version reads "
+                         f"({' '.join(str(exc).split())[:200]})") from None
+    head = "spatial-softmax" if "keypoints.log_temperature" in enc else "flatten"
+    g = torch.Generator().manual_seed(0)
+    images = torch.randint(0, 256, (3, s, s, 3), generator=g, dtype=torch.uint8)
+    gripper = torch.tensor([1.3, 0.75, 0.45]) + 0.1 * torch.randn(3, 3, generator=g)
+    closest = None
+    for strides in itertools.product((2, 1), repeat=len(convs)):
+        try:
+            conv_output_hw((s, s), strides)
+            with torch.random.fork_rng(devices=[]):  # no global draw leaks out of the throwaway initialisations
+                encoder = ConvEncoder((s, s, 3), channels, strides, feature_dim, head)
+                readout = KeypointReadout(channels, s, strides, camera, rest_z)
+            mine = encoder.state_dict()
+            encoder.load_state_dict({k: v for k, v in enc.items() if k in mine})
+            readout.load_state_dict({k: v for k, v in ro.items() if k in readout.state_dict()})
+            with torch.no_grad():
+                maps = encoder.feature_maps(images)
+                diff = float((readout(maps, gripper) - policy.module.actor.readout(maps, gripper)).abs().max())
+        except (ValueError, RuntimeError):  # strides that do not fit the weights or the file's read-out
+            continue
+        if diff <= 1e-5:
+            encoder.requires_grad_(False)
+            readout.requires_grad_(False)
+            env = meta.env or {}
+            view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"),
+                    "image_kind": env.get("image_kind", "rgb"), "image_size": s}
+            return PerceptionModule(encoder.eval(), readout.eval(), False, (torch.zeros(3), torch.ones(3)), None,
+                                    meta.task, view)
+        closest = diff if closest is None else min(closest, diff)
+    said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
+    raise ValueError(f"{path}: its keypoint module could not be rebuilt into one that places the block as the file "
+                     f"does ({said}); compose from the encoder file instead")
 
 
 def load_perception(path: str | Path) -> PerceptionModule:

@@ -26,8 +26,9 @@ from torch import Tensor, nn
 from robo_asym.geometry import CameraGeometry
 from robo_asym.networks.encoders import conv_cell_centres
 
-#: How far along a pixel's ray (metres) a placed point may lie: farther than any point of the table from the
-#: camera. A ray that points above the horizon meets the table nowhere; the clamp keeps its answer finite.
+#: How far in front of the camera (metres along its optical axis: the ray's length per unit of depth is not 1) a
+#: placed point may lie: farther than any point of the table. A ray that points above the horizon meets the table
+#: nowhere; the clamp keeps its answer finite.
 MAX_RAY_M = 3.0
 
 

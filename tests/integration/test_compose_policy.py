@@ -315,7 +315,8 @@ def test_the_probe_adds_frames_of_episodes_a_policy_drives(parts, tmp_path, caps
 def test_a_keypoint_module_composes_into_a_policy_that_acts_on_the_block_it_places(parts, tmp_path):
     """--readout keypoint --save-encoder: the composed policy is the controller acting on the block that the
     module finds in the image and places through its calibration (the same as load_perception's estimate, which a
-    controller trained on its estimates reads); a policy file cannot hand that module back yet, and says so."""
+    controller trained on its estimates reads); the policy file hands the module back, for another controller and for
+    eval/module_on_policy.py."""
     from robo_asym.deploy.export import load_perception
     from robo_asym.networks.keypoints import KeypointReadout
 
@@ -350,10 +351,30 @@ def test_a_keypoint_module_composes_into_a_policy_that_acts_on_the_block_it_plac
     grip = np.array([[1.3, 0.75, 0.45]] * 4, np.float32)
     assert np.allclose(module_parts.estimate(frames, grip)[:, 2], report["rest_z"], atol=1e-5)
     assert torch.isfinite(_act(path)).all()  # another batch size than the one it was traced with
-    with pytest.raises(ValueError, match="keypoint read-out.*encoder file"):
-        perception_from_policy(path)
+    # the policy file hands its module back: the same estimates, and composed again, the same policy
+    back = perception_from_policy(path)
+    assert isinstance(back.readout, KeypointReadout) and back.view == module_parts.view
+    np.testing.assert_allclose(back.estimate(frames, grip), module_parts.estimate(frames, grip), rtol=0, atol=1e-5)
+    torch.testing.assert_close(_act(compose_policy(path, controller, tmp_path / "again.pt")), _act(path), rtol=0,
+                               atol=1e-6)
+    measured = load_eval_script("module_on_policy").main([str(path), "--splits", "train", "--episodes", "1",
+                                                          "--json", str(tmp_path / "m.json")])
+    row = measured["policies"][str(path)]["train"]
+    assert sum(row[ph]["all"]["frames"] for ph in ("far", "near", "lifted")) == 50  # every step of the episode
+    # its card says where the module places the block from: the calibration a robot's camera must match
+    card = load_eval_script("ship_policy").main([str(controller), "--name", "kp", "--episodes", "1", "--splits",
+                                                "train", "--out-dir", str(tmp_path), "--perception", str(encoder_file)])
+    assert card["perception"]["nominal_camera"] == report["nominal_camera"]
+    text = " ".join((tmp_path / "kp.md").read_text().split())
+    assert "to find the block and the gripper in the image" in text and "regress" not in text
+    assert f"z = {report['rest_z']:.3f} m" in text and "calibration is in the weights" in text
     saved = torch.load(encoder_file, weights_only=True)
     saved["readout"].pop("camera")
     torch.save(saved, tmp_path / "damaged.pt")
     with pytest.raises(ValueError, match="damaged keypoint read-out .*'camera'"):
         load_perception(tmp_path / "damaged.pt")
+    saved = torch.load(encoder_file, weights_only=True)
+    saved["readout"]["rest_z"] += 0.1  # the file names another calibration than its weights hold
+    torch.save(saved, tmp_path / "disagrees.pt")
+    with pytest.raises(ValueError, match="calibration .*rest_z"):
+        load_perception(tmp_path / "disagrees.pt")
