@@ -249,6 +249,13 @@ def _keypoint_module(perception: str | Path, saved: dict[str, Any], ro: dict[str
                             _module_view(meta, arch))
 
 
+def _policy_view(meta: Any, size: int) -> dict[str, Any]:
+    """The world a composed policy's module reads (as :func:`_module_view`), from the policy file's meta."""
+    env = meta.env or {}
+    return {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"),
+            "image_kind": env.get("image_kind", "rgb"), "image_size": int(size)}
+
+
 def _layers(sd: dict[str, torch.Tensor], prefix: str) -> list[torch.Tensor]:
     """The weights of the mlp (or the one Linear) under ``prefix`` in a state dict, in order."""
     w = {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix) and k.endswith("weight")}
@@ -326,15 +333,10 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
         z, b = read(encoder, readout)
         diff = max(float((z - want_z).abs().max()), float((b - want_b).abs().max()))
         if diff <= 1e-5:
-            encoder.requires_grad_(False)
-            readout.requires_grad_(False)
-            env = meta.env or {}
-            view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"),
-                    "image_kind": env.get("image_kind", "rgb"), "image_size": s}
             relative = bool(sd.get("actor.est_relative", torch.tensor(0.0)).item())  # absent before it existed
-            return PerceptionModule(encoder.eval(), readout.eval(), uses_gripper, (stats[0], stats[1]),
-                                    (stats[2], stats[3]) if uses_gripper else None, meta.task, view,
-                                    relative=relative)
+            return PerceptionModule(encoder.requires_grad_(False).eval(), readout.requires_grad_(False).eval(),
+                                    uses_gripper, (stats[0], stats[1]), (stats[2], stats[3]) if uses_gripper else None,
+                                    meta.task, _policy_view(meta, s), relative=relative)
         closest = diff if closest is None else min(closest, diff)
     said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
     raise ValueError(f"{path}: its perception weights could not be rebuilt into a module that reads images as the "
@@ -385,13 +387,8 @@ def _keypoint_from_policy(path: str | Path, policy: Any, enc: dict[str, torch.Te
         except (ValueError, RuntimeError):  # strides that do not fit the weights or the file's read-out
             continue
         if diff <= 1e-5:
-            encoder.requires_grad_(False)
-            readout.requires_grad_(False)
-            env = meta.env or {}
-            view = {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"),
-                    "image_kind": env.get("image_kind", "rgb"), "image_size": s}
-            return PerceptionModule(encoder.eval(), readout.eval(), False, (torch.zeros(3), torch.ones(3)), None,
-                                    meta.task, view)
+            return PerceptionModule(encoder.requires_grad_(False).eval(), readout.requires_grad_(False).eval(), False,
+                                    (torch.zeros(3), torch.ones(3)), None, meta.task, _policy_view(meta, s))
         closest = diff if closest is None else min(closest, diff)
     said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
     raise ValueError(f"{path}: its keypoint module could not be rebuilt into one that places the block as the file "
