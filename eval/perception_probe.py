@@ -338,7 +338,8 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
     mean, std = targets.mean(0), targets.std(0) + 1e-6
     norm = {"mean": mean, "std": std}
     if probe.readout == "keypoint":
-        return train_keypoints(probe, opt, gen, images, pixels, args), norm
+        probe, loss = train_keypoints(probe, opt, gen, images, pixels, args)
+        return probe, {**norm, "final_loss": loss, "view": view}
     grip = None
     if probe.readout == "mlp+gripper":
         if gripper is None:
@@ -360,10 +361,10 @@ def train_probe(images: np.ndarray, targets: np.ndarray, args: argparse.Namespac
 
 
 def train_keypoints(probe: Probe, opt: torch.optim.Optimizer, gen: torch.Generator, images: np.ndarray,
-                    pixels: np.ndarray | None, args: argparse.Namespace) -> Probe:
+                    pixels: np.ndarray | None, args: argparse.Namespace) -> tuple[Probe, float]:
     """The "keypoint" read-out trained to put the block and the gripper where they are in the image (squared
-    error of the pixel coordinates over the image size). The random shift moves the labels with the image;
-    rotation, zoom and tilt are refused for it (parse_args)."""
+    error of the pixel coordinates over the image size), and its last loss. The random shift moves the labels
+    with the image; rotation, zoom and tilt are refused for it (parse_args)."""
     if pixels is None:
         raise ValueError("the keypoint read-out needs the frames' keypoints (collect(..., keypoints=True))")
     size = images.shape[1]
@@ -383,8 +384,7 @@ def train_keypoints(probe: Probe, opt: torch.optim.Optimizer, gen: torch.Generat
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-    probe.final_loss = float(loss.item())
-    return probe.eval()
+    return probe.eval(), float(loss.item())
 
 
 def shift_with_pixels(images: torch.Tensor, pixels: torch.Tensor, pad: int, gen: torch.Generator
@@ -434,7 +434,7 @@ def keypoint_pixels(probe: Probe, images: np.ndarray) -> np.ndarray:
     return out.numpy().astype(np.float64) * images.shape[1]
 
 
-def keypoint_row(probe: Probe, norm: dict, pixels: np.ndarray, positions: np.ndarray) -> dict[str, float]:
+def keypoint_row(probe: Probe, pixels: np.ndarray, positions: np.ndarray) -> dict[str, float]:
     """What the "keypoint" read-out adds to a split's row: its mean pixel errors (block, gripper), the block's
     world error without the gripper's correction (robo_asym.networks.keypoints), beside the corrected one, and both
     errors from the true pixels: what the geometry alone costs under the split's camera; and the share of frames
@@ -442,15 +442,14 @@ def keypoint_row(probe: Probe, norm: dict, pixels: np.ndarray, positions: np.nda
     lo, hi = probe.head.reach
     uv = positions[:, 6:10]
     out = ~((uv >= lo) & (uv <= hi)).reshape(-1, 2, 2).all(-1)
-    px = np.linalg.norm((pixels - positions[:, 6:10]).reshape(-1, 2, 2), axis=2).mean(0)
+    px = np.linalg.norm((pixels - uv).reshape(-1, 2, 2), axis=2).mean(0)
     def world_cm(uv: np.ndarray, correct: bool) -> float:
         block = keypoint_world(probe, uv, positions[:, 3:6], correct=correct)
         return float(np.linalg.norm(block - positions[:, :3], axis=1).mean() * 100)
 
     # the geometry's own floor: the true pixels through the nominal camera, with and without the correction
     return {"block_px": float(px[0]), "gripper_px": float(px[1]), "uncorrected_cm": world_cm(pixels, False),
-            "true_pixels_cm": world_cm(positions[:, 6:10], True),
-            "true_pixels_uncorrected_cm": world_cm(positions[:, 6:10], False),
+            "true_pixels_cm": world_cm(uv, True), "true_pixels_uncorrected_cm": world_cm(uv, False),
             "block_out_of_reach": float(out[:, 0].mean()), "gripper_out_of_reach": float(out[:, 1].mean())}
 
 
@@ -673,8 +672,6 @@ def main(argv: list[str] | None = None) -> dict:
     view = nominal_view(args.env) if keypoints else None
     probe, norm = train_probe(images, targets, args, gripper=positions[:, 3:6],
                               pixels=positions[:, 6:10] if keypoints else None, view=view)
-    if keypoints:
-        norm["final_loss"], norm["view"] = probe.final_loss, view
     t_train = time.time() - t0 - t_collect
     rows = {}
 
@@ -682,7 +679,7 @@ def main(argv: list[str] | None = None) -> dict:
         test_targets = target_of(test_positions, args.target)
         pixels = keypoint_pixels(probe, test_images) if keypoints else None
         errors = errors_cm(probe, norm, test_images, test_targets, gripper=test_positions[:, 3:6], pixels=pixels)
-        extra = keypoint_row(probe, norm, pixels, test_positions) if keypoints else {}
+        extra = keypoint_row(probe, pixels, test_positions) if keypoints else {}
         return {**error_row(errors, test_episodes), **extra,
                 "mean_baseline_cm": float(np.linalg.norm(norm["mean"] - test_targets, axis=1).mean() * 100)}
 

@@ -203,17 +203,18 @@ def _perception_from_encoder_file(perception: str | Path) -> PerceptionModule:
         readout.load_state_dict(ro["state_dict"])
     except RuntimeError as exc:
         raise ValueError(f"{perception}: a damaged read-out ({' '.join(str(exc).split())[:200]})") from None
-    view = _module_view(meta, arch)
+    view = _module_view(meta, arch["image_shape"][0])
     grip = (torch.tensor(ro["grip_mean"]), torch.tensor(ro["grip_std"])) if uses_gripper else None
     return PerceptionModule(encoder, readout, uses_gripper, (torch.tensor(ro["mean"]), torch.tensor(ro["std"])), grip,
                             meta.get("task"), view, relative=ro["target"] == "block-gripper")
 
 
-def _module_view(meta: dict[str, Any], arch: dict[str, Any]) -> dict[str, Any]:
-    """The world a module reads: the camera, field of view, image kind and size it was trained on. The policy
+def _module_view(seen: dict[str, Any], size: int) -> dict[str, Any]:
+    """The world a module reads: the camera, field of view, image kind and size it was trained on, from an
+    encoder file's meta or a composed policy's training env (``seen``, defaults where a key is absent). The policy
     sees through them (a percept run renders nothing, so the controller's own image settings never mattered)."""
-    return {"camera": meta.get("camera", "front"), "camera_fovy": meta.get("camera_fovy"),
-            "image_kind": meta.get("image_kind", "rgb"), "image_size": int(arch["image_shape"][0])}
+    return {"camera": seen.get("camera", "front"), "camera_fovy": seen.get("camera_fovy"),
+            "image_kind": seen.get("image_kind", "rgb"), "image_size": int(size)}
 
 
 def _keypoint_module(perception: str | Path, saved: dict[str, Any], ro: dict[str, Any]) -> PerceptionModule:
@@ -246,14 +247,7 @@ def _keypoint_module(perception: str | Path, saved: dict[str, Any], ro: dict[str
                          "camera and resting height it names)")
     load_encoder_weights(encoder, saved)
     return PerceptionModule(encoder, readout, False, (torch.zeros(3), torch.ones(3)), None, meta.get("task"),
-                            _module_view(meta, arch))
-
-
-def _policy_view(meta: Any, size: int) -> dict[str, Any]:
-    """The world a composed policy's module reads (as :func:`_module_view`), from the policy file's meta."""
-    env = meta.env or {}
-    return {"camera": env.get("camera", "front"), "camera_fovy": env.get("camera_fovy"),
-            "image_kind": env.get("image_kind", "rgb"), "image_size": int(size)}
+                            _module_view(meta, arch["image_shape"][0]))
 
 
 def _layers(sd: dict[str, torch.Tensor], prefix: str) -> list[torch.Tensor]:
@@ -336,7 +330,7 @@ def perception_from_policy(path: str | Path) -> PerceptionModule:
             relative = bool(sd.get("actor.est_relative", torch.tensor(0.0)).item())  # absent before it existed
             return PerceptionModule(encoder.requires_grad_(False).eval(), readout.requires_grad_(False).eval(),
                                     uses_gripper, (stats[0], stats[1]), (stats[2], stats[3]) if uses_gripper else None,
-                                    meta.task, _policy_view(meta, s), relative=relative)
+                                    meta.task, _module_view(meta.env or {}, s), relative=relative)
         closest = diff if closest is None else min(closest, diff)
     said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
     raise ValueError(f"{path}: its perception weights could not be rebuilt into a module that reads images as the "
@@ -388,7 +382,7 @@ def _keypoint_from_policy(path: str | Path, policy: Any, enc: dict[str, torch.Te
             continue
         if diff <= 1e-5:
             return PerceptionModule(encoder.requires_grad_(False).eval(), readout.requires_grad_(False).eval(), False,
-                                    (torch.zeros(3), torch.ones(3)), None, meta.task, _policy_view(meta, s))
+                                    (torch.zeros(3), torch.ones(3)), None, meta.task, _module_view(meta.env or {}, s))
         closest = diff if closest is None else min(closest, diff)
     said = "no conv strides fit its weights" if closest is None else f"largest difference {closest:.3g}"
     raise ValueError(f"{path}: its keypoint module could not be rebuilt into one that places the block as the file "
