@@ -29,8 +29,8 @@ extrapolate the camera as a policy trained on train must to reach heldout's, wit
         --train-split train-inner --test-splits train-inner,train-outer-camera,val --rotate-deg 5 --zoom 0.08
 
 The augmentation is the learner's own (an AgentConfig with augment, aug_pad, aug_rotate_deg, aug_zoom,
-aug_tilt_deg and random_conv 0.5 for "shift+conv", through weak_augment and random_conv), so a probe result
-names a setting the train and distill commands take as flags.
+aug_tilt_deg, aug_colour_jitter and random_conv 0.5 for "shift+conv", through weak_augment and random_conv), so a
+probe result names a setting the train and distill commands take as flags.
 
 Read-outs (--readout): "linear" is the actor's auxiliary head, a linear map of the features; "mlp" a two-layer
 MLP on them; "mlp+gripper" the MLP on the features and the gripper's world position (which every actor has in
@@ -100,7 +100,7 @@ from robo_asym.evaluation import ExpertPolicy
 from robo_asym.geometry import CameraGeometry, project
 from robo_asym.io import atomic_write, atomic_write_json, git_revision, machine_info
 from robo_asym.networks import init_weights_
-from robo_asym.networks.encoders import ConvEncoder, apply_shift, draw_shift, mlp, random_conv
+from robo_asym.networks.encoders import ConvEncoder, apply_shift, colour_jitter, draw_shift, mlp, random_conv
 from robo_asym.networks.keypoints import KeypointReadout
 from robo_asym.randomisation import get_split
 from robo_asym.specs import IMAGE_KINDS, PROPRIO_LAYOUT, block_position
@@ -273,10 +273,12 @@ def target_of(positions: np.ndarray, target: str) -> np.ndarray:
 
 
 def augmentation(args: argparse.Namespace) -> AgentConfig:
-    """The learner's augmentation settings that ``--augment/--pad/--rotate-deg/--zoom/--tilt-deg`` name."""
+    """The learner's augmentation settings that ``--augment/--pad/--rotate-deg/--zoom/--tilt-deg/--colour-jitter``
+    name."""
     on = args.augment != "none"
     return AgentConfig(augment=on, aug_pad=args.pad, aug_rotate_deg=args.rotate_deg if on else 0.0,
                        aug_zoom=args.zoom if on else 0.0, aug_tilt_deg=args.tilt_deg if on else 0.0,
+                       aug_colour_jitter=args.colour_jitter if on else 0.0,
                        random_conv=0.5 if args.augment == "shift+conv" else 0.0)
 
 
@@ -375,6 +377,7 @@ def train_keypoints(probe: Probe, opt: torch.optim.Optimizer, gen: torch.Generat
         batch, labels = x[idx], y[idx]
         if args.aug.augment and args.aug.aug_pad > 0:
             batch, labels = shift_with_pixels(batch, labels, args.aug.aug_pad, gen)
+        batch = colour_jitter(batch, args.aug.aug_colour_jitter, gen)  # photometric: the labels stay
         if args.aug.random_conv > 0:
             batch = random_conv(batch, args.aug.random_conv, gen)
         # a keypoint outside the cell centres' square cannot be predicted (the softmax's expectation stays inside
@@ -505,6 +508,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--rotate-deg", type=float, default=0.0, help="random rotation range, as --aug-rotate-deg")
     p.add_argument("--zoom", type=float, default=0.0, help="random zoom (log factor), as --aug-zoom")
     p.add_argument("--tilt-deg", type=float, default=0.0, help="random pan/tilt (degrees), as --aug-tilt-deg")
+    p.add_argument("--colour-jitter", type=float, default=0.0,
+                   help="photometric jitter strength (gamma, channel gains, brightness, contrast), as "
+                        "--aug-colour-jitter")
     p.add_argument("--target", default="block", choices=TARGETS)
     p.add_argument("--encoder-head", default="flatten", choices=ENCODER_HEADS, help="as --encoder-head")
     p.add_argument("--encoder-channels", type=int, default=AgentConfig.encoder_channels, help="as --encoder-channels")
@@ -586,8 +592,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if args.camera not in ("front", "side"):
             p.error(f"--readout keypoint casts pixels through the camera's calibration, which a camera that moves "
                     f"with the arm does not have: --camera {args.camera} (valid with keypoint: front, side)")
-    if args.augment == "none" and (args.rotate_deg or args.zoom or args.tilt_deg):
-        p.error("--rotate-deg, --zoom and --tilt-deg need an augmentation: --augment shift or shift+conv")
+    if args.augment == "none" and (args.rotate_deg or args.zoom or args.tilt_deg or args.colour_jitter):
+        p.error("--rotate-deg, --zoom, --tilt-deg and --colour-jitter need an augmentation: --augment shift or "
+                "shift+conv")
     try:
         args.aug = augmentation(args)
         args.aug.check_view_camera(args.camera, args.camera_fovy)
@@ -693,7 +700,8 @@ def main(argv: list[str] | None = None) -> dict:
     report = {
         "benchmark": "perception_probe", "task": args.task, "train_split": args.train_split,
         "augment": args.augment, "aug_pad": args.pad, "aug_rotate_deg": args.aug.aug_rotate_deg,
-        "aug_zoom": args.aug.aug_zoom, "aug_tilt_deg": args.aug.aug_tilt_deg, "target": args.target,
+        "aug_zoom": args.aug.aug_zoom, "aug_tilt_deg": args.aug.aug_tilt_deg,
+        "aug_colour_jitter": args.aug.aug_colour_jitter, "target": args.target,
         "encoder_head": args.encoder_head, "encoder_channels": args.encoder_channels, "feature_dim": args.feature_dim,
         "readout": args.readout,
         "image_size": args.image_size,
@@ -711,6 +719,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     tag = f"{args.augment.replace('+', '-')}_pad{args.pad}_rot{args.aug.aug_rotate_deg:g}_zoom{args.aug.aug_zoom:g}"
     tag += f"_tilt{args.aug.aug_tilt_deg:g}" if args.aug.aug_tilt_deg else ""
+    tag += f"_jitter{args.aug.aug_colour_jitter:g}" if args.aug.aug_colour_jitter else ""
     tag += "_ssm" if args.encoder_head == "spatial-softmax" else ""
     tag += "" if args.readout == "linear" else f"_{args.readout.replace('+', '-')}"
     tag += "" if args.camera_fovy is None else f"_fovy{args.camera_fovy:g}"
@@ -728,7 +737,7 @@ def main(argv: list[str] | None = None) -> dict:
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_kind", "image_size",
                                        "driver", "frames", "mix_policy", "mix_frames",
-                                       "replay", "train_on", "updates", "augment", "target", "encoder_head", "readout",
+                                       "replay", "train_on", "updates", "augment", "aug_colour_jitter", "target", "encoder_head", "readout",
                                        "encoder_channels", "feature_dim", "collect_s", "train_s", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
         if args.readout == "keypoint":  # the calibration baked into its weights, for the card

@@ -192,6 +192,11 @@ class AgentConfig:
     front camera's), one draw per sampled sequence, after the rotation and zoom and before the shift
     (with `augment`; never in act()). Aimed at a camera that looks from a slightly different direction
     (0: off; at most 30)."""
+    aug_colour_jitter: float = 0.0
+    """Photometric jitter of training images (robo_asym.networks.colour_jitter), one draw per sampled sequence
+    after the geometric augmentation and the shift (with `augment`; never in act()): gamma and per-channel
+    gains exp(U(-s/2, s/2)), brightness and contrast exp(U(-s, s)) for s = aug_colour_jitter. Aimed at light
+    that is brighter, darker or of another colour than in training (0: off, no draws; at most 1)."""
     random_conv: float = 0.0
     """Probability per sampled sequence of passing its training images through a random 3x3 colour
     convolution (Lee et al. 2020; after the shift; never in act()). Aimed at unseen textures and
@@ -266,9 +271,11 @@ class AgentConfig:
         if not 0.0 <= self.aug_tilt_deg <= MAX_TILT_DEG:
             raise ValueError(f"AgentConfig.aug_tilt_deg must be in [0, {MAX_TILT_DEG:g}] degrees, "
                              f"got {self.aug_tilt_deg!r}")
-        if (self.aug_rotate_deg or self.aug_zoom or self.aug_tilt_deg) and not self.augment:
-            raise ValueError("AgentConfig.aug_rotate_deg, aug_zoom and aug_tilt_deg apply only with augment=True; "
-                             "set augment=True or leave them at 0")
+        if not 0.0 <= self.aug_colour_jitter <= 1.0:
+            raise ValueError(f"AgentConfig.aug_colour_jitter must be in [0, 1], got {self.aug_colour_jitter!r}")
+        if (self.aug_rotate_deg or self.aug_zoom or self.aug_tilt_deg or self.aug_colour_jitter) and not self.augment:
+            raise ValueError("AgentConfig.aug_rotate_deg, aug_zoom, aug_tilt_deg and aug_colour_jitter apply only with "
+                             "augment=True; set augment=True or leave them at 0")
 
     def check_view_camera(self, camera: str, camera_fovy: float | None) -> None:
         """``aug_tilt_deg`` warps by the homography of the front camera's 45-degree view: refuse it for another
@@ -280,11 +287,12 @@ class AgentConfig:
                              "not depend on the camera)")
 
     def check_image_kind(self, image_kind: str) -> None:
-        """A depth image (robo_asym.specs.encode_depth) is measurements, not colours: random convolution would mix
-        its depth and validity channels, and rotation, zoom and tilt resample it bilinearly, inventing depths
+        """A depth image (robo_asym.specs.encode_depth) is measurements, not colours: random convolution and the colour jitter
+        would mix or rescale its depth and validity channels, and rotation, zoom and tilt resample it bilinearly, inventing depths
         across edges and holes. Refuse them for a depth camera (the random shift moves whole pixels and stays).
         TrainConfig and DistillConfig call this."""
-        used = [name for name in ("random_conv", "aug_rotate_deg", "aug_zoom", "aug_tilt_deg") if getattr(self, name)]
+        used = [name for name in ("random_conv", "aug_colour_jitter", "aug_rotate_deg", "aug_zoom", "aug_tilt_deg")
+                if getattr(self, name)]
         if image_kind == "depth" and used:
             raise ValueError(f"{', '.join(used)} would corrupt a depth camera's image (they mix its channels or "
                              "blend depths across edges); leave them at 0 with image_kind depth (aug_pad's random "

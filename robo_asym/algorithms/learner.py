@@ -104,6 +104,7 @@ from robo_asym.networks import (
     HistoryEncoder,
     SequenceInputs,
     apply_random_conv,
+    colour_jitter,
     draw_random_conv,
     init_weights_,
     random_affine,
@@ -115,14 +116,15 @@ from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, IMAGE, PERCEPT, PROPRIO
 
 
 def weak_augment(image: Tensor, cfg: AgentConfig, generator: torch.Generator) -> Tensor:
-    """The geometric augmentation every trained image gets with ``cfg.augment``: the random rotation, zoom
-    and tilt (``aug_rotate_deg``, ``aug_zoom``, ``aug_tilt_deg``; no draws when all are 0), then the DrQ
-    shift (``aug_pad``).
-    Returns ``image`` unchanged without ``cfg.augment``. The learner and the distiller both call it."""
+    """The augmentation every trained image gets with ``cfg.augment``: the random rotation, zoom and tilt
+    (``aug_rotate_deg``, ``aug_zoom``, ``aug_tilt_deg``; no draws when all are 0), then the DrQ shift
+    (``aug_pad``), then the colour jitter (``aug_colour_jitter``; no draws at 0).
+    Returns ``image`` unchanged without ``cfg.augment``. The learner, the distiller and the perception probe
+    call it."""
     if not cfg.augment:
         return image
     image = random_affine(image, cfg.aug_rotate_deg, cfg.aug_zoom, generator, cfg.aug_tilt_deg)
-    return random_shift(image, cfg.aug_pad, generator)
+    return colour_jitter(random_shift(image, cfg.aug_pad, generator), cfg.aug_colour_jitter, generator)
 
 
 class NonFiniteLossError(RuntimeError):

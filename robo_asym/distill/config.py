@@ -39,7 +39,8 @@ class DistillConfig:
     obs_mode is always pixels (the student reads the camera). Evaluation uses it with only the split changed."""
     agent: AgentConfig = field(default_factory=_student_agent)
     """The student's architecture: only the actor fields are read (actor, core, encoder, MLP sizes,
-    augment, aug_pad, aug_rotate_deg, aug_zoom, aug_tilt_deg, random_conv, strong_aug_mode, svea_alpha/beta,
+    augment, aug_pad, aug_rotate_deg, aug_zoom, aug_tilt_deg, aug_colour_jitter, random_conv, strong_aug_mode,
+    svea_alpha/beta,
     grad_clip_norm, tau, and aux_weight: the weight of the auxiliary block-position regression on the
     student's image features, DISTILL_AUX_WEIGHT = 0.1 by default and with a preset; 0 turns it off).
     The actor must be a pixel kind (recurrent or frame-stack): the student never reads privileged

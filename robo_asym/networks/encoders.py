@@ -301,6 +301,34 @@ def apply_random_conv(images: Tensor, chosen: Tensor, weight: Tensor) -> Tensor:
 
 
 
+def colour_jitter(images: Tensor, strength: float, generator: torch.Generator) -> Tensor:
+    """Photometric jitter of uint8 ``(B, ..., H, W, 3)`` images: one draw per leading-batch element (shared along
+    the other leading dims, e.g. a sequence's frames, as one episode's light is), aimed at light that is brighter,
+    darker, harsher or of another colour than in training.
+
+    With ``s = strength``, each sequence gets a gamma ``exp(U(-s/2, s/2))``, then per-channel gains
+    ``exp(U(-s/2, s/2))`` (the light's colour), a brightness factor ``exp(U(-s, s))`` and a contrast factor
+    ``exp(U(-s, s))`` about each frame's mean, clipped to [0, 255]. ``strength`` 0 returns ``images`` itself and
+    draws nothing. Same shape and dtype; all randomness from ``generator``."""
+    if not 0.0 <= strength <= 1.0:
+        raise ValueError(f"colour jitter strength must be in [0, 1], got {strength}")
+    _check_rgb_uint8(images)
+    if strength == 0.0:
+        return images
+    b = images.shape[0]
+    u = torch.rand(b, 6, generator=generator, device=generator.device).to(images.device) * 2.0 - 1.0
+    half = 0.5 * strength
+    gamma = torch.exp(u[:, 0] * half)
+    gains = torch.exp(u[:, 1:4] * half)
+    bright = torch.exp(u[:, 4] * strength)
+    contrast = torch.exp(u[:, 5] * strength)
+    x = images.reshape(b, -1, *images.shape[-3:]).float().div_(255.0)  # (B, T, H, W, 3)
+    x = x.pow(gamma.view(b, 1, 1, 1, 1)) * (gains * bright[:, None]).view(b, 1, 1, 1, 3)
+    mean = x.mean(dim=(2, 3, 4), keepdim=True)
+    x = ((x - mean) * contrast.view(b, 1, 1, 1, 1) + mean).clamp_(0.0, 1.0)
+    return x.mul_(255.0).round_().to(torch.uint8).reshape(images.shape)
+
+
 def _rotation_matrices(axis_angle: Tensor) -> Tensor:
     """``(B, 3)`` rotation vectors (axis times angle, radians) -> ``(B, 3, 3)`` matrices (Rodrigues)."""
     angle = axis_angle.norm(dim=1).clamp_min(1e-12)[:, None, None]

@@ -328,6 +328,31 @@ def test_random_conv_recolours_the_training_images_only() -> None:
         AgentConfig(random_conv=2.0)
 
 
+def test_colour_jitter_relights_the_training_images_only_and_is_refused_where_it_cannot_apply() -> None:
+    seen: list[torch.Tensor] = []
+    batch = make_batch(b=3, seq_len=4)
+    raw = torch.from_numpy(batch.obs["image"])
+    for jitter in (0.0, 0.5):
+        agent = make_agent(aug_pad=0, aug_colour_jitter=jitter)
+        agent.actor.encoder.register_forward_hook(lambda m, args, out: seen.append(args[0].clone()))
+        seen.clear()
+        agent.update(batch, update_actor=True)
+        frames = {f.numpy().tobytes() for f in raw.reshape(-1, *raw.shape[-3:])}
+        trained = [f.numpy().tobytes() for x in seen for f in x.reshape(-1, *x.shape[-3:])]
+        assert trained, "the actor's encoder saw no training image"
+        in_batch = [f in frames for f in trained]
+        assert (not any(in_batch)) if jitter else all(in_batch)
+        seen.clear()
+        agent.act(step_obs(batch, 0), agent.initial_hidden(3), np.ones(3, bool), explore=False)
+        assert torch.equal(seen[0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
+    with pytest.raises(ValueError, match="aug_colour_jitter must be in"):
+        AgentConfig(aug_colour_jitter=1.5)
+    with pytest.raises(ValueError, match="augment=True"):
+        AgentConfig(augment=False, aug_colour_jitter=0.4)
+    with pytest.raises(ValueError, match="aug_colour_jitter would corrupt a depth camera"):
+        AgentConfig(aug_colour_jitter=0.4).check_image_kind("depth")
+
+
 def _recorded_update(**aug):
     """One update of a recurrent actor / history-state critic agent with augmentation ``aug``, every CNN's
     input images recorded: (agent, seen, batch, a generator at the update's starting state, raw images, S)."""

@@ -30,6 +30,7 @@ from robo_asym.networks import (
     SpatialSoftmax,
     StateActor,
     apply_random_conv,
+    colour_jitter,
     conv_output_hw,
     draw_random_conv,
     init_weights_,
@@ -321,6 +322,41 @@ def test_random_conv_is_its_draws_then_their_application() -> None:
         apply_random_conv(x[:4], chosen, weight)
     with pytest.raises(ValueError, match="prob"):
         draw_random_conv(5, -0.1, gen())
+
+
+def test_colour_jitter_relights_whole_sequences_within_its_strength() -> None:
+    x = images((8, 3, 12, 10, 3))
+    x[:, 1] = x[:, 0]  # two identical frames in every sequence
+    out = colour_jitter(x, 0.4, gen(1))
+    assert out.shape == x.shape and out.dtype == torch.uint8
+    for b in range(8):
+        assert not torch.equal(out[b], x[b])  # every sequence is relit (unlike random_conv's coin)
+        assert torch.equal(out[b, 0], out[b, 1])  # one draw per sequence, shared by its frames
+    assert torch.equal(colour_jitter(x, 0.4, gen(1)), out)  # generator-determined
+    assert not torch.equal(colour_jitter(x, 0.4, gen(2)), out)
+    # a grey frame takes the light's colour (channel gains, spread further by the contrast about the frame's mean)
+    grey = torch.full((64, 1, 4, 4, 3), 100, dtype=torch.uint8)
+    lit = colour_jitter(grey, 0.4, gen(3)).float().reshape(64, -1, 3)
+    assert (lit == lit[:, :1]).all()  # still one colour over the frame: nothing spatial
+    ratio = lit[:, 0].max(-1).values / lit[:, 0].min(-1).values
+    assert 1.05 < ratio.max() < 2.0
+    level = lit[:, 0].mean(-1) / 100.0  # gamma, gains and brightness: within their ranges, both ways
+    assert level.min() < 0.9 and level.max() > 1.1
+    assert level.min() >= np.exp(-0.4 * 1.5) * (100 / 255) ** (np.exp(0.2) - 1) * 0.98
+    # contrast about the frame's mean: a two-level frame's spread changes, its mean nearly not (no clipping)
+    two = torch.full((64, 1, 4, 4, 3), 90, dtype=torch.uint8)
+    two[:, :, :2] = 110
+    spread = colour_jitter(two, 0.4, gen(4)).float()
+    gap = (spread[:, :, :2].mean((1, 2, 3, 4)) - spread[:, :, 2:].mean((1, 2, 3, 4))) / 20.0
+    assert gap.min() < 0.8 and gap.max() > 1.25
+    g = gen(5)
+    assert colour_jitter(x, 0.0, g) is x
+    assert torch.equal(g.get_state(), gen(5).get_state())  # off: no draws, so older runs replay exactly
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="strength"):
+            colour_jitter(x, bad, gen())
+    with pytest.raises(ValueError, match="uint8"):
+        colour_jitter(x.float(), 0.4, gen())
 
 
 def test_mlp_and_init_weights_are_deterministic_and_complete() -> None:

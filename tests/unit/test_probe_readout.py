@@ -131,3 +131,30 @@ def test_keypoint_frames_carry_true_pixels_and_serve_a_probe_without_them(tmp_pa
     again, plain = probe.collect(env, 6, seed=3, cache=tmp_path)
     np.testing.assert_array_equal(again, images)
     np.testing.assert_array_equal(plain, positions[:, :6])
+
+
+def test_the_colour_jitter_reaches_both_read_outs_training_images(monkeypatch, capsys):
+    probe = _probe()
+    args = probe.parse_args(["--colour-jitter", "0.3"])
+    assert args.aug.aug_colour_jitter == 0.3 and args.aug.augment  # the learner's weak_augment applies it
+    for bad, match in ((["--augment", "none"], "need an augmentation"),
+                       (["--image-kind", "depth"], "would corrupt a depth camera")):
+        with pytest.raises(SystemExit):
+            probe.parse_args(["--colour-jitter", "0.3", *bad])
+        assert match in capsys.readouterr().err
+    # the keypoint read-out does its own shift (labels move with it), so it must call the jitter itself
+    strengths = []
+    real = probe.colour_jitter
+    monkeypatch.setattr(probe, "colour_jitter", lambda x, s, g: strengths.append(s) or real(x, s, g))
+    n, size = 32, 36
+    images = np.random.default_rng(0).integers(0, 255, (n, size, size, 3), dtype=np.uint8)
+    kp = _args("keypoint", updates=3)
+    kp.aug = AgentConfig(augment=True, aug_pad=2, aug_colour_jitter=0.3)
+    from robo_asym.geometry import CameraGeometry
+
+    s = np.sqrt(0.5)
+    camera = CameraGeometry(np.array([-1.0, 0.0, 1.0]), np.array([[0.0, s, -s], [-1.0, 0.0, 0.0], [0.0, s, s]]),
+                            45.0, size)
+    probe.train_probe(images, np.zeros((n, 3), np.float32), kp, pixels=np.full((n, 4), 18.0, np.float32),
+                      view=(camera, 0.0))
+    assert strengths == [0.3] * 3
