@@ -737,7 +737,8 @@ def main(argv: list[str] | None = None) -> dict:
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_kind", "image_size",
                                        "driver", "frames", "mix_policy", "mix_frames",
-                                       "replay", "train_on", "updates", "augment", "aug_colour_jitter", "target", "encoder_head", "readout",
+                                       "replay", "train_on", "updates", "augment", "aug_colour_jitter", "target",
+                                       "encoder_head", "readout",
                                        "encoder_channels", "feature_dim", "collect_s", "train_s", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}
         if args.readout == "keypoint":  # the calibration baked into its weights, for the card

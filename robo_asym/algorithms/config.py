@@ -287,10 +287,10 @@ class AgentConfig:
                              "not depend on the camera)")
 
     def check_image_kind(self, image_kind: str) -> None:
-        """A depth image (robo_asym.specs.encode_depth) is measurements, not colours: random convolution and the colour jitter
-        would mix or rescale its depth and validity channels, and rotation, zoom and tilt resample it bilinearly, inventing depths
-        across edges and holes. Refuse them for a depth camera (the random shift moves whole pixels and stays).
-        TrainConfig and DistillConfig call this."""
+        """A depth image (robo_asym.specs.encode_depth) is measurements, not colours: random convolution and the
+        colour jitter would mix or rescale its depth and validity channels, and rotation, zoom and tilt resample it
+        bilinearly, inventing depths across edges and holes. Refuse them for a depth camera (the random shift moves
+        whole pixels and stays). TrainConfig and DistillConfig call this."""
         used = [name for name in ("random_conv", "aug_colour_jitter", "aug_rotate_deg", "aug_zoom", "aug_tilt_deg")
                 if getattr(self, name)]
         if image_kind == "depth" and used:
