@@ -22,7 +22,7 @@ $(BIN)/python:
 # build that lies on disk; on a GPU machine the same line takes PyPI's CUDA build.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet torch==$(TORCH_VERSION)
-	$(BIN)/python -m pip install --quiet -e '.[dev,ray]' '$(MUJOCO_SPEC)'
+	$(BIN)/python -m pip install --quiet -e '.[dev,ray,onnx]' '$(MUJOCO_SPEC)'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -64,6 +64,16 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
                          agent.obs_spec.image_shape[0])
 
 
+def onnx_names(n_hidden: int) -> tuple[list[str], list[str]]:
+    """An ONNX policy's input and output names, in the graph's order, for an actor with ``n_hidden`` recurrent state
+    tensors (1 for a GRU, 2 for an LSTM's h and c): inputs ``image`` (1, S, S, 3) uint8 RGB at the training size,
+    ``proprio``, ``desired_goal``, ``prev_action``, ``hidden_0``.. and ``first`` (bool, True at an episode's first
+    step); outputs ``action`` and ``hidden_out_0``.., the state to feed back as ``hidden_i`` at the next step."""
+    hidden = [f"hidden_{i}" for i in range(n_hidden)]
+    return (["image", "proprio", "desired_goal", "prev_action", *hidden, "first"],
+            ["action", *(f"hidden_out_{i}" for i in range(n_hidden))])
+
+
 def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, actor: str, weights: str,
                   out: str | Path, fmt: str, crop: Sequence[int] | None, s: int) -> Path:
     """Trace ``module`` (an ExportedPixelActor of ``agent``'s spec, reading ``s`` x ``s`` images) and write it
@@ -98,10 +108,11 @@ def _write_policy(module: torch.nn.Module, agent: Any, cfg: Any, source: str, ac
         try:
             import onnx  # noqa: F401
         except ImportError as exc:
-            raise ValueError("ONNX export needs the onnx package: pip install onnx") from exc
+            raise ValueError("ONNX export needs the onnx package: pip install onnx (or this package's onnx extra: "
+                             "pip install -e '.[onnx]')") from exc
         buf = io.BytesIO()
-        torch.onnx.export(module, example, buf, input_names=["image", "proprio", "desired_goal", "prev_action",
-                                                             "hidden", "first"], dynamo=False)
+        names = onnx_names(len(hidden))
+        torch.onnx.export(module, example, buf, input_names=names[0], output_names=names[1], dynamo=False)
         atomic_write(out, lambda f: f.write(buf.getvalue()))
         atomic_write(out.with_suffix(out.suffix + ".json"), lambda f: f.write(meta.to_json().encode()))
         return out

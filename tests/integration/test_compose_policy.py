@@ -378,3 +378,34 @@ def test_a_keypoint_module_composes_into_a_policy_that_acts_on_the_block_it_plac
     torch.save(saved, tmp_path / "disagrees.pt")
     with pytest.raises(ValueError, match="calibration .*rest_z"):
         load_perception(tmp_path / "disagrees.pt")
+
+
+@pytest.mark.parametrize("readout", ["mlp+gripper", "keypoint"])
+def test_a_composed_policy_exports_to_onnx_and_acts_as_its_torchscript_file(parts, readout, tmp_path):
+    """The module's branch (a keypoint read-out's spatial softmax and ray cast included) and the controller in one
+    ONNX graph: ONNX Runtime gives the TorchScript file's actions, its recurrent state fed back."""
+    import onnxruntime
+
+    from robo_asym.deploy.export import onnx_names
+
+    _, controller = parts
+    encoder_file = _probe(tmp_path, "--readout", readout)
+    script = torch.jit.load(str(compose_policy(encoder_file, controller, tmp_path / "policy.pt")))
+    path = compose_policy(encoder_file, controller, tmp_path / "policy.onnx", "onnx")
+    meta = json.loads(path.with_suffix(".onnx.json").read_text())
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    inputs, outputs = onnx_names(len(meta["hidden"]))
+    g = torch.Generator().manual_seed(3)
+    hidden = tuple(torch.zeros(1, *shape) for shape, _ in meta["hidden"])
+    state, prev = [h.numpy() for h in hidden], torch.zeros(1, 4)
+    for t in range(4):
+        image = torch.randint(0, 256, (1, SIZE, SIZE, 3), generator=g, dtype=torch.uint8)
+        proprio = torch.tensor([[1.3, 0.75, 0.45] + [0.0] * 7]) + 0.1 * torch.randn(1, 10, generator=g)
+        goal = torch.tensor([[1.3, 0.8, 0.42]]) + 0.05 * torch.randn(1, 3, generator=g)
+        first = torch.tensor([t == 0])
+        with torch.no_grad():
+            want, hidden = script(image, proprio, goal, prev, hidden, first)
+        got, *state = session.run(outputs, dict(zip(inputs, [image.numpy(), proprio.numpy(), goal.numpy(),
+                                                             prev.numpy(), *state, first.numpy()])))
+        np.testing.assert_allclose(got, want.numpy(), rtol=1e-4, atol=1e-5)
+        prev = want

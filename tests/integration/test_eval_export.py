@@ -159,6 +159,51 @@ def test_export_matches_in_process_actor(run_dir, tmp_path):
     env.close()
 
 
+@pytest.mark.parametrize("core", ["gru", "lstm"])
+def test_an_onnx_export_acts_in_onnx_runtime_as_the_torchscript_policy_does(run_dir, tmp_path, core):
+    """`robo-asym export --format onnx`: a valid ONNX graph with named inputs and outputs whose actions, fed its own
+    recurrent state back, are the TorchScript policy's over an episode's frames (a GRU's one state tensor and an
+    LSTM's two)."""
+    import onnx
+    import onnxruntime
+
+    from robo_asym.deploy.export import onnx_names
+
+    run = run_dir
+    if core == "lstm":
+        cfg = load_preset("debug")
+        run = tmp_path / "lstm"
+        Trainer(dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, core="lstm")), run, progress=False).run()
+    path = export_policy(run, tmp_path / "policy.onnx", fmt="onnx")
+    onnx.checker.check_model(onnx.load(str(path)))
+    meta = json.loads(path.with_suffix(".onnx.json").read_text())
+    n_hidden = len(meta["hidden"])
+    assert n_hidden == (2 if core == "lstm" else 1)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    inputs, outputs = onnx_names(n_hidden)
+    assert [i.name for i in session.get_inputs()] == inputs
+    assert [o.name for o in session.get_outputs()] == outputs
+    policy = Policy.load(export_policy(run, tmp_path / "policy.pt"))
+    env = robo_asym.make(load_agent(run)[1].env)
+    obs, _ = env.reset(seed=5)
+    state = [np.zeros([1, *shape], dtype) for shape, dtype in meta["hidden"]]
+    prev = np.zeros((1, meta["action_dim"]), np.float32)
+    policy.reset()
+    actions = []
+    for t in range(8):
+        feed = {"image": obs["image"][None], "proprio": obs["proprio"][None].astype(np.float32),
+                "desired_goal": obs["desired_goal"][None].astype(np.float32), "prev_action": prev,
+                **{f"hidden_{i}": h for i, h in enumerate(state)}, "first": np.array([t == 0])}
+        action, *state = session.run(outputs, feed)
+        expected = policy.act(obs["image"], obs["proprio"], obs["desired_goal"])
+        np.testing.assert_allclose(action[0], expected, rtol=1e-4, atol=1e-5)
+        actions.append(expected)
+        prev = action.astype(np.float32)
+        obs, *_ = env.step(expected)
+    env.close()
+    assert np.ptp(np.array(actions), axis=0).max() > 1e-3  # the episode's actions differ: the state is carried
+
+
 def test_eval_and_export_with_the_target_actor(run_dir, tmp_path, capsys):
     out = tmp_path / "both"
     rrd = tmp_path / "both.rrd"
