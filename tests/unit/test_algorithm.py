@@ -303,48 +303,38 @@ def test_encoder_image_counts_match_what_runs() -> None:
     assert svea == {"forward_only": 32 * 9, "forward_backward": 2 * 32 * 8}  # both views of the online frames
 
 
-def test_random_conv_recolours_the_training_images_only() -> None:
+def _assert_only_training_images_change(settings: tuple[dict, ...]) -> None:
+    """For each agent setting: the actor's encoder trains on images of the batch exactly when the setting leaves
+    them unaugmented (``changes`` False), and acting always sees the raw frame."""
     seen: list[torch.Tensor] = []
-
-    def spy(agent: AsymmetricAgent) -> None:
-        agent.actor.encoder.register_forward_hook(lambda m, args, out: seen.append(args[0].clone()))
-
     batch = make_batch(b=3, seq_len=4)
     raw = torch.from_numpy(batch.obs["image"])
-    for prob, recoloured in ((0.0, False), (1.0, True)):
-        agent = make_agent(augment=False, random_conv=prob)
-        spy(agent)
+    frames = {f.numpy().tobytes() for f in raw.reshape(-1, *raw.shape[-3:])}
+    for setting in settings:
+        changes = setting.pop("changes")
+        agent = make_agent(**setting)
+        agent.actor.encoder.register_forward_hook(lambda m, args, out: seen.append(args[0].clone()))
         seen.clear()
         agent.update(batch, update_actor=True)
-        frames = {f.numpy().tobytes() for f in raw.reshape(-1, *raw.shape[-3:])}
         trained = [f.numpy().tobytes() for x in seen for f in x.reshape(-1, *x.shape[-3:])]
         assert trained, "the actor's encoder saw no training image"
         in_batch = [f in frames for f in trained]
-        assert (not any(in_batch)) if recoloured else all(in_batch)
+        assert (not any(in_batch)) if changes else all(in_batch), setting
         seen.clear()
         agent.act(step_obs(batch, 0), agent.initial_hidden(3), np.ones(3, bool), explore=False)
         assert torch.equal(seen[0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
+
+
+def test_random_conv_recolours_the_training_images_only() -> None:
+    _assert_only_training_images_change(({"augment": False, "random_conv": 0.0, "changes": False},
+                                         {"augment": False, "random_conv": 1.0, "changes": True}))
     with pytest.raises(ValueError, match="random_conv must be a probability"):
         AgentConfig(random_conv=2.0)
 
 
 def test_colour_jitter_relights_the_training_images_only_and_is_refused_where_it_cannot_apply() -> None:
-    seen: list[torch.Tensor] = []
-    batch = make_batch(b=3, seq_len=4)
-    raw = torch.from_numpy(batch.obs["image"])
-    for jitter in (0.0, 0.5):
-        agent = make_agent(aug_pad=0, aug_colour_jitter=jitter)
-        agent.actor.encoder.register_forward_hook(lambda m, args, out: seen.append(args[0].clone()))
-        seen.clear()
-        agent.update(batch, update_actor=True)
-        frames = {f.numpy().tobytes() for f in raw.reshape(-1, *raw.shape[-3:])}
-        trained = [f.numpy().tobytes() for x in seen for f in x.reshape(-1, *x.shape[-3:])]
-        assert trained, "the actor's encoder saw no training image"
-        in_batch = [f in frames for f in trained]
-        assert (not any(in_batch)) if jitter else all(in_batch)
-        seen.clear()
-        agent.act(step_obs(batch, 0), agent.initial_hidden(3), np.ones(3, bool), explore=False)
-        assert torch.equal(seen[0].reshape(raw[:, 0].shape), raw[:, 0])  # acting never augments
+    _assert_only_training_images_change(({"aug_pad": 0, "aug_colour_jitter": 0.0, "changes": False},
+                                         {"aug_pad": 0, "aug_colour_jitter": 0.5, "changes": True}))
     with pytest.raises(ValueError, match="aug_colour_jitter must be in"):
         AgentConfig(aug_colour_jitter=1.5)
     with pytest.raises(ValueError, match="augment=True"):
