@@ -40,9 +40,8 @@ class DistillConfig:
     agent: AgentConfig = field(default_factory=_student_agent)
     """The student's architecture: only the actor fields are read (actor, core, encoder, MLP sizes,
     augment, aug_pad, aug_rotate_deg, aug_zoom, aug_tilt_deg, aug_colour_jitter, random_conv, strong_aug_mode,
-    svea_alpha/beta,
-    grad_clip_norm, tau, and aux_weight: the weight of the auxiliary block-position regression on the
-    student's image features, DISTILL_AUX_WEIGHT = 0.1 by default and with a preset; 0 turns it off).
+    svea_alpha/beta, grad_clip_norm, tau, and aux_weight: the weight of the auxiliary block-position regression on
+    the student's image features, DISTILL_AUX_WEIGHT = 0.1 by default and with a preset; 0 turns it off).
     The actor must be a pixel kind (recurrent or frame-stack): the student never reads privileged
     state. critic is set to "state" and bc_weight to 0: the saved agent's critic is an untrained stub."""
     iterations: int = 8
