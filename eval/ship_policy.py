@@ -117,6 +117,14 @@ def _card_of(perception: str | Path) -> dict[str, Any] | None:
     return module if isinstance(module, dict) and facts.get("policy") == Path(perception).name else None
 
 
+def _module_augmentation(module: dict[str, Any]) -> str:
+    """How a module's training images were augmented, for its card (empty for files that do not say)."""
+    aug, jitter = module.get("augment"), module.get("aug_colour_jitter") or 0.0
+    if not aug:
+        return ""
+    return f", {aug} augmentation" + (f" with colour jitter {jitter:g}" if jitter else "")
+
+
 def module_facts(perception: str | Path) -> dict[str, Any]:
     """What a card records about a perception module: the encoder file's metadata, or, for the module of a
     composed policy, the facts of that policy's own card, with where it was read back from."""
@@ -178,7 +186,7 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
         how = (f"composed from a perception module and a controller. The module{back} is the actor's CNN "
                f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
                f"{trained} on {module['frames']:,} "
-               f"{frames} ({module['updates']:,} updates, seed "
+               f"{frames} ({module['updates']:,} updates{_module_augmentation(module)}, seed "
                f"{module['seed']}, revision {module['revision']}; mean error {reads}).{calib} The controller is a "
                f"recurrent-percept actor trained with the asymmetric learner ({agent['critic']} critic, "
                f"{agent['algo']}) ")
