@@ -737,7 +737,8 @@ def main(argv: list[str] | None = None) -> dict:
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_kind", "image_size",
                                        "driver", "frames", "mix_policy", "mix_frames",
-                                       "replay", "train_on", "updates", "augment", "aug_colour_jitter", "target",
+                                       "replay", "train_on", "updates", "augment", "aug_pad", "aug_rotate_deg",
+                                       "aug_zoom", "aug_tilt_deg", "aug_colour_jitter", "target",
                                        "encoder_head", "readout",
                                        "encoder_channels", "feature_dim", "collect_s", "train_s", "seed", "revision")}
         meta["error_cm"] = {split: round(r["error_cm"], 2) for split, r in rows.items()}

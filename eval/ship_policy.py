@@ -118,11 +118,19 @@ def _card_of(perception: str | Path) -> dict[str, Any] | None:
 
 
 def _module_augmentation(module: dict[str, Any]) -> str:
-    """How a module's training images were augmented, for its card (empty for files that do not say)."""
-    aug, jitter = module.get("augment"), module.get("aug_colour_jitter") or 0.0
+    """How a module's training images were augmented, for its card (empty for files that do not say; the view
+    settings only where the file records them)."""
+    aug = module.get("augment")
     if not aug:
         return ""
-    return f", {aug} augmentation" + (f" with colour jitter {jitter:g}" if jitter else "")
+    if aug == "none":
+        return ", no augmentation"
+    pad = module.get("aug_pad", 4)
+    extras = [f"{name} {module[key]:g}{unit}" for key, name, unit in
+              (("aug_rotate_deg", "rotation", " deg"), ("aug_zoom", "zoom", ""), ("aug_tilt_deg", "tilt", " deg"),
+               ("aug_colour_jitter", "colour jitter", "")) if module.get(key)]
+    return (f", {aug} augmentation" + ("" if pad == 4 else f" (pad {pad} px)") +
+            (f" with {', '.join(extras)}" if extras else ""))
 
 
 def module_facts(perception: str | Path) -> dict[str, Any]:

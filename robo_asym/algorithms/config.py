@@ -77,6 +77,10 @@ def check_actor_weights(weights: str) -> ActorWeights:
     return weights  # type: ignore[return-value]
 
 
+#: AgentConfig fields that :meth:`AgentConfig.to_dict` leaves out at their defaults (see there).
+OMITTED_AT_DEFAULT = ("aug_colour_jitter",)
+
+
 @dataclass(frozen=True)
 class AgentConfig:
     """Hyper-parameters of the asymmetric TD3/DDPG agent."""
@@ -372,9 +376,12 @@ class AgentConfig:
         return CRITIC_READS[self.critic].history
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-JSON dict (tuples become lists)."""
+        """Plain-JSON dict (tuples become lists). Fields added since runs were first saved (OMITTED_AT_DEFAULT) are
+        left out at their defaults, so that such a config reads as the same recipe as one saved before them (eval's
+        across-seeds groups) and stays readable by versions before them."""
         d = dataclasses.asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()
+                if not (k in OMITTED_AT_DEFAULT and v == getattr(AgentConfig, k))}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> AgentConfig:

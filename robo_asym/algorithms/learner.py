@@ -61,9 +61,10 @@ the actor, as in TD3 (every update for DDPG).
 DrQ random shifts (Kostrikov et al. 2020) are applied once to the batch's images, one shift
 per sequence shared along time, and all networks (online and target) see the same shifted
 frames; ``act`` never augments.  ``aug_rotate_deg`` / ``aug_zoom`` / ``aug_tilt_deg`` add a random rotation,
-zoom and pan/tilt before the shift, drawn the same way (:func:`weak_augment`).  Draws from the
-generator in one update, in order: the rotation, zoom and tilt (only when configured), the random shift, the random
-convolution, the target smoothing noise.
+zoom and pan/tilt before the shift, drawn the same way, and ``aug_colour_jitter`` a photometric jitter after it
+(:func:`weak_augment`).  Draws from the generator in one update, in order: the rotation, zoom and tilt (only when
+configured), the random shift, the colour jitter (only when configured), the random convolution, the target
+smoothing noise.  "Shift-only" frames below are these weakly augmented frames, jitter included.
 
 Strong augmentation (``strong_aug_mode``)
 -----------------------------------------
@@ -407,8 +408,8 @@ class Learner:
         """The inputs every network reads over ``(B, T+1)`` frames given ``(B, T)`` actions.
 
         ``prev_action`` is ``a_{t-1}`` (zero at ``t = 0``) and column 0 is an episode start.
-        With ``augment``, images get :func:`weak_augment` (rotation and zoom when configured, then the
-        DrQ shift) and, with ``strong_aug_mode="all"``, the random
+        With ``augment``, images get :func:`weak_augment` (rotation, zoom and tilt when configured, then the
+        DrQ shift, then the colour jitter when configured) and, with ``strong_aug_mode="all"``, the random
         convolution (in that order; "svea" convolves a copy in :meth:`svea_views`).
         """
         cfg = self.cfg

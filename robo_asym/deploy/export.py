@@ -65,10 +65,12 @@ def export_policy(run_or_checkpoint: str | Path, out: str | Path, fmt: str = "to
 
 
 def onnx_names(n_hidden: int) -> tuple[list[str], list[str]]:
-    """An ONNX policy's input and output names, in the graph's order, for an actor with ``n_hidden`` recurrent state
-    tensors (1 for a GRU, 2 for an LSTM's h and c): inputs ``image`` (1, S, S, 3) uint8 RGB at the training size,
-    ``proprio``, ``desired_goal``, ``prev_action``, ``hidden_0``.. and ``first`` (bool, True at an episode's first
-    step); outputs ``action`` and ``hidden_out_0``.., the state to feed back as ``hidden_i`` at the next step."""
+    """An ONNX policy's input and output names, in the graph's order, for an actor with ``n_hidden`` state tensors
+    (the metadata's ``hidden`` list: 1 for a GRU, 2 for an LSTM's h and c or a frame-stack actor's uint8 frame and
+    float proprio buffers): inputs ``image`` (1, S, S, 3) uint8 at the training size, ``proprio``,
+    ``desired_goal``, ``prev_action``, ``hidden_0``.. (each (1, *shape), zeros at the start) and ``first`` (bool
+    (1,), True at an episode's first step); outputs ``action`` and ``hidden_out_0``.., the state to feed back as
+    ``hidden_i`` at the next step."""
     hidden = [f"hidden_{i}" for i in range(n_hidden)]
     return (["image", "proprio", "desired_goal", "prev_action", *hidden, "first"],
             ["action", *(f"hidden_out_{i}" for i in range(n_hidden))])

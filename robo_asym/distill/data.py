@@ -22,13 +22,14 @@ holds the hidden pad's offset). It is a regression target only, never an input. 
 the student must find the block from action labels alone; on push that did not leave the floor in
 2,700 updates (eval/RESULTS.md).
 
-``h_t`` is the student's history built only from :func:`robo_asym.specs.actor_view` keys (image,
-proprio, desired goal) and the executed previous actions; no privileged key (``state``,
-``achieved_goal``) reaches it. Images get the learner's geometric augmentation when
-``agent.augment`` (:func:`~robo_asym.algorithms.learner.weak_augment`: rotation and zoom if configured,
-then the DrQ random shift of Kostrikov et al. 2020), then the random convolution (Lee et al. 2020)
-with probability ``agent.random_conv`` per sequence: ``strong_aug_mode="all"`` trains on the convolved
-batch, ``"svea"`` on both views with weights ``svea_alpha`` / ``svea_beta`` (Hansen, Su & Wang 2021).
+``h_t`` is the student's history built only from :func:`robo_asym.specs.actor_view` keys (image, proprio,
+desired goal) and the executed previous actions; no privileged key (``state``, ``achieved_goal``) reaches it.
+Images get the learner's weak augmentation when ``agent.augment``
+(:func:`~robo_asym.algorithms.learner.weak_augment`: rotation, zoom and tilt if configured, then the DrQ
+random shift of Kostrikov et al. 2020, then the colour jitter if configured), then the random convolution (Lee
+et al. 2020) with probability ``agent.random_conv`` per sequence: ``strong_aug_mode="all"`` trains on the
+convolved batch, ``"svea"`` on both views with weights ``svea_alpha`` / ``svea_beta`` (Hansen, Su & Wang
+2021).
 """
 
 from __future__ import annotations

@@ -79,9 +79,10 @@ def recipe_label(cfg: Mapping[str, Any]) -> str:
 
 
 def _view_augment_words(agent: Mapping[str, Any]) -> list[str]:
-    """``rot5 zoom0.08 tilt6 pad8``: the view augmentations that differ from the defaults."""
+    """``rot5 zoom0.08 tilt6 jitter0.4 pad8``: the image augmentations that differ from the defaults."""
     words = [f"{tag}{agent[key]:g}" for key, tag in (("aug_rotate_deg", "rot"), ("aug_zoom", "zoom"),
-                                                       ("aug_tilt_deg", "tilt")) if agent.get(key)]
+                                                       ("aug_tilt_deg", "tilt"), ("aug_colour_jitter", "jitter"))
+             if agent.get(key)]
     return words + ([f"pad{agent['aug_pad']}"] if agent.get("aug_pad", 4) != 4 else [])
 
 

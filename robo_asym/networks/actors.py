@@ -361,8 +361,11 @@ class FrameStackPixelActor(PixelActor):
             z_ext, frames_ext, proprio_ext, first_ext = z_new, image, proprio, first
         length = first_ext.shape[1]
         pos = torch.arange(length, device=first.device).unsqueeze(0).expand(b, length)
-        # Index of the most recent episode start at or before each position (0 if none).
-        start = torch.where(first_ext, pos, torch.zeros_like(pos)).cummax(dim=1).values
+        # Index of the most recent episode start at or before each position (0 if none): a running maximum, taken
+        # as the maximum over the positions j <= i (L is k - 1 + T, small), which ONNX exports (cummax it does not).
+        starts = torch.where(first_ext, pos, torch.zeros_like(pos))  # (B, L)
+        earlier = pos[:1].transpose(0, 1) >= pos[:1]  # (L, L): [i, j] is j <= i
+        start = torch.where(earlier, starts.unsqueeze(1), torch.zeros_like(starts).unsqueeze(1)).amax(dim=-1)
         out_pos = torch.arange(t, device=first.device) + (k - 1)  # (T,)
         lags = torch.arange(k - 1, -1, -1, device=first.device)  # oldest .. newest
         idx = out_pos[:, None] - lags[None, :]  # (T, k)

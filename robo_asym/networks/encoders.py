@@ -312,9 +312,9 @@ def colour_jitter(images: Tensor, strength: float, generator: torch.Generator) -
     draws nothing. Same shape and dtype; all randomness from ``generator``."""
     if not 0.0 <= strength <= 1.0:
         raise ValueError(f"colour jitter strength must be in [0, 1], got {strength}")
-    _check_rgb_uint8(images)
     if strength == 0.0:
         return images
+    _check_rgb_uint8(images)
     b = images.shape[0]
     u = torch.rand(b, 6, generator=generator, device=generator.device).to(images.device) * 2.0 - 1.0
     half = 0.5 * strength

@@ -254,10 +254,11 @@ def test_a_composed_policy_ships_with_a_card_that_names_both_parts(parts, tmp_pa
     assert "--perception ENCODER.pt" in text and "min training the perception module" in text
     assert "updates, shift augmentation, seed" in " ".join(text.split())
     (tmp_path / "jitter").mkdir()
-    jittered = _probe(tmp_path / "jitter", "--colour-jitter", "0.3")  # the card says how its images were varied
+    jittered = _probe(tmp_path / "jitter", "--colour-jitter", "0.3", "--rotate-deg", "2")  # the card says how its
     ship.main([str(controller), "--name", "jitter", "--episodes", "1", "--splits", "train", "--out-dir", str(tmp_path),
-               "--perception", str(jittered)])
-    assert "shift augmentation with colour jitter 0.3, seed" in " ".join((tmp_path / "jitter.md").read_text().split())
+               "--perception", str(jittered)])  # images were varied
+    assert "shift augmentation with rotation 2 deg, colour jitter 0.3, seed" in \
+        " ".join((tmp_path / "jitter.md").read_text().split())
     with pytest.raises(SystemExit):
         ship.main([str(controller), "--name", "x", "--out-dir", str(tmp_path), "--perception", "missing.pt"])
     # the module of the shipped policy, reused: the new card carries the old card's module facts

@@ -166,11 +166,13 @@ def test_the_student_never_receives_privileged_state(aug):
 
 
 def test_the_student_trains_on_the_learners_augmentation_and_acts_on_raw_frames():
-    """With rotation, zoom and tilt on, the student's CNN reads exactly weak_augment(frames) of the learner."""
+    """With rotation, zoom, tilt and the colour jitter on, the student's CNN reads exactly weak_augment(frames) of the
+    learner."""
     from robo_asym.algorithms.learner import weak_augment
 
     spec = obs_spec_for(False, 32)
-    cfg = dataclasses.replace(preset_base("debug").agent, aug_rotate_deg=8.0, aug_zoom=0.1, aug_tilt_deg=6.0)
+    cfg = dataclasses.replace(preset_base("debug").agent, aug_rotate_deg=8.0, aug_zoom=0.1, aug_tilt_deg=6.0,
+                              aug_colour_jitter=0.3)
     policy = ActorPolicy(cfg, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
     sample, labels = _synthetic_replay(spec).sample(4, 8, np.random.default_rng(1), burn_in=2)
     seen = []

@@ -335,6 +335,9 @@ def test_random_conv_recolours_the_training_images_only() -> None:
 def test_colour_jitter_relights_the_training_images_only_and_is_refused_where_it_cannot_apply() -> None:
     _assert_only_training_images_change(({"aug_pad": 0, "aug_colour_jitter": 0.0, "changes": False},
                                          {"aug_pad": 0, "aug_colour_jitter": 0.5, "changes": True}))
+    # saved only when set: a run without it reads as the same recipe as one saved before the field existed
+    assert "aug_colour_jitter" not in AgentConfig().to_dict()
+    assert AgentConfig.from_dict(AgentConfig(aug_colour_jitter=0.3).to_dict()).aug_colour_jitter == 0.3
     with pytest.raises(ValueError, match="aug_colour_jitter must be in"):
         AgentConfig(aug_colour_jitter=1.5)
     with pytest.raises(ValueError, match="augment=True"):

@@ -1,9 +1,11 @@
 """The perception probe's read-outs and its ablation rows (eval/perception_probe.py --readout, --ablate)."""
 
 import argparse
+import dataclasses
 
 import numpy as np
 import pytest
+import torch
 from eval_scripts import load_eval_script
 
 from robo_asym.algorithms.config import AgentConfig
@@ -53,8 +55,6 @@ def test_ablations_drop_one_group_each_and_keep_the_rest():
 
 
 def test_the_shift_moves_the_keypoint_labels_with_the_picture():
-    import torch
-
     probe = _probe()
     images = torch.zeros((16, 30, 30, 3), dtype=torch.uint8)
     rng = np.random.default_rng(0)
@@ -136,7 +136,17 @@ def test_keypoint_frames_carry_true_pixels_and_serve_a_probe_without_them(tmp_pa
 def test_the_colour_jitter_reaches_both_read_outs_training_images(monkeypatch, capsys):
     probe = _probe()
     args = probe.parse_args(["--colour-jitter", "0.3"])
-    assert args.aug.aug_colour_jitter == 0.3 and args.aug.augment  # the learner's weak_augment applies it
+    assert args.aug.aug_colour_jitter == 0.3 and args.aug.augment
+    # the regression read-outs train on the learner's weak_augment of these settings: relit images
+    seen = []
+    real_augment = probe.weak_augment
+    monkeypatch.setattr(probe, "weak_augment", lambda x, cfg, g: seen.append((x, out := real_augment(x, cfg, g)))
+                        or out)
+    images = np.random.default_rng(1).integers(0, 255, (16, 24, 24, 3), dtype=np.uint8)
+    reg = _args("mlp", updates=2)
+    reg.aug = dataclasses.replace(args.aug, aug_pad=0)  # no shift: only the jitter can change the images
+    probe.train_probe(images, np.zeros((16, 3), np.float32), reg)
+    assert len(seen) == 2 and all(not torch.equal(x, y) for x, y in seen)
     for bad, match in ((["--augment", "none"], "need an augmentation"),
                        (["--image-kind", "depth"], "would corrupt a depth camera")):
         with pytest.raises(SystemExit):

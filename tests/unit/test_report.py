@@ -54,9 +54,9 @@ def test_run_label_names_critic_recipe_and_seed():
     assert run_label(_config(demos=0, bc=0.0, seed=0)) == "state critic, no demos, seed 0"
     assert run_label(_config(), actor=True) == "state critic, recurrent actor, demos100 bc8, seed 1"
     assert recipe_label({"env": {"task": "push"}, "agent": {}}) == "no demos"
-    views = {"aug_rotate_deg": 5.0, "aug_zoom": 0.08, "aug_tilt_deg": 6.0, "aug_pad": 8}
+    views = {"aug_rotate_deg": 5.0, "aug_zoom": 0.08, "aug_tilt_deg": 6.0, "aug_colour_jitter": 0.4, "aug_pad": 8}
     assert recipe_label({"agent": views, "init_actor": "runs/push-student"}) == \
-        "rot5 zoom0.08 tilt6 pad8 from push-student"
+        "rot5 zoom0.08 tilt6 jitter0.4 pad8 from push-student"
     assert recipe_label({"agent": {**views, "augment": False}}) == "no demos"  # settings that do nothing
     assert recipe_label({"agent": {"encoder_head": "spatial-softmax"}}) == "ssm"
     assert recipe_label({"agent": {}, "init_encoder": "runs/probe/encoder_train.pt"}) == \
