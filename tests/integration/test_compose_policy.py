@@ -253,10 +253,11 @@ def test_a_composed_policy_ships_with_a_card_that_names_both_parts(parts, tmp_pa
     assert "modular actor" in text and "mlp+gripper read-out" in text and "offset of 1 cm" in text
     assert "--perception ENCODER.pt" in text and "min training the perception module" in text
     assert "updates, shift augmentation, seed" in " ".join(text.split())
+    # the card says how the module's images were varied
     (tmp_path / "jitter").mkdir()
-    jittered = _probe(tmp_path / "jitter", "--colour-jitter", "0.3", "--rotate-deg", "2")  # the card says how its
+    jittered = _probe(tmp_path / "jitter", "--colour-jitter", "0.3", "--rotate-deg", "2")
     ship.main([str(controller), "--name", "jitter", "--episodes", "1", "--splits", "train", "--out-dir", str(tmp_path),
-               "--perception", str(jittered)])  # images were varied
+               "--perception", str(jittered)])
     assert "shift augmentation with rotation 2 deg, colour jitter 0.3, seed" in \
         " ".join((tmp_path / "jitter.md").read_text().split())
     with pytest.raises(SystemExit):
