@@ -109,7 +109,9 @@ class TrainConfig:
     checkpoint. Empty: the actor starts from the seeded initialisation."""
     init_encoder: str = ""
     """A saved image encoder (``eval/perception_probe.py --save-encoder FILE``: trained to read the block's
-    position off randomised frames) that starts the actor's encoder and its target's; the actor's memory
+    position off randomised frames), or a composed policy (``robo-asym export --perception``, such as
+    assets/policies/pick-pixels.pt) whose perception module's encoder is taken, that starts the actor's
+    encoder and its target's; the actor's memory
     and heads, and the critic, start from the seeded initialisation (a history critic with
     agent.critic_share_actor_encoder reads the actor's, so the loaded, encoder). Its architecture must equal the
     actor's (refused, naming what differs, before any env starts). An image actor only, and not with

@@ -80,7 +80,9 @@ class DistillConfig:
     average of the online weights with rate agent.tau, updated after every gradient step)."""
     init_encoder: str = ""
     """A saved image encoder (``eval/perception_probe.py --save-encoder FILE``: trained to read the block's
-    position off randomised frames) that starts the student's encoder and its target's; the student's memory,
+    position off randomised frames), or a composed policy (``robo-asym export --perception``, such as
+    assets/policies/pick-pixels.pt) whose perception module's encoder is taken, that starts the student's
+    encoder and its target's; the student's memory,
     heads and auxiliary head start from the seeded initialisation, and the whole student then trains. Its
     architecture must equal the student's (refused, naming what differs, before the run directory exists).
     Read once, at the start. Empty: a random encoder."""

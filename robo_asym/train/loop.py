@@ -296,11 +296,20 @@ def _resumed_config(ckpt: dict[str, Any], total_steps: int | None, time_limit_mi
 
 def read_init_encoder(cfg: TrainConfig, obs_spec: Any, command: str = "train") -> dict[str, Any]:
     """``cfg.init_encoder``'s saved encoder, checked to fit this run's actor (TrainConfig.init_encoder);
-    ValueError naming the problem when it cannot be read or does not fit. A file trained on another task,
-    camera view or image size is allowed (its weights fit), and said (on stderr, as ``robo-asym COMMAND``)."""
-    from robo_asym.networks.pretrained import arch_differences, read_encoder
+    ValueError naming the problem when it cannot be read or does not fit. The file is an encoder file, or a
+    composed policy (``robo-asym export --perception``), whose perception module's encoder is taken. A file
+    trained on another task, camera view or image size is allowed (its weights fit), and said (on stderr, as
+    ``robo-asym COMMAND``)."""
+    from robo_asym.deploy.policy import is_policy_file
+    from robo_asym.networks.pretrained import arch_differences, encoder_payload, read_encoder
 
-    saved = read_encoder(cfg.init_encoder)
+    if is_policy_file(cfg.init_encoder):
+        from robo_asym.deploy.export import perception_from_policy
+
+        parts = perception_from_policy(cfg.init_encoder)  # refuses a policy without a perception module
+        saved = encoder_payload(parts.encoder, {"task": parts.task, **parts.view})
+    else:
+        saved = read_encoder(cfg.init_encoder)
     a = cfg.agent
     mine = {"image_shape": list(obs_spec.image_shape), "channels": a.encoder_channels,
             "strides": list(a.encoder_strides), "feature_dim": a.feature_dim, "head": a.encoder_head}

@@ -417,3 +417,31 @@ def test_a_composed_policy_exports_to_onnx_and_acts_as_its_torchscript_file(part
                                                              prev.numpy(), *state, first.numpy()])))
         np.testing.assert_allclose(got, want.numpy(), rtol=1e-4, atol=1e-5)
         prev = want
+
+
+def test_a_composed_policys_module_starts_a_student_or_a_run_and_a_plain_policy_is_refused(parts, tmp_path, capsys):
+    """--init-encoder POLICY.pt: the encoder of a shipped composed policy's module starts a DAgger student (or an
+    RL actor), so that a module whose encoder file is gone still starts one; a policy without one is refused."""
+    from robo_asym.distill import Distiller
+    from robo_asym.distill.cli import preset_base
+    from robo_asym.networks.pretrained import read_encoder
+
+    encoder_file, controller = parts
+    composed = compose_policy(encoder_file, controller, tmp_path / "composed.pt")
+    student = dataclasses.replace(preset_base("debug"), iterations=1, episodes_per_iteration=1,
+                                  updates_per_iteration=0, eval_episodes=1, eval_splits=("train",), eval_every=0,
+                                  torch_threads=1, init_encoder=str(composed))
+    capsys.readouterr()
+    run = Distiller(student, tmp_path / "student", progress=False)
+    assert "robo-asym distill: warning: --init-encoder" in capsys.readouterr().err  # push frames, a reach student
+    saved = read_encoder(encoder_file)
+    for net in (run.policy.actor, run.policy.actor_target):
+        mine = net.encoder.state_dict()
+        assert set(mine) == set(saved["state_dict"])
+        for key, value in mine.items():
+            assert torch.equal(value, saved["state_dict"][key]), key
+    run.run()
+    plain = export_policy(tmp_path / "student", tmp_path / "plain.pt")  # a recurrent pixel policy, not composed
+    with pytest.raises(ValueError, match="only a composed policy .* holds a perception module"):
+        Distiller(dataclasses.replace(student, init_encoder=str(plain)), tmp_path / "refused", progress=False)
+    assert not (tmp_path / "refused").exists()
