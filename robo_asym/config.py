@@ -20,6 +20,25 @@ PRESET_DIR = Path(__file__).resolve().parents[1] / "train"
 DEVICES = ("auto", "cpu", "cuda")
 
 
+def check_percept_module(agent: AgentConfig, env: EnvConfig) -> None:
+    """ValueError for what an actor on a perception module's estimates (TrainConfig.percept_module,
+    DistillConfig.percept_module) cannot have; the module's file itself is read by the run."""
+    from robo_asym.envs.tasks import get_task
+
+    if agent.actor != "recurrent-percept":
+        raise ValueError(f"percept_module replaces a 'recurrent-percept' actor's percept, and actor "
+                         f"{agent.actor!r} reads none; use actor recurrent-percept")
+    percept_dim = get_task(env.task).obs_spec_for_mode("percept", env.image_size).percept_dim
+    if percept_dim != 3:
+        raise ValueError(f"percept_module estimates the block's position (3 values), and task {env.task!r} "
+                         f"has a percept of {percept_dim}; valid tasks: push, pick_and_place")
+    errors = {k: getattr(env, k) for k in ("percept_bias_cm", "percept_noise_cm") if getattr(env, k)}
+    if errors:
+        raise ValueError(f"percept_module brings the module's own errors; drop the synthetic ones ({errors})")
+    if env.flicker > 0:
+        raise ValueError("percept_module: a module's estimate never goes blank; set flicker 0")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run: environment, data collection, replay/HER, schedule, evaluation and output."""
@@ -164,20 +183,7 @@ class TrainConfig:
 
     def _check_percept_module(self) -> None:
         """What a run on a perception module's estimates cannot have (the file itself is read by the trainer)."""
-        from robo_asym.envs.tasks import get_task
-
-        if self.agent.actor != "recurrent-percept":
-            raise ValueError(f"percept_module replaces a 'recurrent-percept' actor's percept, and actor "
-                             f"{self.agent.actor!r} reads none; use actor recurrent-percept")
-        percept_dim = get_task(self.env.task).obs_spec_for_mode("percept", self.env.image_size).percept_dim
-        if percept_dim != 3:
-            raise ValueError(f"percept_module estimates the block's position (3 values), and task {self.env.task!r} "
-                             f"has a percept of {percept_dim}; valid tasks: push, pick_and_place")
-        errors = {k: getattr(self.env, k) for k in ("percept_bias_cm", "percept_noise_cm") if getattr(self.env, k)}
-        if errors:
-            raise ValueError(f"percept_module brings the module's own errors; drop the synthetic ones ({errors})")
-        if self.env.flicker > 0:
-            raise ValueError("percept_module: a module's estimate never goes blank; set flicker 0")
+        check_percept_module(self.agent, self.env)
         if self.collector != "local":
             raise ValueError("percept_module runs its module beside the learner; use collector local, not "
                              f"{self.collector!r}")

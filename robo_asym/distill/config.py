@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from robo_asym.algorithms.config import ACTOR_WEIGHTS, AgentConfig
-from robo_asym.algorithms.kinds import PIXEL_ACTOR_KINDS
+from robo_asym.algorithms.kinds import PERCEPT_ACTOR_KINDS, PIXEL_ACTOR_KINDS
+from robo_asym.config import check_percept_module
 from robo_asym.envs.config import EnvConfig
 
 DEVICES = ("auto", "cpu", "cuda")
@@ -36,14 +37,16 @@ class DistillConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     """The training world: task, camera, image size, randomisation split (--randomization) and strengths.
-    obs_mode is always pixels (the student reads the camera). Evaluation uses it with only the split changed."""
+    obs_mode is pixels (the student reads the camera), or percept with percept_module (the module reads the
+    camera and the student its estimate). Evaluation uses it with only the split changed."""
     agent: AgentConfig = field(default_factory=_student_agent)
     """The student's architecture: only the actor fields are read (actor, core, encoder, MLP sizes,
     augment, aug_pad, aug_rotate_deg, aug_zoom, aug_tilt_deg, aug_colour_jitter, random_conv, strong_aug_mode,
     svea_alpha/beta, grad_clip_norm, tau, and aux_weight: the weight of the auxiliary block-position regression on
     the student's image features, DISTILL_AUX_WEIGHT = 0.1 by default and with a preset; 0 turns it off).
-    The actor must be a pixel kind (recurrent or frame-stack): the student never reads privileged
-    state. critic is set to "state" and bc_weight to 0: the saved agent's critic is an untrained stub."""
+    The actor must be a pixel kind (recurrent or frame-stack), or recurrent-percept with percept_module: the
+    student never reads privileged state. critic is set to "state" and bc_weight to 0: the saved agent's critic
+    is an untrained stub."""
     iterations: int = 8
     """DAgger iterations i = 0 .. iterations-1: each collects, aggregates, then trains."""
     episodes_per_iteration: int = 8
@@ -86,6 +89,16 @@ class DistillConfig:
     heads and auxiliary head start from the seeded initialisation, and the whole student then trains. Its
     architecture must equal the student's (refused, naming what differs, before the run directory exists).
     Read once, at the start. Empty: a random encoder."""
+    percept_module: str = ""
+    """A frozen perception module (an encoder file from ``eval/perception_probe.py --save-encoder``, or a
+    composed policy such as assets/policies/push-pixels.pt) that reads the camera image with the gripper's
+    position; the student is then a ``recurrent-percept`` actor (``--preset push-percept`` or
+    ``pick-percept``) that sees only the module's estimate of the block, with proprioception and the goal,
+    and learns the teacher's actions on it, the module's own errors included. No CNN trains: each update is
+    the small recurrent controller's. Evaluation, ``robo-asym eval RUN`` and ``robo-asym export RUN`` use the
+    module the same way (export writes the composed pixel policy), as for ``robo-asym train
+    --percept-module``. The module's task and view must be the run's; its file is hashed, and a resume,
+    eval or export refuses a changed file. Empty: the student reads the camera itself."""
     seed: int = 0
     """Run seed: every generator (envs, mixture draws, sampling, networks, augmentation) derives from it."""
     device: str = "auto"
@@ -102,9 +115,11 @@ class DistillConfig:
         # and no RL-only loss that would ask for demonstrations.
         object.__setattr__(self, "agent", dataclasses.replace(self.agent, critic="state", bc_weight=0.0,
                                                               critic_share_actor_encoder=False))
-        if self.env.obs_mode != "pixels":
-            object.__setattr__(self, "env", self.env.replace(obs_mode="pixels"))
-        self.env.check_percept_error("a distilled image student", remedy="")
+        mode = "percept" if self.percept_module else "pixels"
+        if self.env.obs_mode != mode:
+            object.__setattr__(self, "env", self.env.replace(obs_mode=mode))
+        if not self.percept_module:
+            self.env.check_percept_error("a distilled image student", remedy="")
         object.__setattr__(self, "eval_splits", tuple(self.eval_splits))
         self._check_counts()
         self._check_rates()
@@ -138,9 +153,19 @@ class DistillConfig:
     def _check_choices(self) -> None:
         from robo_asym.randomisation import available_splits
 
-        if self.agent.actor not in PIXEL_ACTOR_KINDS:
-            raise ValueError(f"the student must be a pixel actor (one of {list(PIXEL_ACTOR_KINDS)}), got actor "
-                             f"{self.agent.actor!r}: a state actor reads privileged state and cannot be deployed")
+        if self.percept_module:
+            check_percept_module(self.agent, self.env)
+            if self.init_encoder:
+                raise ValueError("init_encoder starts a pixel student's CNN, and a percept_module student has none "
+                                 "(its module reads the camera); give one of them")
+        elif self.agent.actor in PERCEPT_ACTOR_KINDS:
+            raise ValueError(f"actor {self.agent.actor!r} reads obs['percept'], the simulator's own block position, "
+                             "which no robot has; give percept_module (an encoder file or a composed policy) so that "
+                             f"the student reads a module's estimate, or use a pixel actor ({list(PIXEL_ACTOR_KINDS)})")
+        elif self.agent.actor not in PIXEL_ACTOR_KINDS:
+            raise ValueError(f"the student must be a pixel actor (one of {list(PIXEL_ACTOR_KINDS)}), or "
+                             f"'recurrent-percept' with percept_module; got actor {self.agent.actor!r}: a state "
+                             "actor reads privileged state and cannot be deployed")
         if self.agent.freeze_encoder and not self.init_encoder:
             raise ValueError("agent.freeze_encoder keeps the student's CNN at the weights it starts from, and this "
                              "run's start is random; give init_encoder (a saved encoder) or leave freeze_encoder off")

@@ -17,6 +17,13 @@ Iteration ``i`` (of ``iterations``):
 
 The normalisers are updated from the actor-view keys of each new episode (proprio, desired goal).
 
+**A module student** (``percept_module``): the envs render the camera, a frozen perception module reads
+each frame with the gripper's position, and the student is a ``recurrent-percept`` actor that sees only
+that estimate of the block (:class:`~robo_asym.train.collect.ModulePerceptPool`, as ``train
+--percept-module`` does), so it learns the teacher's actions with the module's own errors in its input.
+The teacher still reads the true state. The aggregate holds the estimates, not the images, and each update
+trains the small recurrent controller only. Export writes the composed pixel policy (module + student).
+
 The run directory has ``train``'s layout: ``config.json``, ``metrics.jsonl`` (one row per iteration,
 with the in-run evaluations on ``eval_splits``), ``checkpoints/latest.pt`` (after every iteration)
 and ``final.pt``, and ``summary.json``. A checkpoint is a training checkpoint whose agent is an
@@ -34,6 +41,7 @@ interrupted iteration from the last ``latest.pt``. Each checkpoint rewrites the 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -53,9 +61,9 @@ from robo_asym.distill.teacher import load_teacher
 from robo_asym.envs.tasks import get_task
 from robo_asym.io import atomic_write_json, git_revision, machine_info
 from robo_asym.logging import make_logger
-from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, PROPRIO
+from robo_asym.specs import ACHIEVED_GOAL, DESIRED_GOAL, PERCEPT, PROPRIO
 from robo_asym.train.checkpoint import SCHEMA_VERSION, load_checkpoint, save_checkpoint
-from robo_asym.train.collect import EnvPool, EpisodeBuffer
+from robo_asym.train.collect import EnvPool, EpisodeBuffer, ModulePerceptPool
 from robo_asym.train.loop import (
     check_replay_memory,
     check_run_dir,
@@ -78,6 +86,7 @@ def train_config_for(cfg: DistillConfig) -> TrainConfig:
         replay_capacity=episodes * cfg.episode_steps, eval_every=0, eval_episodes=cfg.eval_episodes,
         eval_splits=cfg.eval_splits, eval_weights=cfg.eval_weights, device=cfg.device,
         torch_threads=cfg.torch_threads, agent=cfg.agent, init_encoder=cfg.init_encoder,
+        percept_module=cfg.percept_module,
     )
 
 
@@ -116,9 +125,17 @@ class Distiller:
         self.teacher = load_teacher(teacher, cfg.task) if isinstance(teacher, str) else teacher
         if not resume:
             check_run_dir(self.run_dir, overwrite)
+        if cfg.percept_module and ckpt is None:  # the absolute path: the run resumes and evaluates from any folder
+            cfg = dataclasses.replace(cfg, percept_module=str(Path(cfg.percept_module).resolve()))
         self.cfg, self.train_cfg = cfg, train_config_for(cfg)
+        self.perception = None
+        if cfg.percept_module:  # read and checked before anything is written; a resume needs the same file
+            from robo_asym.deploy.export import run_perception
+
+            self.perception = run_perception(self.train_cfg, ckpt.get("percept_module_sha256", "")
+                                             if ckpt is not None else None)
         self.task = get_task(cfg.task)
-        self.obs_spec = self.task.obs_spec(cfg.env.image_size)
+        self.obs_spec = self.task.obs_spec_for_mode(cfg.env.obs_mode, cfg.env.image_size)
         check_replay_memory(self.train_cfg, self.obs_spec, self.task.max_episode_steps)
         encoder = read_init_encoder(self.train_cfg, self.obs_spec, "distill") if ckpt is None and cfg.init_encoder \
             else None
@@ -145,7 +162,8 @@ class Distiller:
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=cfg.agent.adam_eps)
         self.data = LabelledReplay(self.obs_spec, self.train_cfg.replay_capacity // cfg.episode_steps,
                                    self.task.max_episode_steps)
-        self.pool = EnvPool(cfg.env, cfg.num_envs, seeds["envs"])
+        self.pool = EnvPool(cfg.env, cfg.num_envs, seeds["envs"]) if self.perception is None else \
+            ModulePerceptPool(cfg.env, cfg.num_envs, seeds["envs"], self.perception)
         self.iteration, self.env_steps, self.episodes, self.updates = 0, 0, 0, 0
         self._new_slots: list[int] = []  # aggregate slots of the iteration being collected
         self.wall_before = 0.0  # seconds of the sittings before this one (set by a resume)
@@ -166,6 +184,7 @@ class Distiller:
             "seed": cfg.seed, "version": robo_asym.__version__, "schema": SCHEMA_VERSION,
             "revision": git_revision(), "machine": machine_info(), "device": str(self.device),
             "obs_spec": self.obs_spec.to_dict(),
+            **({"percept_module_sha256": self.perception.sha256} if self.perception is not None else {}),
         })
 
     def _restore(self, ckpt: dict[str, Any]) -> None:
@@ -237,7 +256,9 @@ class Distiller:
             self._new_slots.append(self.data.add(ep, labels[i, : buf.t]))
             # the goal normaliser sees achieved goals too, as the RL learner's does: it also scales the
             # auxiliary loss's target (the block's position), which desired goals alone may not span
-            self.policy.update_normalizers({k: ep["obs"][k] for k in (PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL)})
+            # (a module student's percept normaliser sees the module's estimates)
+            self.policy.update_normalizers({k: ep["obs"][k] for k in (PROPRIO, DESIRED_GOAL, ACHIEVED_GOAL, PERCEPT)
+                                            if k in ep["obs"]})
         self.episodes += k
         return np.asarray(info["is_success"], dtype=float)
 
@@ -262,7 +283,7 @@ class Distiller:
 
     def evaluate(self) -> dict[str, Any]:
         """Success and final distance of the student on each of ``eval_splits`` (as ``train`` evaluates)."""
-        out = evaluate_splits(self.agent, self.train_cfg)
+        out = evaluate_splits(self.agent, self.train_cfg, self.perception)
         self.evals.append({"env_steps": self.env_steps, **out})
         return out
 
@@ -276,6 +297,7 @@ class Distiller:
             "rng": {"replay": self.rng.bit_generator.state, "warmup": self.mix_rng.bit_generator.state,
                     "torch": self.generator.get_state()},
             "env_rng": self.pool.rng_states(), "has_replay": False, "replay_file": None, "evals": self.evals,
+            **({"percept_module_sha256": self.perception.sha256} if self.perception is not None else {}),
             "distill": {"config": self.cfg.to_dict(), "teacher": self.teacher_name, "iteration": self.iteration,
                         "updates": self.updates, "student_opt": self.opt.state_dict(), "wall_s": self.wall_s(),
                         "aggregate": self._aggregate, "aux": self.aux_head is not None},

@@ -434,9 +434,9 @@ def test_the_strength_ramp_widens_the_worlds_over_iterations(tmp_path, monkeypat
         seen.append(dict(domains[0].strengths))
         return out
 
-    def spy_evaluate(agent, train_cfg):
+    def spy_evaluate(agent, train_cfg, perception=None):
         evaluated.append(train_cfg.env.strength)
-        return evaluate_splits(agent, train_cfg)
+        return evaluate_splits(agent, train_cfg, perception)
 
     monkeypatch.setattr(Distiller, "collect", spy_collect)
     monkeypatch.setattr(dagger_mod, "evaluate_splits", spy_evaluate)

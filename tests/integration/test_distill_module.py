@@ -1,0 +1,150 @@
+"""robo-asym distill --percept-module FILE: a DAgger student that sees a frozen perception module's estimate of
+the block (a recurrent-percept actor), learns the teacher's actions on it, and exports as the composed policy."""
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from eval_scripts import load_eval_script
+
+from robo_asym import specs
+from robo_asym.cli import main as cli_main
+from robo_asym.deploy import Policy
+from robo_asym.deploy.export import load_agent, load_perception
+from robo_asym.distill import Distiller
+from robo_asym.distill import dagger as dagger_mod
+from robo_asym.distill.cli import preset_base
+from robo_asym.evaluation.cli import eval_main
+from robo_asym.io import file_sha256
+from robo_asym.train.collect import EnvPool
+
+SIZE = 32
+
+
+@pytest.fixture(scope="module")
+def module_file(tmp_path_factory):
+    """A few-update probe with the gripper read-out (push, 32 px): a poor reader, far from the true block."""
+    out = tmp_path_factory.mktemp("module")
+    load_eval_script("perception_probe").main([
+        "--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6", "--updates", "3",
+        "--batch", "4", "--test-splits", "train", "--torch-threads", "1", "--encoder-channels", "8",
+        "--feature-dim", "16", "--readout", "mlp+gripper", "--json", str(out / "probe.json"),
+        "--save-encoder", str(out / "encoder.pt")])
+    return out / "encoder.pt"
+
+
+def student(module_file, **changes):
+    """A seconds-long push module student (the debug preset's sizes, 32 px) on ``module_file``'s estimates."""
+    base = preset_base("debug")
+    fields = dict(agent=dataclasses.replace(base.agent, actor="recurrent-percept"),
+                  env=base.env.replace(task="push", image_size=SIZE), percept_module=str(module_file),
+                  iterations=2, episodes_per_iteration=2, updates_per_iteration=5, num_envs=2, batch_size=8,
+                  seq_len=8, eval_episodes=1, eval_splits=("train",), eval_every=0, torch_threads=1)
+    return dataclasses.replace(base, **{**fields, **changes})
+
+
+@pytest.fixture(scope="module")
+def distilled(module_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("student") / "run"
+    threads = torch.get_num_threads()
+    try:
+        run = Distiller(student(module_file), out, progress=False)
+        run.run()
+    finally:
+        torch.set_num_threads(threads)
+    return out, run
+
+
+def test_the_student_sees_the_modules_reading_of_the_frames_it_visited_never_the_block(distilled, module_file):
+    """Replaying a stored teacher episode's actions in a pixel world seeded as the run's envs: the stored percept
+    is the module's estimate from each rendered frame, not the simulator's block position."""
+    out, run = distilled
+    module = load_perception(module_file)
+    assert specs.IMAGE not in run.obs_spec.shapes() and run.obs_spec.percept_dim == 3
+    assert run.policy.cfg.actor == "recurrent-percept" and not run.policy.actor.reads_image
+    ep0, ep1 = run.data.episode(0), run.data.episode(1)  # iteration 0: beta 1, the teacher drove both envs
+    pool = EnvPool(run.cfg.env.replace(obs_mode="pixels"), 2, dagger_mod._derive_seeds(run.cfg.seed)["envs"])
+    try:
+        obs, _ = pool.reset()
+        for t in range(len(ep0["action"]) + 1):
+            grip = obs[specs.PROPRIO][:, slice(*specs.PROPRIO_LAYOUT["grip_pos"])]
+            want = module.estimate(obs[specs.IMAGE], grip)
+            got = np.stack([ep0["obs"][specs.PERCEPT][t], ep1["obs"][specs.PERCEPT][t]])
+            np.testing.assert_allclose(got, want, atol=1e-6)
+            np.testing.assert_allclose(np.stack([ep0["obs"][specs.STATE][t], ep1["obs"][specs.STATE][t]]),
+                                       obs[specs.STATE], atol=1e-6)  # the same world, step for step
+            if t < len(ep0["action"]):
+                obs = pool.step(np.stack([ep0["action"][t], ep1["action"][t]]))[0]
+    finally:
+        pool.close()
+    block = specs.block_position(ep0["obs"][specs.ACHIEVED_GOAL], ep0["obs"][specs.STATE])
+    assert np.abs(ep0["obs"][specs.PERCEPT] - block).max() > 1e-2  # the module's error, not the true block
+    # the percept normaliser learnt the module's estimates
+    assert float(run.policy.percept_norm.count) > 0
+
+
+def test_a_module_student_evaluates_and_exports_as_the_composed_pixel_policy(distilled, module_file, tmp_path):
+    out, _ = distilled
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["distill"]["percept_module"] == saved["config"]["percept_module"] == str(module_file.resolve())
+    assert saved["percept_module_sha256"] == file_sha256(module_file)
+    agent, cfg, _ = load_agent(out)
+    assert cfg.agent.actor == "recurrent-percept" and cfg.percept_module == str(module_file.resolve())
+    assert cli_main(["export", str(out), "--out", str(tmp_path / "policy.pt")]) == 0
+    assert Policy.load(tmp_path / "policy.pt").meta.actor == "modular"
+    # what is evaluated is what would run: the run and its exported file give the same episodes
+    for name, what in (("run", out), ("file", tmp_path / "policy.pt")):
+        assert eval_main([str(what), "--splits", "train", "--episodes", "2", "--seed", "3",
+                          "--out", str(tmp_path / name)]) == 0
+    run_eval, file_eval = (json.loads((tmp_path / n / "eval.json").read_text())["runs"] for n in ("run", "file"))
+    (a,), (b,) = run_eval.values(), file_eval.values()
+    assert a["splits"]["train"]["mean_final_distance"] == pytest.approx(b["splits"]["train"]["mean_final_distance"],
+                                                                        abs=1e-5)
+
+
+def test_a_changed_module_file_is_refused_on_resume(module_file, tmp_path):
+    mine = tmp_path / "module.pt"
+    shutil.copy(module_file, mine)
+    out = tmp_path / "run"
+    Distiller(student(mine, iterations=1), out, progress=False).run()
+    saved = torch.load(mine, weights_only=True)
+    saved["readout"]["mean"] = [m + 0.01 for m in saved["readout"]["mean"]]
+    torch.save(saved, mine)
+    with pytest.raises(ValueError, match="not the file this run trained with"):
+        Distiller(None, out, resume=True, progress=False)
+
+
+@pytest.fixture
+def no_env(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("an environment was built before the input was checked")
+
+    monkeypatch.setattr(dagger_mod, "EnvPool", refuse)
+    monkeypatch.setattr(dagger_mod, "ModulePerceptPool", refuse)
+
+
+def test_what_a_module_student_cannot_be_is_refused_before_anything_is_built(module_file, tmp_path, no_env, capsys):
+    base = student(module_file)
+    for changes, match in (
+            ({"percept_module": ""}, "reads obs\\['percept'\\], the simulator's own block position, which no robot "
+                                     "has; give percept_module"),
+            ({"agent": dataclasses.replace(base.agent, actor="recurrent")},
+             "actor 'recurrent' reads none; use actor recurrent-percept"),
+            ({"init_encoder": str(module_file)}, "a percept_module student has none"),
+            ({"env": base.env.replace(percept_noise_cm=2.0)}, "drop the synthetic ones"),
+            ({"env": base.env.replace(task="peek_push")}, "task 'peek_push' has a percept of 6")):
+        with pytest.raises(ValueError, match=match):
+            dataclasses.replace(base, **changes)
+    with pytest.raises(ValueError, match="image_size 48 vs 32"):
+        Distiller(dataclasses.replace(base, env=base.env.replace(image_size=48)), tmp_path / "wide", progress=False)
+    with pytest.raises(ValueError, match="no such file"):
+        Distiller(dataclasses.replace(base, percept_module=str(tmp_path / "nowhere.pt")), tmp_path / "nowhere",
+                  progress=False)
+    assert not (tmp_path / "wide").exists() and not (tmp_path / "nowhere").exists()
+    capsys.readouterr()
+    assert cli_main(["distill", "--teacher", "expert", "--preset", "debug", "--task", "push", "--actor",
+                     "recurrent-percept", "--out", str(tmp_path / "cli")]) == 2
+    assert "give percept_module" in capsys.readouterr().err and not (tmp_path / "cli").exists()
