@@ -81,6 +81,14 @@ def _training_facts(run: Path, ckpt: dict[str, Any]) -> dict[str, Any]:
     return facts
 
 
+def _distilled(facts: dict[str, Any]) -> str:
+    """How a robo-asym distill run's actor (or a module student's controller) was trained."""
+    ramp = facts.get("strength_ramp") or 0
+    ramp = f"; randomisation strength ramped from 0 to full over the first {ramp} iterations" if ramp else ""
+    return (f"distilled with DAgger from the {facts['teacher']} teacher ({facts['iterations']} iterations, "
+            f"teacher share beta = {facts['beta']}{ramp}; no critic)")
+
+
 def _start(cfg: dict[str, Any]) -> str:
     if cfg.get("init_encoder"):
         return f"encoder from `{cfg['init_encoder']}` (a perception probe's), the rest seeded"
@@ -191,13 +199,14 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
                      "are what the gripper's correction takes away), with its images framed the same.")
         else:
             trained, calib = f"trained by eval/perception_probe.py to regress the block's position{rel}", ""
+        learner = _distilled(facts) if facts.get("route") == "distillation" else \
+            f"trained with the asymmetric learner ({agent['critic']} critic, {agent['algo']})"
         how = (f"composed from a perception module and a controller. The module{back} is the actor's CNN "
                f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
                f"{trained} on {module['frames']:,} "
                f"{frames} ({module['updates']:,} updates{_module_augmentation(module)}, seed "
                f"{module['seed']}, revision {module['revision']}; mean error {reads}).{calib} The controller is a "
-               f"recurrent-percept actor trained with the asymmetric learner ({agent['critic']} critic, "
-               f"{agent['algo']}) ")
+               f"recurrent-percept actor {learner} ")
         if cfg.get("percept_module"):
             how += ("on this module's own estimates, read off the rendered camera image during training "
                     "(--percept-module), as at run time")
@@ -207,10 +216,7 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
                     f"{cfg['env'].get('percept_noise_cm', 0):g} cm; at run time it reads the module's estimate "
                     "instead")
     elif facts.get("route") == "distillation":
-        ramp = facts.get("strength_ramp") or 0
-        ramp = f"; randomisation strength ramped from 0 to full over the first {ramp} iterations" if ramp else ""
-        how = (f"distilled with DAgger from the {facts['teacher']} teacher ({facts['iterations']} iterations, "
-               f"teacher share beta = {facts['beta']}{ramp}; no critic)")
+        how = _distilled(facts)
     else:
         how = f"trained with the asymmetric learner ({agent['critic']} critic, {agent['algo']})"
     lines = [

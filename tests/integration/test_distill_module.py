@@ -105,6 +105,17 @@ def test_a_module_student_evaluates_and_exports_as_the_composed_pixel_policy(dis
                                                                         abs=1e-5)
 
 
+def test_a_module_student_ships_with_a_card_that_says_its_controller_was_distilled(distilled, tmp_path):
+    out, run = distilled
+    card = load_eval_script("ship_policy").main([str(out), "--name", "push-mstudent", "--episodes", "1",
+                                                 "--splits", "train", "--out-dir", str(tmp_path)])
+    assert card["route"] == "distillation" and card["updates"] == run.updates == 10
+    text = (tmp_path / "push-mstudent.md").read_text()
+    assert "composed from a perception module and a controller" in text
+    assert "recurrent-percept actor distilled with DAgger from the expert teacher (2 iterations" in text
+    assert "asymmetric learner" not in text and "on this module's own estimates" in text
+
+
 def test_a_changed_module_file_is_refused_on_resume(module_file, tmp_path):
     mine = tmp_path / "module.pt"
     shutil.copy(module_file, mine)
