@@ -57,16 +57,29 @@ def _split_run_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]
     return p.parse_known_args(list(argv))
 
 
-def preset_base(name: str | None) -> DistillConfig:
+def preset_base(name: str | None, percept_module: str = "") -> DistillConfig:
     """DistillConfig defaults, with a training preset's world, student, batch and eval settings (the
-    student's auxiliary weight stays the distillation's own, DISTILL_AUX_WEIGHT; --aux-weight sets it)."""
+    student's auxiliary weight stays the distillation's own, DISTILL_AUX_WEIGHT; --aux-weight sets it).
+    A percept preset's student (push-percept, pick-percept) needs ``percept_module``: it reads a module's
+    estimate, never the simulator's block."""
     if name is None:
-        return DistillConfig()
+        return DistillConfig(percept_module=percept_module)
     p = load_preset(name)
     agent = dataclasses.replace(p.agent, aux_weight=DISTILL_AUX_WEIGHT)  # the RL weight is for the RL actor's loss
     return DistillConfig(env=p.env, agent=agent, batch_size=p.batch_size, seq_len=p.seq_len, burn_in=p.burn_in,
                          eval_episodes=p.eval_episodes, eval_splits=p.eval_splits, seed=p.seed, device=p.device,
-                         torch_threads=p.torch_threads)
+                         torch_threads=p.torch_threads, percept_module=percept_module)
+
+
+def _flag_value(args: Sequence[str], flag: str) -> str:
+    """The value given to ``flag`` in ``args`` (``--flag V`` or ``--flag=V``; the last one wins), else ''."""
+    value = ""
+    for i, a in enumerate(args):
+        if a == flag and i + 1 < len(args):
+            value = args[i + 1]
+        elif a.startswith(flag + "="):
+            value = a.split("=", 1)[1]
+    return value
 
 
 def parse(argv: Sequence[str]) -> tuple[DistillConfig | None, argparse.Namespace]:
@@ -76,7 +89,8 @@ def parse(argv: Sequence[str]) -> tuple[DistillConfig | None, argparse.Namespace
         from robo_asym.randomisation import load_splits
 
         load_splits(run.splits_file)
-    base = preset_base(run.preset)
+    # a percept preset's student is valid only with its module, so the base config is built with it
+    base = preset_base(run.preset, _flag_value(rest, "--percept-module"))
     if run.help:
         print(HEADER.format(presets=", ".join(available_presets())))
         summary = (f"task {base.env.task}, {base.iterations} iterations of {base.episodes_per_iteration} episodes, "

@@ -160,7 +160,8 @@ class DistillConfig:
                                  "(its module reads the camera); give one of them")
         elif self.agent.actor in PERCEPT_ACTOR_KINDS:
             raise ValueError(f"actor {self.agent.actor!r} reads obs['percept'], the simulator's own block position, "
-                             "which no robot has; give percept_module (an encoder file or a composed policy) so that "
+                             "which no robot has; give percept_module (--percept-module: an encoder file or a composed "
+                             "policy) so that "
                              f"the student reads a module's estimate, or use a pixel actor ({list(PIXEL_ACTOR_KINDS)})")
         elif self.agent.actor not in PIXEL_ACTOR_KINDS:
             raise ValueError(f"the student must be a pixel actor (one of {list(PIXEL_ACTOR_KINDS)}), or "

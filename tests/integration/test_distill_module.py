@@ -16,7 +16,7 @@ from robo_asym.deploy import Policy
 from robo_asym.deploy.export import load_agent, load_perception
 from robo_asym.distill import Distiller
 from robo_asym.distill import dagger as dagger_mod
-from robo_asym.distill.cli import preset_base
+from robo_asym.distill.cli import parse, preset_base
 from robo_asym.evaluation.cli import eval_main
 from robo_asym.io import file_sha256
 from robo_asym.train.collect import EnvPool
@@ -156,6 +156,11 @@ def test_what_a_module_student_cannot_be_is_refused_before_anything_is_built(mod
                   progress=False)
     assert not (tmp_path / "wide").exists() and not (tmp_path / "nowhere").exists()
     capsys.readouterr()
-    assert cli_main(["distill", "--teacher", "expert", "--preset", "debug", "--task", "push", "--actor",
-                     "recurrent-percept", "--out", str(tmp_path / "cli")]) == 2
-    assert "give percept_module" in capsys.readouterr().err and not (tmp_path / "cli").exists()
+    for argv in (["--preset", "debug", "--task", "push", "--actor", "recurrent-percept"], ["--preset", "push-percept"]):
+        assert cli_main(["distill", "--teacher", "expert", *argv, "--out", str(tmp_path / "cli")]) == 2
+        assert "give percept_module (--percept-module" in capsys.readouterr().err and not (tmp_path / "cli").exists()
+    # a percept preset with its module is a module student (the preset's world and controller)
+    for given in (["--percept-module", str(module_file)], [f"--percept-module={module_file}"]):
+        cfg, _ = parse(["--teacher", "expert", "--preset", "pick-percept", *given, "--out", str(tmp_path / "p")])
+        assert (cfg.task, cfg.agent.actor, cfg.env.obs_mode, cfg.percept_module, cfg.batch_size) == \
+            ("pick_and_place", "recurrent-percept", "percept", str(module_file), 64)
