@@ -143,8 +143,8 @@ class TrainConfig:
     estimate, so the controller learns with the module's own errors in the loop. The replay stores the
     estimates, not the images. In-run evaluation, ``robo-asym eval RUN`` and ``robo-asym export RUN`` use
     the module the same way (export writes the composed pixel policy). The module's task, camera, field of
-    view, image kind and image size must be the run's; its file is hashed, and a resume or export refuses a changed
-    file. Not with percept_bias_cm / percept_noise_cm (the module brings its own errors), flicker or the ray
+    view, image kind and image size must be the run's; its file is hashed, and a resume, eval or export refuses a
+    changed file. Not with percept_bias_cm / percept_noise_cm (the module brings its own errors), flicker or the ray
     collector. Empty: the simulator's percept."""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """Agent hyper-parameters and kinds (actor, critic, algo)."""

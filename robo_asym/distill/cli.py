@@ -1,4 +1,4 @@
-"""``robo-asym distill``: DAgger from a privileged teacher into the image student.
+"""``robo-asym distill``: DAgger from a privileged teacher into the image student (or a module student).
 
     robo-asym distill --teacher expert --task reach --out runs/reach-dagger [--preset NAME] [flags]
     robo-asym distill --teacher runs/reach-state --task reach --out runs/reach-dagger   (a state-actor run)
@@ -21,6 +21,7 @@ from typing import Annotated
 
 import tyro
 
+from robo_asym.algorithms.kinds import PERCEPT_ACTOR_KINDS
 from robo_asym.config import available_presets, load_preset
 from robo_asym.distill.config import DISTILL_AUX_WEIGHT, DistillConfig
 from robo_asym.train.cli import defaults_shown, tyro_parse
@@ -63,8 +64,10 @@ def preset_base(name: str | None, percept_module: str = "") -> DistillConfig:
     A percept preset's student (push-percept, pick-percept) needs ``percept_module``: it reads a module's
     estimate, never the simulator's block."""
     if name is None:
-        return DistillConfig(percept_module=percept_module)
+        return DistillConfig()
     p = load_preset(name)
+    # only a percept preset's student needs its module to be valid; any other gets it with its actor, from tyro
+    percept_module = percept_module if p.agent.actor in PERCEPT_ACTOR_KINDS else ""
     agent = dataclasses.replace(p.agent, aux_weight=DISTILL_AUX_WEIGHT)  # the RL weight is for the RL actor's loss
     return DistillConfig(env=p.env, agent=agent, batch_size=p.batch_size, seq_len=p.seq_len, burn_in=p.burn_in,
                          eval_episodes=p.eval_episodes, eval_splits=p.eval_splits, seed=p.seed, device=p.device,
@@ -75,10 +78,13 @@ def _flag_value(args: Sequence[str], flag: str) -> str:
     """The value given to ``flag`` in ``args`` (``--flag V`` or ``--flag=V``; the last one wins), else ''."""
     value = ""
     for i, a in enumerate(args):
-        if a == flag and i + 1 < len(args):
+        name, eq, given = a.partition("=")
+        if name.replace("_", "-") != flag:  # tyro takes --percept_module as well
+            continue
+        if eq:
+            value = given
+        elif i + 1 < len(args):
             value = args[i + 1]
-        elif a.startswith(flag + "="):
-            value = a.split("=", 1)[1]
     return value
 
 
@@ -89,19 +95,21 @@ def parse(argv: Sequence[str]) -> tuple[DistillConfig | None, argparse.Namespace
         from robo_asym.randomisation import load_splits
 
         load_splits(run.splits_file)
-    # a percept preset's student is valid only with its module, so the base config is built with it
-    base = preset_base(run.preset, _flag_value(rest, "--percept-module"))
+    if run.resume and not run.help:
+        if rest or run.preset or run.out:
+            raise ValueError("--resume continues a distillation with its own config; besides the run directory it "
+                             f"takes only --teacher (default: the run's own) and --no-progress, got {list(argv)}")
+        return None, run
+    # a percept preset's student is valid only with its module, so the base config is built with it (for
+    # --help without one, a placeholder: the file is read only when a run starts)
+    module = _flag_value(rest, "--percept-module") or ("FILE" if run.help else "")
+    base = preset_base(run.preset, module)
     if run.help:
         print(HEADER.format(presets=", ".join(available_presets())))
         summary = (f"task {base.env.task}, {base.iterations} iterations of {base.episodes_per_iteration} episodes, "
                    f"student actor {base.agent.actor}")
         tyro_parse(_CliConfig, ["--help"], _CliConfig(distill=base), "robo-asym distill",
                    description=defaults_shown(run.preset, summary, "robo-asym distill"))
-    if run.resume:
-        if rest or run.preset or run.out:
-            raise ValueError("--resume continues a distillation with its own config; besides the run directory it "
-                             f"takes only --teacher (default: the run's own) and --no-progress, got {list(argv)}")
-        return None, run
     if not run.teacher:
         raise ValueError("--teacher is required: 'expert' or the run directory of a trained state actor")
     if not run.out:

@@ -33,7 +33,8 @@ def _student_agent() -> AgentConfig:
 
 @dataclass(frozen=True)
 class DistillConfig:
-    """DAgger from a privileged teacher into an image student (the RL actor's exact architecture)."""
+    """DAgger from a privileged teacher into an image student (the RL actor's exact architecture), or into a
+    module student (a recurrent-percept controller on a frozen perception module's estimates; percept_module)."""
 
     env: EnvConfig = field(default_factory=EnvConfig)
     """The training world: task, camera, image size, randomisation split (--randomization) and strengths.
@@ -43,7 +44,8 @@ class DistillConfig:
     """The student's architecture: only the actor fields are read (actor, core, encoder, MLP sizes,
     augment, aug_pad, aug_rotate_deg, aug_zoom, aug_tilt_deg, aug_colour_jitter, random_conv, strong_aug_mode,
     svea_alpha/beta, grad_clip_norm, tau, and aux_weight: the weight of the auxiliary block-position regression on
-    the student's image features, DISTILL_AUX_WEIGHT = 0.1 by default and with a preset; 0 turns it off).
+    the student's image features, DISTILL_AUX_WEIGHT = 0.1 by default and with a preset; 0 turns it off; a
+    module student has no image features, so it has no auxiliary loss).
     The actor must be a pixel kind (recurrent or frame-stack), or recurrent-percept with percept_module: the
     student never reads privileged state. critic is set to "state" and bc_weight to 0: the saved agent's critic
     is an untrained stub."""
@@ -155,9 +157,9 @@ class DistillConfig:
 
         if self.percept_module:
             check_percept_module(self.agent, self.env)
-            if self.init_encoder:
-                raise ValueError("init_encoder starts a pixel student's CNN, and a percept_module student has none "
-                                 "(its module reads the camera); give one of them")
+            if self.init_encoder:  # (agent.freeze_encoder is refused by the AgentConfig of a percept actor)
+                raise ValueError("init_encoder is for a pixel student's CNN, and a percept_module student has none "
+                                 "(its frozen module reads the camera); drop it")
         elif self.agent.actor in PERCEPT_ACTOR_KINDS:
             raise ValueError(f"actor {self.agent.actor!r} reads obs['percept'], the simulator's own block position, "
                              "which no robot has; give percept_module (--percept-module: an encoder file or a composed "

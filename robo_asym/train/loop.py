@@ -348,6 +348,16 @@ def read_init_actor(cfg: TrainConfig, obs_spec: Any) -> tuple[dict[str, Any], st
     if differ:
         raise ValueError(f"--init-actor {cfg.init_actor}: its actor does not fit this run's (this run vs it): "
                          + "; ".join(differ))
+    if source.percept_module:  # its actor learnt on that module's estimates: it must go on reading them
+        from robo_asym.io import file_sha256
+
+        trained = ckpt.get("percept_module_sha256")
+        if not cfg.percept_module or not Path(cfg.percept_module).is_file() or \
+                file_sha256(cfg.percept_module) != trained:
+            raise ValueError(f"--init-actor {cfg.init_actor} learnt on the estimates of the perception module "
+                             f"{source.percept_module}; give this run that same file (--percept-module), so that "
+                             "its actor reads what it learnt on" + (f" ({cfg.percept_module} is another file)"
+                                                                     if cfg.percept_module else ""))
     if obs_spec.image_shape is not None and source.env.image_kind != cfg.env.image_kind:
         raise ValueError(f"--init-actor {cfg.init_actor} read {source.env.image_kind} images and this run's camera "
                          f"gives {cfg.env.image_kind} (--image-kind): its weights would read one as the other")

@@ -3,7 +3,9 @@ the block (a recurrent-percept actor), learns the teacher's actions on it, and e
 
 import dataclasses
 import json
+import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,12 +50,16 @@ def student(module_file, **changes):
 
 @pytest.fixture(scope="module")
 def distilled(module_file, tmp_path_factory):
+    """A module student given its module by a relative path (the run keeps the absolute one)."""
     out = tmp_path_factory.mktemp("student") / "run"
-    threads = torch.get_num_threads()
+    threads, here = torch.get_num_threads(), Path.cwd()
     try:
-        run = Distiller(student(module_file), out, progress=False)
+        os.chdir(module_file.parent)
+        run = Distiller(student(module_file.name), out, progress=False)
+        os.chdir(here)
         run.run()
     finally:
+        os.chdir(here)
         torch.set_num_threads(threads)
     return out, run
 
@@ -82,8 +88,11 @@ def test_the_student_sees_the_modules_reading_of_the_frames_it_visited_never_the
         pool.close()
     block = specs.block_position(ep0["obs"][specs.ACHIEVED_GOAL], ep0["obs"][specs.STATE])
     assert np.abs(ep0["obs"][specs.PERCEPT] - block).max() > 1e-2  # the module's error, not the true block
-    # the percept normaliser learnt the module's estimates
-    assert float(run.policy.percept_norm.count) > 0
+    # the percept normaliser learnt the module's estimates (all of them, the first observations included)
+    stored = np.concatenate([run.data.episode(i)["obs"][specs.PERCEPT] for i in range(run.data.num_episodes)])
+    norm = run.policy.percept_norm
+    assert float(norm.count) == len(stored)
+    np.testing.assert_allclose(norm.mean.numpy(), stored.astype(np.float64).mean(0), rtol=1e-6)
 
 
 def test_a_module_student_evaluates_and_exports_as_the_composed_pixel_policy(distilled, module_file, tmp_path):
@@ -116,6 +125,32 @@ def test_a_module_student_ships_with_a_card_that_says_its_controller_was_distill
     assert "asymmetric learner" not in text and "on this module's own estimates" in text
 
 
+def test_rl_fine_tuning_from_a_module_student_needs_its_module(distilled, module_file, tmp_path):
+    """train --init-actor STUDENT: the actor learnt on the module's estimates, so the run must read them too."""
+    from robo_asym.config import load_preset
+    from robo_asym.train.loop import Trainer
+
+    out, _ = distilled
+    cfg = load_preset("debug")
+    cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, actor="recurrent-percept"),
+                              env=cfg.env.replace(task="push", obs_mode="percept", image_size=SIZE),
+                              total_steps=100, warmup_steps=50, eval_every=0, torch_threads=1, init_actor=str(out))
+    other = tmp_path / "other.pt"
+    saved = torch.load(module_file, weights_only=True)
+    saved["readout"]["mean"] = [m + 0.01 for m in saved["readout"]["mean"]]
+    torch.save(saved, other)
+    for module, match in (("", "give this run that same file"), (str(other), f"{other} is another file")):
+        with pytest.raises(ValueError, match=match):
+            Trainer(dataclasses.replace(cfg, percept_module=module), tmp_path / "refused", progress=False)
+        assert not (tmp_path / "refused").exists()
+    tuned = Trainer(dataclasses.replace(cfg, percept_module=str(module_file)), tmp_path / "tuned", progress=False)
+    agent, scfg, _ = load_agent(out)
+    student = agent.policy.actor_weights(scfg.eval_weights).state_dict()
+    for key, value in tuned.agent.actor.state_dict().items():
+        assert torch.equal(value, student[key]), key
+    tuned._close()
+
+
 def test_a_changed_module_file_is_refused_on_resume(module_file, tmp_path):
     mine = tmp_path / "module.pt"
     shutil.copy(module_file, mine)
@@ -144,11 +179,14 @@ def test_what_a_module_student_cannot_be_is_refused_before_anything_is_built(mod
                                      "has; give percept_module"),
             ({"agent": dataclasses.replace(base.agent, actor="recurrent")},
              "actor 'recurrent' reads none; use actor recurrent-percept"),
-            ({"init_encoder": str(module_file)}, "a percept_module student has none"),
+            ({"init_encoder": str(module_file)}, "init_encoder is for a pixel student's CNN"),
             ({"env": base.env.replace(percept_noise_cm=2.0)}, "drop the synthetic ones"),
             ({"env": base.env.replace(task="peek_push")}, "task 'peek_push' has a percept of 6")):
         with pytest.raises(ValueError, match=match):
             dataclasses.replace(base, **changes)
+    with pytest.raises(ValueError, match="freeze_encoder keeps a pixel actor's CNN fixed, and actor "
+                                         "'recurrent-percept' has none"):
+        dataclasses.replace(base, agent=dataclasses.replace(base.agent, freeze_encoder=True))
     with pytest.raises(ValueError, match="image_size 48 vs 32"):
         Distiller(dataclasses.replace(base, env=base.env.replace(image_size=48)), tmp_path / "wide", progress=False)
     with pytest.raises(ValueError, match="no such file"):
@@ -159,8 +197,18 @@ def test_what_a_module_student_cannot_be_is_refused_before_anything_is_built(mod
     for argv in (["--preset", "debug", "--task", "push", "--actor", "recurrent-percept"], ["--preset", "push-percept"]):
         assert cli_main(["distill", "--teacher", "expert", *argv, "--out", str(tmp_path / "cli")]) == 2
         assert "give percept_module (--percept-module" in capsys.readouterr().err and not (tmp_path / "cli").exists()
-    # a percept preset with its module is a module student (the preset's world and controller)
-    for given in (["--percept-module", str(module_file)], [f"--percept-module={module_file}"]):
+    # a percept preset with its module is a module student (the preset's world and controller), however spelt
+    for given in (["--percept-module", str(module_file)], [f"--percept-module={module_file}"],
+                  ["--percept_module", str(module_file)]):
         cfg, _ = parse(["--teacher", "expert", "--preset", "pick-percept", *given, "--out", str(tmp_path / "p")])
         assert (cfg.task, cfg.agent.actor, cfg.env.obs_mode, cfg.percept_module, cfg.batch_size) == \
             ("pick_and_place", "recurrent-percept", "percept", str(module_file), 64)
+    # and so is any preset's, or none, with the actor and the module given as flags
+    for preset in ([], ["--preset", "debug"]):
+        cfg, _ = parse(["--teacher", "expert", *preset, "--task", "push", "--actor", "recurrent-percept",
+                        "--percept-module", str(module_file), "--out", str(tmp_path / "p")])
+        assert (cfg.agent.actor, cfg.env.obs_mode, cfg.percept_module) == ("recurrent-percept", "percept",
+                                                                           str(module_file))
+    with pytest.raises(SystemExit) as shown:  # a percept preset's help shows, without a module
+        parse(["--preset", "push-percept", "--help"])
+    assert shown.value.code == 0 and "--percept-module" in capsys.readouterr().out
