@@ -2,7 +2,8 @@
 
 The student is exactly the RL actor (:class:`robo_asym.algorithms.policy.ActorPolicy`), so a distilled
 run evaluates and exports like a trained one. A module student (``percept_module``) is the percept controller
-on a frozen perception module's estimates, exported with the module as the composed pixel policy. See :mod:`robo_asym.distill.dagger` for the algorithm.
+on a frozen perception module's estimates, exported with the module as the composed pixel policy. See
+:mod:`robo_asym.distill.dagger` for the algorithm.
 
 :class:`DistillConfig` is torch-free and imported eagerly; the rest is imported on first access (module
 ``__getattr__``), so that ``robo-asym distill --help`` never imports torch.
