@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from eval_scripts import load_eval_script
+from eval_scripts import few_update_module, load_eval_script
 
 from robo_asym.config import load_preset
 from robo_asym.deploy import Policy
@@ -23,11 +23,7 @@ def _probe_module():
 
 def _probe(out, *extra):
     """A few-update probe with the gripper read-out (push, 32 px), saved as ``out``/encoder.pt."""
-    _probe_module().main(["--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6",
-                          "--updates", "3", "--batch", "4", "--test-splits", "train", "--torch-threads", "1",
-                          "--encoder-channels", "8", "--feature-dim", "16", "--readout", "mlp+gripper",
-                          "--json", str(out / "probe.json"), "--save-encoder", str(out / "encoder.pt"), *extra])
-    return out / "encoder.pt"
+    return few_update_module(out, *extra, size=SIZE)
 
 
 @pytest.fixture(scope="module")

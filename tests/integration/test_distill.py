@@ -311,15 +311,6 @@ def _state_teacher_run(tmp_path, task: str):
     return run
 
 
-@pytest.fixture
-def no_env(monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError("an environment was built before the input was checked")
-
-    monkeypatch.setattr(dagger_mod, "EnvPool", refuse)
-    monkeypatch.setattr(robo_asym, "make", refuse)
-
-
 @pytest.mark.parametrize("changes, match", [
     ({"beta0": 1.5}, "beta0"), ({"beta0": -0.1}, "beta0"), ({"beta_decay": 1.2}, "beta_decay"),
     ({"beta_decay": -1.0}, "beta_decay"), ({"iterations": 0}, "iterations"),

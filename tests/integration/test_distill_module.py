@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from eval_scripts import load_eval_script
+from eval_scripts import changed_module, few_update_module, load_eval_script
 
 from robo_asym import specs
 from robo_asym.cli import main as cli_main
@@ -29,13 +29,7 @@ SIZE = 32
 @pytest.fixture(scope="module")
 def module_file(tmp_path_factory):
     """A few-update probe with the gripper read-out (push, 32 px): a poor reader, far from the true block."""
-    out = tmp_path_factory.mktemp("module")
-    load_eval_script("perception_probe").main([
-        "--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6", "--updates", "3",
-        "--batch", "4", "--test-splits", "train", "--torch-threads", "1", "--encoder-channels", "8",
-        "--feature-dim", "16", "--readout", "mlp+gripper", "--json", str(out / "probe.json"),
-        "--save-encoder", str(out / "encoder.pt")])
-    return out / "encoder.pt"
+    return few_update_module(tmp_path_factory.mktemp("module"), size=SIZE)
 
 
 def student(module_file, **changes):
@@ -135,10 +129,7 @@ def test_rl_fine_tuning_from_a_module_student_needs_its_module(distilled, module
     cfg = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, actor="recurrent-percept"),
                               env=cfg.env.replace(task="push", obs_mode="percept", image_size=SIZE),
                               total_steps=100, warmup_steps=50, eval_every=0, torch_threads=1, init_actor=str(out))
-    other = tmp_path / "other.pt"
-    saved = torch.load(module_file, weights_only=True)
-    saved["readout"]["mean"] = [m + 0.01 for m in saved["readout"]["mean"]]
-    torch.save(saved, other)
+    other = changed_module(module_file, tmp_path / "other.pt")
     for module, match in (("", "give this run that same file"), (str(other), f"{other} is another file")):
         with pytest.raises(ValueError, match=match):
             Trainer(dataclasses.replace(cfg, percept_module=module), tmp_path / "refused", progress=False)
@@ -151,25 +142,18 @@ def test_rl_fine_tuning_from_a_module_student_needs_its_module(distilled, module
     tuned._close()
 
 
-def test_a_changed_module_file_is_refused_on_resume(module_file, tmp_path):
+def test_a_changed_module_file_is_refused_by_resume_eval_and_export(module_file, tmp_path, capsys):
     mine = tmp_path / "module.pt"
     shutil.copy(module_file, mine)
     out = tmp_path / "run"
     Distiller(student(mine, iterations=1), out, progress=False).run()
-    saved = torch.load(mine, weights_only=True)
-    saved["readout"]["mean"] = [m + 0.01 for m in saved["readout"]["mean"]]
-    torch.save(saved, mine)
+    changed_module(module_file, mine)
     with pytest.raises(ValueError, match="not the file this run trained with"):
         Distiller(None, out, resume=True, progress=False)
-
-
-@pytest.fixture
-def no_env(monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError("an environment was built before the input was checked")
-
-    monkeypatch.setattr(dagger_mod, "EnvPool", refuse)
-    monkeypatch.setattr(dagger_mod, "ModulePerceptPool", refuse)
+    assert cli_main(["export", str(out), "--out", str(tmp_path / "policy.pt")]) != 0
+    assert eval_main([str(out), "--splits", "train", "--episodes", "1", "--out", str(tmp_path / "ev")]) == 2
+    assert capsys.readouterr().err.count("not the file this run trained with") == 2
+    assert not (tmp_path / "policy.pt").exists() and not (tmp_path / "ev").exists()
 
 
 def test_what_a_module_student_cannot_be_is_refused_before_anything_is_built(module_file, tmp_path, no_env, capsys):

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from eval_scripts import load_eval_script
+from eval_scripts import changed_module, few_update_module, load_eval_script
 
 import robo_asym
 from robo_asym import specs
@@ -25,13 +25,7 @@ SIZE = 32
 @pytest.fixture(scope="module")
 def module_file(tmp_path_factory):
     """A few-update probe with the gripper read-out (push, 32 px): a poor reader, far from the true block."""
-    out = tmp_path_factory.mktemp("module")
-    load_eval_script("perception_probe").main([
-        "--task", "push", "--image-size", str(SIZE), "--frames", "12", "--test-frames", "6", "--updates", "3",
-        "--batch", "4", "--test-splits", "train", "--torch-threads", "1", "--encoder-channels", "8",
-        "--feature-dim", "16", "--readout", "mlp+gripper", "--json", str(out / "probe.json"),
-        "--save-encoder", str(out / "encoder.pt")])
-    return out / "encoder.pt"
+    return few_update_module(tmp_path_factory.mktemp("module"), size=SIZE)
 
 
 def _config(module_file, env=None, **change):
@@ -153,15 +147,11 @@ def test_what_a_module_run_cannot_be_is_refused_before_anything_is_written(modul
 def test_a_changed_module_file_is_refused_by_resume_eval_and_export(module_file, tmp_path, capsys):
     import shutil
 
-    import torch
-
     mine = tmp_path / "module.pt"
     shutil.copy(module_file, mine)
     out = tmp_path / "run"
     Trainer(_config(mine, eval_every=0), out, progress=False).run()
-    saved = torch.load(mine, weights_only=True)
-    saved["readout"]["mean"] = [m + 0.01 for m in saved["readout"]["mean"]]
-    torch.save(saved, mine)
+    changed_module(module_file, mine)
     with pytest.raises(ValueError, match="not the file this run trained with"):
         export_policy(out, tmp_path / "policy.pt")
     with pytest.raises(ValueError, match="not the file this run trained with"):
