@@ -81,13 +81,6 @@ def _training_facts(run: Path, ckpt: dict[str, Any]) -> dict[str, Any]:
     return facts
 
 
-def _is_policy(path: str) -> bool:
-    """Whether ``path`` is (still) an exported policy file; a file that is gone reads as an encoder file."""
-    from robo_asym.deploy.policy import is_policy_file
-
-    return Path(path).is_file() and is_policy_file(path)
-
-
 def _distilled(facts: dict[str, Any]) -> str:
     """How a robo-asym distill run's actor (or a module student's controller) was trained."""
     ramp = facts.get("strength_ramp") or 0
@@ -98,7 +91,9 @@ def _distilled(facts: dict[str, Any]) -> str:
 
 def _start(cfg: dict[str, Any]) -> str:
     if cfg.get("init_encoder"):
-        kind = "a composed policy's module" if _is_policy(cfg["init_encoder"]) else "a perception probe's"
+        from robo_asym.deploy.policy import is_policy_file  # (a file that is gone reads as an encoder file)
+
+        kind = "a composed policy's module" if is_policy_file(cfg["init_encoder"]) else "a perception probe's"
         return f"encoder from `{cfg['init_encoder']}` ({kind}), the rest seeded"
     if cfg.get("init_actor"):
         return f"actor from `{cfg['init_actor']}`"
