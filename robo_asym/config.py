@@ -85,6 +85,12 @@ class TrainConfig:
     """Extra leading steps per sequence that only warm up recurrent state (no gradient)."""
     updates_per_step: float = 0.25
     """Gradient updates (critic) per environment step; the actor updates every policy_delay of them."""
+    critic_warmup_updates: int = 0
+    """The run's first N updates train the critic alone: the actor and its target stay at the weights the
+    run starts from, while the target critic keeps its schedule. For fine-tuning (init_actor): a fresh
+    critic's gradient otherwise pulls a good actor off its behaviour before the critic knows its value (a
+    distilled pick student fell from 0.8 to 0.05 within 2,000 updates without it). Counted in learner
+    updates, so a resumed run continues the warm-up where it stopped. 0: the actor learns from the start."""
     replay_capacity: int = 200_000
     """Replay size in environment steps (whole episodes; images stored once, uint8)."""
     her_strategy: str = "future"
@@ -198,7 +204,7 @@ class TrainConfig:
                      "broadcast_every"):
             whole(name, 1)
         for name in ("warmup_steps", "demo_episodes", "burn_in", "her_k", "eval_every", "log_every", "checkpoint_every",
-                     "torch_threads", "rerun_every"):
+                     "torch_threads", "rerun_every", "critic_warmup_updates"):
             whole(name, 0)
         from robo_asym.envs.tasks import get_task
 

@@ -617,8 +617,12 @@ class Learner:
         self.policy.soft_update_target(self.cfg.tau)
         polyak_update_(self.critic_target, self.critic, self.cfg.tau)
 
-    def update(self, batch: Any, update_actor: bool) -> dict[str, float]:
+    def update(self, batch: Any, update_actor: bool, actor_frozen: bool = False) -> dict[str, float]:
         """One critic update, plus an actor update and target soft-update if ``update_actor``.
+
+        ``actor_frozen`` (a critic warm-up, TrainConfig.critic_warmup_updates): the actor, its auxiliary
+        head and the target actor stay as they are, and on ``update_actor`` steps only the target critic
+        follows, so the critic learns the value of the actor it starts from before that actor moves.
 
         ``batch``: a replay ``HerBatch`` (numpy) or a :class:`TorchBatch`.  Returns metrics
         ``losses/critic``, ``values/q_mean``, ``values/target_mean``, and, when the actor
@@ -629,17 +633,20 @@ class Learner:
         ``values/q_mean`` is the shift-only view's.
         Raises :class:`NonFiniteLossError` before stepping an optimiser on a NaN/inf loss.
         """
-        prep = self.prepare_batch(batch, online_views=update_actor or self.critic.history is not None)
+        step_actor = update_actor and not actor_frozen
+        prep = self.prepare_batch(batch, online_views=step_actor or self.critic.history is not None)
         target = self.target_values(prep)
         # The online actor runs before the critic step: a shared-encoder critic reads its features.
         actor_out = None
-        if update_actor:
+        if step_actor:
             actor_out = self.policy.unroll(self.policy.actor, prep.online_inputs(), prep.steps, prep.burn_in)
         metrics, critic_in = self.update_critic(prep, target, actor_out)
         if actor_out is not None:
             metrics.update(self.update_actor(prep, actor_out, critic_in))
+        elif update_actor:  # frozen actor: the critic's target keeps its schedule
+            polyak_update_(self.critic_target, self.critic, self.cfg.tau)
         self.num_updates += 1
-        images = self.encoder_images_per_update(prep.mask.shape[0], prep.steps + 1, prep.burn_in, update_actor)
+        images = self.encoder_images_per_update(prep.mask.shape[0], prep.steps + 1, prep.burn_in, step_actor)
         metrics["perf/encoder_images_fwd"] = float(images["forward_only"])
         metrics["perf/encoder_images_fwd_bwd"] = float(images["forward_backward"])
         return metrics

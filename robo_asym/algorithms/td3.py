@@ -180,10 +180,10 @@ class AsymmetricAgent:
         self.learner.use_encoder_precision(precision)
 
     # ------------------------------------------------------------------ learning (the learner)
-    def update(self, batch: Any, update_actor: bool) -> dict[str, float]:
-        """One critic update, plus an actor update and target soft-update if ``update_actor``;
-        see :meth:`Learner.update`."""
-        return self.learner.update(batch, update_actor)
+    def update(self, batch: Any, update_actor: bool, actor_frozen: bool = False) -> dict[str, float]:
+        """One critic update, plus an actor update and target soft-update if ``update_actor`` (only the
+        critic's target with ``actor_frozen``); see :meth:`Learner.update`."""
+        return self.learner.update(batch, update_actor, actor_frozen)
 
     def critic_value(self, obs_seq: Mapping[str, np.ndarray], actions: np.ndarray) -> np.ndarray:
         """The first critic head's ``Q(c_t, g, a_t)`` along one episode; see :meth:`Learner.critic_value`."""

@@ -7,7 +7,8 @@ Update schedule: after ``warmup_steps`` random steps (steps of the loaded actor,
 noise, when ``init_actor`` starts the run: uniform actions would fill the critic's first data with states a
 trained actor never visits), ``updates_per_step`` gradient updates per
 env step (fractions accumulate), each on ``batch_size`` sequences of ``seq_len`` transitions
-(+ ``burn_in``); the actor and targets update on every ``policy_delay``-th one (TD3). With the
+(+ ``burn_in``); the actor and targets update on every ``policy_delay``-th one (TD3), except during
+the first ``critic_warmup_updates``, which train the critic (and its target) alone. With the
 ``state`` critic a critic-only update touches no image gradient, which is what makes pixel
 training fit a CPU budget: on 2 cores the CNN's backward pass, not simulation, bounds the run.
 
@@ -535,7 +536,8 @@ class Trainer:
         batch = relabel(sample, cfg.her_strategy, cfg.her_k, self.rng, self.reward_fn)
         t0 = time.perf_counter()
         update_actor = self.agent.num_updates % self.agent.policy_delay == 0
-        self.last_metrics.update(self.agent.update(batch, update_actor=update_actor))
+        frozen = self.agent.num_updates < cfg.critic_warmup_updates
+        self.last_metrics.update(self.agent.update(batch, update_actor=update_actor, actor_frozen=frozen))
         self.update_seconds += time.perf_counter() - t0
 
     def evaluate(self) -> dict[str, Any]:

@@ -496,6 +496,17 @@ def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_f
     trainer.warmup_rng = NoRandomWarmup()
     trainer.run()
     assert json.loads((tmp_path / "ft" / "config.json").read_text())["config"]["init_actor"] == str(run_dir)
+    assert trainer.agent.num_actor_updates > 0
+    assert any(not torch.equal(v, taken[k]) for k, v in trainer.agent.actor.state_dict().items())
+    # a critic warm-up longer than the run: the critic learns, the student's actor stays exactly as loaded
+    warm = Trainer(dataclasses.replace(cfg, critic_warmup_updates=10_000), tmp_path / "warm", progress=False)
+    critic0 = {k: v.clone() for k, v in warm.agent.critic.state_dict().items()}
+    warm.run()
+    assert warm.agent.num_updates > 0 and warm.agent.num_actor_updates == 0
+    assert any(not torch.equal(v, critic0[k]) for k, v in warm.agent.critic.state_dict().items())
+    for net in (warm.agent.actor, warm.agent.actor_target):
+        for key, value in net.state_dict().items():
+            assert torch.equal(value, taken[key]), key
     # refused before the run directory exists: another task, another architecture, no run at all
     push = dataclasses.replace(cfg, env=cfg.env.replace(task="push"))
     bigger = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, rnn_hidden_dim=32))

@@ -186,6 +186,33 @@ def test_update_every_valid_combination(kw: dict[str, Any], spec: ObsSpec) -> No
     assert agent.num_updates == 2 and agent.num_actor_updates == 1
 
 
+@pytest.mark.parametrize("kw,spec", [({}, SPEC), ({"critic": "history"}, SPEC), ({"actor": "state"}, STATE_SPEC)],
+                         ids=["pixel-state-critic", "pixel-history-critic", "stateonly"])
+def test_a_frozen_actor_stays_while_the_critic_and_its_target_learn(kw: dict[str, Any], spec: ObsSpec) -> None:
+    """The critic warm-up of a fine-tune (TrainConfig.critic_warmup_updates): no actor step, no actor target
+    step, and the target critic still follows the critic by Polyak averaging on the actor's schedule."""
+    agent = make_agent(spec=spec, tau=0.1, **kw)
+    batch = make_batch(image=spec.image_shape is not None)
+    agent.update_normalizers(batch.obs)
+    actor0, actor_t0, critic_t0 = params(agent.actor), params(agent.actor_target), params(agent.critic_target)
+    aux0 = params(agent.aux_head) if agent.aux_head is not None else []
+    m0 = agent.update(batch, update_actor=False, actor_frozen=True)
+    assert same(params(agent.critic_target), critic_t0)  # off-schedule step: targets wait, as without the freeze
+    m = agent.update(batch, update_actor=True, actor_frozen=True)
+    assert "losses/actor" not in m and math.isfinite(m["losses/critic"])
+    assert same(params(agent.actor), actor0), "a frozen actor must not change"
+    assert same(params(agent.actor_target), actor_t0), "nor its target"
+    if agent.aux_head is not None:
+        assert same(params(agent.aux_head), aux0)
+    for p, pt, po in zip(agent.critic.parameters(), agent.critic_target.parameters(), critic_t0):
+        torch.testing.assert_close(pt, 0.9 * po + 0.1 * p.detach(), rtol=1e-5, atol=1e-6)
+    assert agent.num_updates == 2 and agent.num_actor_updates == 0
+    perf = ("perf/encoder_images_fwd", "perf/encoder_images_fwd_bwd")  # the actor's CNN is not run for a step
+    assert [m[k] for k in perf] == [m0[k] for k in perf]
+    agent.update(batch, update_actor=True)  # the warm-up over: the actor learns again
+    assert not same(params(agent.actor), actor0) and agent.num_actor_updates == 1
+
+
 def test_targets_follow_polyak_averaging() -> None:
     """theta_bar <- (1 - tau) theta_bar + tau theta, at actor updates only."""
     agent = make_agent(tau=0.1)
