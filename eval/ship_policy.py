@@ -96,7 +96,8 @@ def _start(cfg: dict[str, Any]) -> str:
         kind = "a composed policy's module" if is_policy_file(cfg["init_encoder"]) else "a perception probe's"
         return f"encoder from `{cfg['init_encoder']}` ({kind}), the rest seeded"
     if cfg.get("init_actor"):
-        return f"actor from `{cfg['init_actor']}`"
+        warm = cfg.get("critic_warmup_updates")
+        return f"actor from `{cfg['init_actor']}`" + (f", its first {warm} updates the critic's alone" if warm else "")
     return "seeded initialisation"
 
 

@@ -73,6 +73,8 @@ def recipe_label(cfg: Mapping[str, Any]) -> str:
     for key, words in (("init_actor", "from "), ("init_encoder", "encoder from ")):
         if cfg.get(key):
             parts.append(words + Path(str(cfg[key])).name)
+    if cfg.get("critic_warmup_updates"):
+        parts.append(f"critic warm-up {cfg['critic_warmup_updates']}")
     if agent.get("freeze_encoder"):
         parts.append("encoder frozen")
     return " ".join(parts) or "no demos"

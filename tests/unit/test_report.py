@@ -57,6 +57,8 @@ def test_run_label_names_critic_recipe_and_seed():
     views = {"aug_rotate_deg": 5.0, "aug_zoom": 0.08, "aug_tilt_deg": 6.0, "aug_colour_jitter": 0.4, "aug_pad": 8}
     assert recipe_label({"agent": views, "init_actor": "runs/push-student"}) == \
         "rot5 zoom0.08 tilt6 jitter0.4 pad8 from push-student"
+    assert recipe_label({"agent": {}, "init_actor": "runs/s", "critic_warmup_updates": 5000}) == \
+        "from s critic warm-up 5000"
     assert recipe_label({"agent": {**views, "augment": False}}) == "no demos"  # settings that do nothing
     assert recipe_label({"agent": {"encoder_head": "spatial-softmax"}}) == "ssm"
     assert recipe_label({"agent": {}, "init_encoder": "runs/probe/encoder_train.pt"}) == \
