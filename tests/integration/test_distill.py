@@ -464,8 +464,8 @@ def test_a_distilled_run_ships_with_a_card_that_says_how_it_was_made(distilled, 
     started = ship.card_markdown("x", {**card, "config": {**card["config"], "init_encoder": "enc.pt"}},
                                  card["results"], 2, 0)
     assert "| actor's start | encoder from `enc.pt` (a perception probe's), the rest seeded |" in started
-    tuned = ship.card_markdown("x", {**card, "config": {**card["config"], "init_actor": "s", "critic_warmup_updates": 9}},
-                               card["results"], 2, 0)
+    tuned_cfg = {**card["config"], "init_actor": "s", "critic_warmup_updates": 9}
+    tuned = ship.card_markdown("x", {**card, "config": tuned_cfg}, card["results"], 2, 0)
     assert "| actor's start | actor from `s`, its first 9 updates the critic's alone |" in tuned
 
 

@@ -41,7 +41,8 @@ def _one_line(err: str, prog: str) -> str:
      "(see robo-asym train --help)"),
     (["--total-steps"], "robo-asym train: error: --total-steps needs a value (see robo-asym train --help)"),
     (["--critic-warmup-updates", "-5"],
-     "robo-asym train: error: --critic-warmup-updates must be a whole number >= 0, got -5 (see robo-asym train --help)"),
+     "robo-asym train: error: --critic-warmup-updates must be a whole number >= 0, got -5 "
+     "(see robo-asym train --help)"),
 ])
 def test_train_usage_errors_are_one_line(tmp_path, capsys, args, message):
     assert train_main(["--preset", "debug", *args, "--out", str(tmp_path / "run")]) == 2
