@@ -71,7 +71,9 @@ rendered episodes (--driver).
 the expert's frame steps. With a composed policy its own module is in the loop, so these are the states that
 policy visits, its failures included (the expert's frames at steps 10-40 almost always have the gripper at
 the block, so a module trained on them alone has never seen a gripper far from it late in an episode): one
-DAgger step for the perception module. --image-kind depth reads a depth camera (robo_asym.specs.encode_depth).
+DAgger step for the perception module. --extra-frames N adds N more frames of --driver's episodes, from env
+seeds 3,000,000 further on and cached in a file of their own, so that a larger training set reuses the cached
+render of a smaller one. --image-kind depth reads a depth camera (robo_asym.specs.encode_depth).
 With --cache, the frames of each (task, split,
 image size, camera, driver, count, seed) are kept as .npz files and read back, so several
 augmentation settings train on identical data. Not a test: it prints a table and
@@ -500,6 +502,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--test-splits", default="train,val,none",
                    help="comma-separated; heldout belongs in the final report only, once a recipe is chosen")
     p.add_argument("--frames", type=int, default=3000, help="training frames")
+    p.add_argument("--extra-frames", type=int, default=0,
+                   help="N more training frames of --driver's episodes, from other env seeds and cached apart, so "
+                        "that a larger set reuses a smaller one's render: --frames 12000 --extra-frames 12000 trains "
+                        "on 24,000 (default 0)")
     p.add_argument("--test-frames", type=int, default=600, help="frames per test split")
     p.add_argument("--updates", type=int, default=2500)
     p.add_argument("--batch", type=int, default=64)
@@ -610,6 +616,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             args.env.replace(randomization=split)
     except ValueError as exc:
         p.error(str(exc))
+    if args.extra_frames < 0:
+        p.error(f"--extra-frames must be >= 0, got {args.extra_frames}")
+    if args.extra_frames and args.train_on != "rendered":
+        p.error("--extra-frames adds rendered frames: not with --train-on replay")
     if args.mix_policy or args.mix_frames:
         if not (args.mix_policy and args.mix_frames >= 1):
             p.error("--mix-policy FILE and --mix-frames N (>= 1) go together")
@@ -670,6 +680,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.train_on == "rendered":
         images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache,
                                     driver=args.driver, keypoints=keypoints)
+        if args.extra_frames:  # episodes far from the first set's (seed * 1_000_003 + episode) and the tests'
+            more = collect(args.env, args.extra_frames, seed=args.seed * 1_000_003 + 3_000_000, cache=cache,
+                           driver=args.driver, keypoints=keypoints)
+            images, positions = np.concatenate([images, more[0]]), np.concatenate([positions, more[1]])
         if args.mix_policy:
             more = collect(args.env, args.mix_frames, seed=args.seed * 1_000_003 + 5_000_000, cache=cache,
                            policy=args.mix_policy, keypoints=keypoints)
@@ -706,7 +720,7 @@ def main(argv: list[str] | None = None) -> dict:
         "readout": args.readout,
         "image_size": args.image_size,
         "camera": args.camera, "camera_fovy": args.camera_fovy, "image_kind": args.image_kind, "driver": args.driver,
-        "frames": args.frames, "mix_policy": args.mix_policy, "mix_frames": args.mix_frames if args.mix_policy else 0,
+        "frames": args.frames, "extra_frames": args.extra_frames, "train_frames": len(images), "mix_policy": args.mix_policy, "mix_frames": args.mix_frames if args.mix_policy else 0,
         "replay": None if args.replay is None else str(args.replay), "train_on": args.train_on,
         "splits_file": args.splits_file,
         "splits": {name: get_split(name).to_dict() for name in [args.train_split, *args.tests]},
@@ -726,6 +740,7 @@ def main(argv: list[str] | None = None) -> dict:
     tag += "" if args.camera == "front" else f"_{args.camera}"
     tag += "" if args.image_kind == "rgb" else f"_{args.image_kind}"
     tag += "" if args.driver == "random" or args.train_on == "replay" else f"_{args.driver}"
+    tag += f"_extra{args.extra_frames}" if args.extra_frames else ""
     tag += f"_mix{args.mix_frames}-{Path(args.mix_policy).stem}" if args.mix_policy else ""
     tag += f"_replay-{Path(args.replay).stem}" if args.replay else ""
     tag += "_trained-on-replay" if args.train_on == "replay" else ""
@@ -736,7 +751,7 @@ def main(argv: list[str] | None = None) -> dict:
         from robo_asym.networks.pretrained import encoder_payload
 
         meta = {k: report[k] for k in ("task", "train_split", "camera", "camera_fovy", "image_kind", "image_size",
-                                       "driver", "frames", "mix_policy", "mix_frames",
+                                       "driver", "frames", "extra_frames", "mix_policy", "mix_frames",
                                        "replay", "train_on", "updates", "augment", "aug_pad", "aug_rotate_deg",
                                        "aug_zoom", "aug_tilt_deg", "aug_colour_jitter", "target",
                                        "encoder_head", "readout",
@@ -748,7 +763,7 @@ def main(argv: list[str] | None = None) -> dict:
         payload["readout"] = readout_payload(probe, norm, args.target)
         print(f"wrote the encoder to {atomic_write(args.save_encoder, lambda f: torch.save(payload, f))}")
     where = f"{args.replay}'s replay" if args.train_on == "replay" else args.train_split
-    print(f"probe: trained on {where} ({args.frames} frames, {args.updates} updates, {tag}) "
+    print(f"probe: trained on {where} ({args.frames + args.extra_frames} frames, {args.updates} updates, {tag}) "
           f"in {t_train:.0f} s; {args.target} position error (cm):")
     print_errors(rows, "tested on", "predicting the mean (cm)")
     print(f"wrote {path}")

@@ -207,7 +207,7 @@ def card_markdown(name: str, facts: dict[str, Any], results: dict[str, Any], epi
             f"trained with the asymmetric learner ({agent['critic']} critic, {agent['algo']})"
         how = (f"composed from a perception module and a controller. The module{back} is the actor's CNN "
                f"({module.get('encoder_channels', 32)} channels) with a {module.get('readout', 'linear')} read-out, "
-               f"{trained} on {module['frames']:,} "
+               f"{trained} on {module['frames'] + module.get('extra_frames', 0):,} "
                f"{frames} ({module['updates']:,} updates{_module_augmentation(module)}, seed "
                f"{module['seed']}, revision {module['revision']}; mean error {reads}).{calib} The controller is a "
                f"recurrent-percept actor {learner} ")

@@ -316,6 +316,30 @@ def test_the_probe_adds_frames_of_episodes_a_policy_drives(parts, tmp_path, caps
         assert match in capsys.readouterr().err
 
 
+def test_extra_frames_add_episodes_of_their_own_and_keep_the_first_sets_render(parts, tmp_path, capsys):
+    """--extra-frames N: N more frames of the driver's episodes from other env seeds, cached apart, so a larger
+    training set reuses the cached render of a smaller one; the card counts them all."""
+    cache = tmp_path / "cache"
+    _probe(tmp_path / "small", "--cache", str(cache))
+    before = set(cache.iterdir())  # the training frames (seed 0) and the test frames
+    (first,) = cache.glob("*_12_0.npz")
+    encoder = _probe(tmp_path / "big", "--cache", str(cache), "--extra-frames", "6")
+    (extra,) = set(cache.iterdir()) - before  # only the extra frames are rendered
+    with np.load(first) as a, np.load(extra) as b:
+        assert len(a["images"]) == 12 and len(b["images"]) == 6
+        assert not any((b["images"] == frame).all(axis=(1, 2, 3)).any() for frame in a["images"])  # other episodes
+    report = json.loads((tmp_path / "big" / "probe.json").read_text())
+    assert (report["frames"], report["extra_frames"], report["train_frames"]) == (12, 6, 18)
+    meta = torch.load(encoder, weights_only=True)["meta"]
+    assert (meta["frames"], meta["extra_frames"]) == (12, 6)
+    load_eval_script("ship_policy").main([str(parts[1]), "--name", "big", "--episodes", "1", "--splits", "train",
+                                          "--out-dir", str(tmp_path), "--perception", str(encoder)])
+    assert "on 18 random-driven frames of train" in " ".join((tmp_path / "big.md").read_text().split())
+    with pytest.raises(SystemExit):
+        _probe(tmp_path / "bad", "--extra-frames", "-1")
+    assert "--extra-frames must be >= 0, got -1" in capsys.readouterr().err
+
+
 def test_a_keypoint_module_composes_into_a_policy_that_acts_on_the_block_it_places(parts, tmp_path):
     """--readout keypoint --save-encoder: the composed policy is the controller acting on the block that the
     module finds in the image and places through its calibration (the same as load_perception's estimate, which a
