@@ -88,9 +88,10 @@ class TrainConfig:
     critic_warmup_updates: int = 0
     """The run's first N updates train the critic alone: the actor and its target stay at the weights the
     run starts from, while the target critic keeps its schedule. For fine-tuning (init_actor): a fresh
-    critic's gradient otherwise pulls a good actor off its behaviour before the critic knows its value (a
-    distilled pick student fell from 0.8 to 0.05 within 2,000 updates without it). Counted in learner
-    updates, so a resumed run continues the warm-up where it stopped. 0: the actor learns from the start."""
+    critic's gradient otherwise pulls a good actor off its behaviour before the critic knows its value
+    (without it a distilled pick student read 0.05 on train after 5,000 updates, where the frozen one read
+    0.55). Counted in learner updates, so a resumed run continues the warm-up where it stopped. 0: the actor
+    learns from the start."""
     replay_capacity: int = 200_000
     """Replay size in environment steps (whole episodes; images stored once, uint8)."""
     her_strategy: str = "future"
