@@ -87,7 +87,8 @@ class TrainConfig:
     """Gradient updates (critic) per environment step; the actor updates every policy_delay of them."""
     critic_warmup_updates: int = 0
     """The run's first N updates train the critic alone: the actor and its target stay at the weights the
-    run starts from, while the target critic keeps its schedule. For fine-tuning (init_actor): a fresh
+    run starts from, and the normalisers of the actor's inputs as loaded (only the privileged state's learns),
+    while the target critic keeps its schedule. For fine-tuning (needs init_actor): a fresh
     critic's gradient otherwise pulls a good actor off its behaviour before the critic knows its value
     (without it a distilled pick student read 0.05 on train after 5,000 updates, where the frozen one read
     0.55). Counted in learner updates, so a resumed run continues the warm-up where it stopped. 0: the actor
@@ -176,6 +177,10 @@ class TrainConfig:
             raise ValueError("agent.freeze_encoder keeps the actor's CNN at the weights it starts from, and this run's "
                              "start is random; give init_encoder (a saved encoder) or init_actor (a run), or leave "
                              "freeze_encoder off")
+        if isinstance(self.critic_warmup_updates, int) and self.critic_warmup_updates > 0 and not self.init_actor:
+            raise ValueError(f"critic_warmup_updates={self.critic_warmup_updates} keeps the actor at the weights it "
+                             "starts from, and this run's actor starts random; give init_actor (a run to fine-tune), "
+                             "or set it to 0")
         if self.env.obs_mode != self.obs_mode:
             object.__setattr__(self, "env", self.env.replace(obs_mode=self.obs_mode))
         self.env.check_percept_error(f"actor {self.agent.actor!r}")

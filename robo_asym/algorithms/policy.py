@@ -207,8 +207,12 @@ class ActorPolicy:
         """The percept normaliser (None unless ``obs_spec.percept_dim``)."""
         return self.normalizers[PERCEPT] if PERCEPT in self.normalizers else None  # type: ignore[return-value]
 
-    def update_normalizers(self, episode_obs: Mapping[str, np.ndarray]) -> None:
+    def update_normalizers(self, episode_obs: Mapping[str, np.ndarray], actor_frozen: bool = False) -> None:
         """Merge an episode's (or a batch of episodes') observations into the running stats.
+
+        ``actor_frozen`` (a critic warm-up): the normalisers the actor reads stay as they are, since its
+        frozen weights must go on reading what they learnt on; only the critic's own, the privileged
+        ``state`` (unless the actor is the state actor), learn.
 
         ``episode_obs``: key -> ``(..., dim)`` arrays.  ``proprio`` updates the proprio
         normaliser, ``desired_goal`` and ``achieved_goal`` both update the goal normaliser
@@ -222,6 +226,10 @@ class ActorPolicy:
                   (ACHIEVED_GOAL, self.goal_norm), (STATE, self.state_norm))
         if self.percept_norm is not None:
             routes += ((PERCEPT, self.percept_norm),)
+        if actor_frozen:
+            routes = tuple((key, norm) for key, norm in routes if key == STATE and self.cfg.actor != "state")
+            if not any(key in episode_obs for key, _ in routes):
+                return
         used = [key for key, _ in routes if key in episode_obs]
         if not used:
             raise ValueError(

@@ -150,9 +150,9 @@ class AsymmetricAgent:
         return self.learner.num_actor_updates
 
     # ------------------------------------------------------------------ acting (the policy)
-    def update_normalizers(self, episode_obs: Mapping[str, np.ndarray]) -> None:
+    def update_normalizers(self, episode_obs: Mapping[str, np.ndarray], actor_frozen: bool = False) -> None:
         """See :meth:`ActorPolicy.update_normalizers`."""
-        self.policy.update_normalizers(episode_obs)
+        self.policy.update_normalizers(episode_obs, actor_frozen)
 
     def initial_hidden(self, batch_size: int) -> AgentHidden:
         """Memory for ``batch_size`` parallel episodes before their first step."""

@@ -705,10 +705,11 @@ class Trainer:
                         clock: _Clock, stop: _StopRequest) -> None:
         """Store the episodes, then evaluate, log, record and checkpoint as scheduled; honour a Ctrl-C."""
         cfg, K = self.cfg, self.cfg.num_envs
+        frozen = self.agent.num_updates < cfg.critic_warmup_updates  # the actor's inputs keep their normalisation
         for ep in episodes:
             ep.pop("reward", None)
             self.replay.add_episode(ep, demo=demo)
-            self.agent.update_normalizers(ep["obs"])
+            self.agent.update_normalizers(ep["obs"], actor_frozen=frozen)
         self.recent_success.extend(info["is_success"].tolist())
         self.episodes += len(episodes)
         extra: dict[str, Any] = {}

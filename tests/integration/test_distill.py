@@ -510,6 +510,11 @@ def test_train_init_actor_starts_rl_from_the_student_and_refuses_what_does_not_f
     for net in (warm.agent.actor, warm.agent.actor_target):
         for key, value in net.state_dict().items():
             assert torch.equal(value, taken[key]), key
+    loaded = student.policy.normalizers.state_dict()  # what the frozen actor reads is normalised as it learnt it
+    for key, value in warm.agent.policy.normalizers.state_dict().items():
+        assert torch.equal(value, loaded[key]) != key.startswith("state."), key  # the critic's state learns
+    assert any(not torch.equal(v, loaded[k]) for k, v in trainer.agent.policy.normalizers.state_dict().items()
+               if not k.startswith("state."))  # without the warm-up every normaliser learns
     # refused before the run directory exists: another task, another architecture, no run at all
     push = dataclasses.replace(cfg, env=cfg.env.replace(task="push"))
     bigger = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, rnn_hidden_dim=32))

@@ -213,6 +213,20 @@ def test_a_frozen_actor_stays_while_the_critic_and_its_target_learn(kw: dict[str
     assert not same(params(agent.actor), actor0) and agent.num_actor_updates == 1
 
 
+@pytest.mark.parametrize("actor,spec", [("recurrent", SPEC), ("state", STATE_SPEC),
+                                        ("recurrent-percept", PERCEPT_SPEC)])
+def test_a_frozen_actor_keeps_the_normalisation_of_what_it_reads(actor: str, spec: ObsSpec) -> None:
+    """During a critic warm-up only the critic's own input (the privileged state) is normalised anew; the state
+    actor reads the state, so nothing of it moves."""
+    agent = make_agent(spec=spec, actor=actor)
+    batch = make_batch(image=spec.image_shape is not None, percept_dim=spec.percept_dim)
+    agent.update_normalizers(batch.obs)
+    before = {k: v.clone() for k, v in agent.policy.normalizers.state_dict().items()}
+    agent.update_normalizers(make_batch(seed=1, percept_dim=spec.percept_dim).obs, actor_frozen=True)
+    for key, value in agent.policy.normalizers.state_dict().items():
+        assert torch.equal(value, before[key]) != (key.startswith("state.") and actor != "state"), key
+
+
 def test_targets_follow_polyak_averaging() -> None:
     """theta_bar <- (1 - tau) theta_bar + tau theta, at actor updates only."""
     agent = make_agent(tau=0.1)

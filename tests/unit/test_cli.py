@@ -40,6 +40,9 @@ def _one_line(err: str, prog: str) -> str:
      "robo-asym train: error: invalid value for --total-steps (INT): invalid literal for int() with base 10: 'abc' "
      "(see robo-asym train --help)"),
     (["--total-steps"], "robo-asym train: error: --total-steps needs a value (see robo-asym train --help)"),
+    (["--critic-warmup-updates", "100"],
+     "robo-asym train: error: critic_warmup_updates=100 keeps the actor at the weights it starts from, and this "
+     "run's actor starts random; give init_actor (a run to fine-tune), or set it to 0 (see robo-asym train --help)"),
     (["--critic-warmup-updates", "-5"],
      "robo-asym train: error: --critic-warmup-updates must be a whole number >= 0, got -5 "
      "(see robo-asym train --help)"),
