@@ -163,6 +163,8 @@ def report(trainer: Trainer, summary: dict, segments: list[dict], args: argparse
     demos += f"-rconv{agent.random_conv:g}" if agent.random_conv else ""
     demos += "-initenc" if cfg.init_encoder else ""  # never the same file as the run it is compared with
     demos += "-frozen" if agent.freeze_encoder else ""
+    demos += "-initactor" if cfg.init_actor else ""  # a fine-tune never overwrites the run it starts from
+    demos += f"-cwarm{cfg.critic_warmup_updates}" if cfg.critic_warmup_updates else ""
     demos += f"-pbias{cfg.env.percept_bias_cm:g}" if cfg.env.percept_bias_cm else ""
     demos += f"-pnoise{cfg.env.percept_noise_cm:g}" if cfg.env.percept_noise_cm else ""
     demos += f"-module-{Path(cfg.percept_module).stem}" if cfg.percept_module else ""

@@ -52,12 +52,15 @@ def test_an_interrupted_sitting_keeps_its_segment_and_the_resume_adds_the_next(t
     assert (tmp_path / "eval" / "results" / "bench-under-test.json").is_file()
 
 
-def test_a_run_on_another_training_split_gets_a_result_file_of_its_own(tmp_path, monkeypatch):
+def test_a_run_on_another_training_split_or_a_fine_tune_gets_a_result_file_of_its_own(tmp_path, monkeypatch):
     bench = _benchmark()
     monkeypatch.chdir(tmp_path)
+    short = ["--preset", "debug", "--final-episodes", "1", "--total-steps", "60", "--warmup-steps", "30",
+             "--torch-threads", "1"]
     for split in ("train", "none"):
-        assert bench.main(["--preset", "debug", "--final-episodes", "1", "--out", str(tmp_path / split),
-                           "--total-steps", "60", "--warmup-steps", "30", "--torch-threads", "1",
-                           "--randomization", split]) == 0
+        assert bench.main([*short, "--out", str(tmp_path / split), "--randomization", split]) == 0
+    assert bench.main([*short, "--out", str(tmp_path / "ft"), "--init-actor", str(tmp_path / "train"),
+                       "--critic-warmup-updates", "5"]) == 0
     names = sorted(p.name for p in (tmp_path / "eval" / "results").glob("*.json"))
-    assert names == ["debug-state-recurrent-rand-none-seed0.json", "debug-state-recurrent-seed0.json"], names
+    assert names == ["debug-state-recurrent-initactor-cwarm5-seed0.json", "debug-state-recurrent-rand-none-seed0.json",
+                     "debug-state-recurrent-seed0.json"], names
