@@ -71,9 +71,9 @@ rendered episodes (--driver).
 the expert's frame steps. With a composed policy its own module is in the loop, so these are the states that
 policy visits, its failures included (the expert's frames at steps 10-40 almost always have the gripper at
 the block, so a module trained on them alone has never seen a gripper far from it late in an episode): one
-DAgger step for the perception module. --extra-frames N adds N more frames of --driver's episodes, from env
-seeds 3,000,000 further on and cached in a file of their own, so that a larger training set reuses the cached
-render of a smaller one. --image-kind depth reads a depth camera (robo_asym.specs.encode_depth).
+DAgger step for the perception module. --extra-frames N adds N more frames of --driver's episodes, from a band of
+env seeds of their own (EXTRA_SEEDS) and cached in a file of their own, so that a larger training set reuses the
+cached render of a smaller one. --image-kind depth reads a depth camera (robo_asym.specs.encode_depth).
 With --cache, the frames of each (task, split,
 image size, camera, driver, count, seed) are kept as .npz files and read back, so several
 augmentation settings train on identical data. Not a test: it prints a table and
@@ -110,6 +110,11 @@ from robo_asym.specs import IMAGE_KINDS, PROPRIO_LAYOUT, block_position
 AUGMENTS = ("shift", "shift+conv", "none")
 TARGETS = ("block", "block-gripper")
 FRAME_STEPS = {"random": (0, 5, 10), "expert": (0, 10, 20, 30, 40)}
+#: --extra-frames' episodes start at env seed EXTRA_SEEDS + seed * 1_000_003: beyond every probe seed's training
+#: (seed * 1_000_003 + episode), test (10_000_000 + ...) and mix (... + 5_000_000) episodes for seeds below 290.
+#: (The thirty-first session's 24,000-frame push module, revision a9ac4b5, drew them from 3_000_000 on, which
+#: are probe seed 3's training episodes shifted by 9.)
+EXTRA_SEEDS = 300_000_000
 DRIVERS = tuple(FRAME_STEPS)
 EXPERT_NOISE = 0.2
 
@@ -680,8 +685,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.train_on == "rendered":
         images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache,
                                     driver=args.driver, keypoints=keypoints)
-        if args.extra_frames:  # episodes far from the first set's (seed * 1_000_003 + episode) and the tests'
-            more = collect(args.env, args.extra_frames, seed=args.seed * 1_000_003 + 3_000_000, cache=cache,
+        if args.extra_frames:  # a band of env seeds of their own: no other seed's training, test or mix episodes
+            more = collect(args.env, args.extra_frames, seed=EXTRA_SEEDS + args.seed * 1_000_003, cache=cache,
                            driver=args.driver, keypoints=keypoints)
             images, positions = np.concatenate([images, more[0]]), np.concatenate([positions, more[1]])
         if args.mix_policy:
