@@ -91,7 +91,7 @@ class TrainConfig:
     while the target critic keeps its schedule. For fine-tuning (needs init_actor): a fresh
     critic's gradient otherwise pulls a good actor off its behaviour before the critic knows its value
     (without it a distilled pick student read 0.05 on train after 5,000 updates, where the frozen one read
-    0.55). Counted in learner updates, so a resumed run continues the warm-up where it stopped. 0: the actor
+    0.65). Counted in learner updates, so a resumed run continues the warm-up where it stopped. 0: the actor
     learns from the start."""
     replay_capacity: int = 200_000
     """Replay size in environment steps (whole episodes; images stored once, uint8)."""
