@@ -683,16 +683,15 @@ def main(argv: list[str] | None = None) -> dict:
         tests["replay"] = tuple(held_out)
     keypoints = args.readout == "keypoint"
     if args.train_on == "rendered":
-        images, positions = collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache,
-                                    driver=args.driver, keypoints=keypoints)
+        sets = [collect(args.env, args.frames, seed=args.seed * 1_000_003, cache=cache, driver=args.driver,
+                        keypoints=keypoints)]
         if args.extra_frames:  # a band of env seeds of their own: no other seed's training, test or mix episodes
-            more = collect(args.env, args.extra_frames, seed=EXTRA_SEEDS + args.seed * 1_000_003, cache=cache,
-                           driver=args.driver, keypoints=keypoints)
-            images, positions = np.concatenate([images, more[0]]), np.concatenate([positions, more[1]])
+            sets.append(collect(args.env, args.extra_frames, seed=EXTRA_SEEDS + args.seed * 1_000_003, cache=cache,
+                                driver=args.driver, keypoints=keypoints))
         if args.mix_policy:
-            more = collect(args.env, args.mix_frames, seed=args.seed * 1_000_003 + 5_000_000, cache=cache,
-                           policy=args.mix_policy, keypoints=keypoints)
-            images, positions = np.concatenate([images, more[0]]), np.concatenate([positions, more[1]])
+            sets.append(collect(args.env, args.mix_frames, seed=args.seed * 1_000_003 + 5_000_000, cache=cache,
+                                policy=args.mix_policy, keypoints=keypoints))
+        images, positions = (np.concatenate(parts) for parts in zip(*sets))
     targets = target_of(positions, args.target)
     t_collect = time.time() - t0
     view = nominal_view(args.env) if keypoints else None

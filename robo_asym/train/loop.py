@@ -528,6 +528,11 @@ class Trainer:
                           stacklevel=2)
 
     # ------------------------------------------------------------------ training
+    @property
+    def _actor_frozen(self) -> bool:
+        """Whether the run is still in its critic warm-up (TrainConfig.critic_warmup_updates)."""
+        return self.agent.num_updates < self.cfg.critic_warmup_updates
+
     def _update(self) -> None:
         cfg = self.cfg
         demo_fraction = cfg.demo_fraction if self.replay.num_demo_episodes else 0.0
@@ -536,8 +541,7 @@ class Trainer:
         batch = relabel(sample, cfg.her_strategy, cfg.her_k, self.rng, self.reward_fn)
         t0 = time.perf_counter()
         update_actor = self.agent.num_updates % self.agent.policy_delay == 0
-        frozen = self.agent.num_updates < cfg.critic_warmup_updates
-        self.last_metrics.update(self.agent.update(batch, update_actor=update_actor, actor_frozen=frozen))
+        self.last_metrics.update(self.agent.update(batch, update_actor=update_actor, actor_frozen=self._actor_frozen))
         self.update_seconds += time.perf_counter() - t0
 
     def evaluate(self) -> dict[str, Any]:
@@ -705,7 +709,7 @@ class Trainer:
                         clock: _Clock, stop: _StopRequest) -> None:
         """Store the episodes, then evaluate, log, record and checkpoint as scheduled; honour a Ctrl-C."""
         cfg, K = self.cfg, self.cfg.num_envs
-        frozen = self.agent.num_updates < cfg.critic_warmup_updates  # the actor's inputs keep their normalisation
+        frozen = self._actor_frozen  # the actor's inputs keep their normalisation too
         for ep in episodes:
             ep.pop("reward", None)
             self.replay.add_episode(ep, demo=demo)
